@@ -1,0 +1,33 @@
+// Subcommand registry for the `shutterscope` executable. Each cli_<name>.cpp
+// registers itself with a static SubcommandRegistrar, so adding a command never
+// touches cli_main.cpp.
+#pragma once
+#include <CLI/CLI.hpp>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace ss::cli {
+
+using Registrar = std::function<void(CLI::App&)>;
+std::vector<std::pair<int, Registrar>>& registry();
+
+struct SubcommandRegistrar {
+  // order: position in --help
+  SubcommandRegistrar(int order, Registrar r) { registry().emplace_back(order, std::move(r)); }
+};
+
+// Options every compute command takes.
+struct CommonOptions {
+  int threads = 0;       // 0: all cores
+  bool profile = false;  // print the per-stage table on stderr at the end
+  bool quiet = false;    // no progress bar
+  bool reference = false;
+};
+void add_common_options(CLI::App* cmd, CommonOptions& o);
+// Applies threads / reference mode / profiler before the command runs.
+void apply_common_options(const CommonOptions& o);
+// Prints the profiler table when --profile was given.
+void finish_common_options(const CommonOptions& o);
+
+}  // namespace ss::cli

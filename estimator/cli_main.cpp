@@ -1,0 +1,70 @@
+// Entry point: parses the command line, runs one subcommand, and turns every
+// ss::Error into a one-line message on stderr and its documented exit code.
+#include <omp.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+
+#include "estimator/cli.h"
+#include "kernels/kernel_path.h"
+#include "nn/error.h"
+#include "nn/profiler.h"
+
+namespace ss::cli {
+
+std::vector<std::pair<int, Registrar>>& registry() {
+  static std::vector<std::pair<int, Registrar>> r;
+  return r;
+}
+
+void add_common_options(CLI::App* cmd, CommonOptions& o) {
+  cmd->add_option("--threads", o.threads, "Worker threads (default: all cores)")->check(CLI::NonNegativeNumber);
+  cmd->add_flag("--profile", o.profile, "Print a per-stage time/GFLOP table on stderr");
+  cmd->add_flag("--reference", o.reference, "Run every kernel on its scalar reference path (slow; for audits)");
+}
+
+void apply_common_options(const CommonOptions& o) {
+  if (o.threads > 0) omp_set_num_threads(o.threads);
+  if (o.reference) kernels::set_kernel_path(kernels::KernelPath::Reference);
+  nn::Profiler::instance().enable(o.profile);
+}
+
+void finish_common_options(const CommonOptions& o) {
+  if (o.profile) std::cerr << nn::Profiler::instance().table(0);
+}
+
+}  // namespace ss::cli
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "shutterscope: measure a video's shutter angle (exposure fraction alpha = exposure time x fps)\n"
+      "from its pixels, with RAFT optical flow and a per-pixel linear-blur classifier."};
+  app.set_version_flag("--version", std::string("shutterscope ") + SS_VERSION);
+  app.require_subcommand(1, 1);
+  auto& reg = ss::cli::registry();
+  std::stable_sort(reg.begin(), reg.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  for (auto& r : reg) r.second(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::cerr << "shutterscope: error: " << e.what() << " (see --help)\n";
+    return ss::exit_code(ss::ErrorKind::Usage);
+  } catch (const ss::Error& e) {
+    std::cerr << "shutterscope: error: " << e.what() << "\n";
+    return ss::exit_code(e.kind());
+  } catch (const std::bad_alloc&) {
+    std::cerr << "shutterscope: error: out of memory (try --tile or --corr alternate)\n";
+    return ss::exit_code(ss::ErrorKind::Internal);
+  } catch (const std::exception& e) {
+    std::cerr << "shutterscope: internal error: " << e.what() << "\n";
+    return ss::exit_code(ss::ErrorKind::Internal);
+  }
+  return 0;
+}

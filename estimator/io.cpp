@@ -1,0 +1,114 @@
+#include "estimator/io.h"
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "nn/error.h"
+
+namespace ss::io {
+
+models::RgbImage load_rgb(const std::string& path) {
+  if (!std::filesystem::exists(path)) throw Error(ErrorKind::InputMissing, "no such file: " + path);
+  if (std::filesystem::is_directory(path)) throw Error(ErrorKind::BadInput, "expected an image, got a directory: " + path);
+  cv::Mat bgr;
+  try {
+    bgr = cv::imread(path, cv::IMREAD_COLOR);
+  } catch (const cv::Exception&) {
+  }
+  if (bgr.empty()) throw Error(ErrorKind::BadInput, "cannot decode image (unsupported or corrupt): " + path);
+  models::RgbImage img;
+  img.width = bgr.cols;
+  img.height = bgr.rows;
+  img.rgb.resize(size_t(img.width) * img.height * 3);
+  cv::Mat rgb(img.height, img.width, CV_8UC3, img.rgb.data());
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return img;
+}
+
+void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write) {
+  namespace fs = std::filesystem;
+  const fs::path target(path);
+  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
+  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
+  if (access(dir.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + dir.string());
+  // Keep the extension last so format-by-extension writers (OpenCV) still work.
+  const std::string tmp =
+      (dir / ("." + target.stem().string() + ".tmp" + std::to_string(getpid()) + target.extension().string())).string();
+  try {
+    write(tmp);
+  } catch (...) {
+    std::remove(tmp.c_str());
+    throw;
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+    std::remove(tmp.c_str());
+    throw Error(ErrorKind::OutputFailed, "cannot write " + path + ": " + std::strerror(errno));
+  }
+}
+
+void save_rgb(const models::RgbImage& img, const std::string& path) {
+  write_atomically(path, [&](const std::string& tmp) {
+    cv::Mat rgb(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data()));
+    cv::Mat bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    bool ok = false;
+    try {
+      ok = cv::imwrite(tmp, bgr);
+    } catch (const cv::Exception&) {
+    }
+    if (!ok) throw Error(ErrorKind::OutputFailed, "cannot write image " + path);
+  });
+}
+
+void write_flo(const std::string& path, const nn::Tensor& flow) {
+  if (flow.c() != 2) throw Error(ErrorKind::Internal, "write_flo expects (2,H,W), got " + flow.shape().str());
+  write_atomically(path, [&](const std::string& tmp) {
+    std::ofstream f(tmp, std::ios::binary);
+    if (!f) throw Error(ErrorKind::OutputFailed, "cannot create " + path);
+    const float tag = 202021.25f;
+    const int32_t w = flow.w(), h = flow.h();
+    f.write(reinterpret_cast<const char*>(&tag), 4);
+    f.write(reinterpret_cast<const char*>(&w), 4);
+    f.write(reinterpret_cast<const char*>(&h), 4);
+    std::vector<float> row(size_t(w) * 2);
+    for (int y = 0; y < h; ++y) {
+      for (int x = 0; x < w; ++x) {
+        row[2 * x] = flow.at(0, y, x);
+        row[2 * x + 1] = flow.at(1, y, x);
+      }
+      f.write(reinterpret_cast<const char*>(row.data()), std::streamsize(row.size() * 4));
+    }
+    if (!f) throw Error(ErrorKind::OutputFailed, "write failed: " + path);
+  });
+}
+
+nn::Tensor read_flo(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw Error(ErrorKind::InputMissing, "cannot open flow file: " + path);
+  float tag = 0;
+  int32_t w = 0, h = 0;
+  f.read(reinterpret_cast<char*>(&tag), 4);
+  f.read(reinterpret_cast<char*>(&w), 4);
+  f.read(reinterpret_cast<char*>(&h), 4);
+  if (!f || tag != 202021.25f || w <= 0 || h <= 0 || w > 100000 || h > 100000)
+    throw Error(ErrorKind::BadInput, "not a Middlebury .flo file: " + path);
+  nn::Tensor t = nn::Tensor::zeros({2, h, w});
+  std::vector<float> row(size_t(w) * 2);
+  for (int y = 0; y < h; ++y) {
+    f.read(reinterpret_cast<char*>(row.data()), std::streamsize(row.size() * 4));
+    if (!f) throw Error(ErrorKind::BadInput, "truncated .flo file: " + path);
+    for (int x = 0; x < w; ++x) {
+      t.at(0, y, x) = row[2 * x];
+      t.at(1, y, x) = row[2 * x + 1];
+    }
+  }
+  return t;
+}
+
+}  // namespace ss::io

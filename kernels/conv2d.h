@@ -1,0 +1,50 @@
+// 2-D convolution, float32, CHW, batch 1.
+// Weights arrive in PyTorch OIHW order; the optimized path packs them once
+// (conv2d_pack) so inference never re-lays them out.
+#pragma once
+#include <cstddef>
+#include <memory>
+#include <vector>
+
+namespace ss::kernels {
+
+enum class Activation { None, ReLU, Sigmoid, Tanh };
+
+struct Conv2dShape {
+  int in_c = 0, out_c = 0;
+  int kh = 1, kw = 1;
+  int stride_h = 1, stride_w = 1;
+  int pad_h = 0, pad_w = 0;  // zero padding on each side
+  int out_h(int h) const { return (h + 2 * pad_h - kh) / stride_h + 1; }
+  int out_w(int w) const { return (w + 2 * pad_w - kw) / stride_w + 1; }
+  double macs(int h, int w) const { return double(out_c) * in_c * kh * kw * out_h(h) * out_w(w); }
+};
+
+// Reference: a direct seven-deep loop. out (out_c, Ho, Wo) = act(conv(in) + bias).
+// bias may be null.
+void conv2d_f32_ref(const Conv2dShape& s, const float* in /* (in_c,H,W) */, int H, int W,
+                    const float* weight_oihw /* (out_c,in_c,kh,kw) */, const float* bias /* (out_c) */,
+                    Activation act, float* out /* (out_c,Ho,Wo) */);
+
+// Weights laid out once for the optimized kernel; also keeps the OIHW copy so
+// the reference path can run from the same object.
+struct PackedConv2d {
+  Conv2dShape shape;
+  std::vector<float> weight_oihw;  // (out_c,in_c,kh,kw)
+  std::vector<float> bias;         // (out_c), zeros when the layer has none
+  std::shared_ptr<float> packed;   // layout private to conv2d.cpp
+  std::size_t packed_floats = 0;
+};
+
+PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias /* nullable */);
+
+// Floats of scratch the optimized kernel needs for an (H,W) input; the caller
+// provides it (from the arena) so the kernel never allocates.
+std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W);
+
+// Dispatches on kernel_path(): reference or optimized. `out` may be a channel
+// slice of a larger tensor (CHW slices are contiguous), which is how models
+// concatenate for free. scratch may be null only in reference mode.
+void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch);
+
+}  // namespace ss::kernels

@@ -1,0 +1,66 @@
+// The small interface through which the estimator (and the CLI) see the
+// networks. Nothing above models/ includes a model's own header except the
+// factory functions here.
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "nn/tensor.h"
+
+namespace ss::models {
+
+// 8-bit RGB, row-major HWC, channels in R,G,B order. Models do their own
+// normalisation (RAFT: 2*(x/255)-1; blur net: BGR minus mean).
+struct RgbImage {
+  int width = 0, height = 0;
+  std::vector<uint8_t> rgb;  // (height, width, 3)
+};
+
+enum class CorrMode { AllPairs, Alternate, Auto };
+
+struct FlowOptions {
+  int iterations = 12;
+  CorrMode corr = CorrMode::Auto;
+  // Auto picks Alternate when the all-pairs pyramid would exceed this.
+  std::size_t corr_budget_bytes = std::size_t(512) << 20;
+};
+
+class OpticalFlowModel {
+ public:
+  virtual ~OpticalFlowModel() = default;
+  virtual std::string name() const = 0;  // "raft-small" | "raft-large"
+  // Dense flow (2,H,W), u then v in pixels, with a(x) ~ b(x + f(x)).
+  // warm_start, when non-empty, is a previous result (2,H,W) for the same size,
+  // used as RAFT's flow_init (downsampled to 1/8 by the model).
+  virtual nn::Tensor flow(const RgbImage& a, const RgbImage& b, const nn::Tensor& warm_start = {}) = 0;
+  virtual FlowOptions& options() = 0;
+};
+
+struct BlurField {
+  nn::Tensor blur;        // (2,H,W): (kx,ky) displacement during the exposure, px, kx >= 0
+  nn::Tensor confidence;  // (1,H,W): softmax probability mass of the decoded class(es), in [0,1]
+};
+
+enum class BlurDecode { Argmax, Subpixel };
+
+struct BlurOptions {
+  BlurDecode decode = BlurDecode::Subpixel;
+  int tile = 0;  // 0: whole frame; else tile side in px (with overlap) to bound memory
+};
+
+class BlurModel {
+ public:
+  virtual ~BlurModel() = default;
+  virtual std::string name() const = 0;
+  virtual BlurField blur(const RgbImage& img) = 0;
+  virtual BlurOptions& options() = 0;
+};
+
+// Factories: read the weight file, validate it against the model's manifest
+// (throwing ss::Error(BadWeights) with every mismatch), pack the weights.
+std::unique_ptr<OpticalFlowModel> load_flow_model(const std::string& weights_h5, const FlowOptions& opt = {});
+std::unique_ptr<BlurModel> load_blur_model(const std::string& weights_h5, const BlurOptions& opt = {});
+
+}  // namespace ss::models

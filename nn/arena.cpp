@@ -1,0 +1,39 @@
+#include "nn/arena.h"
+
+#include <cstring>
+
+#include "nn/error.h"
+
+namespace ss::nn {
+
+static std::size_t round_up(std::size_t n, std::size_t a) { return (n + a - 1) / a * a; }
+
+void Arena::reserve(std::size_t bytes) {
+  if (bytes <= capacity_) return;
+  if (used_ != 0) throw Error(ErrorKind::Internal, "Arena::reserve while allocations are live");
+  block_ = ss::nn::alloc_floats(bytes / sizeof(float) + 1);
+  capacity_ = bytes;
+}
+
+std::size_t Arena::bytes_for(Shape s) { return round_up(padded_floats(s.numel()) * sizeof(float), kTensorAlign); }
+
+float* Arena::alloc_floats(std::size_t n) {
+  const std::size_t bytes = round_up(padded_floats(n) * sizeof(float), kTensorAlign);
+  if (used_ + bytes > capacity_)
+    throw Error(ErrorKind::Internal, "arena exhausted: need " + std::to_string(used_ + bytes) +
+                                         " bytes, planned " + std::to_string(capacity_));
+  float* p = reinterpret_cast<float*>(reinterpret_cast<char*>(block_.get()) + used_);
+  used_ += bytes;
+  if (used_ > high_water_) high_water_ = used_;
+  return p;
+}
+
+Tensor Arena::alloc_uninit(Shape s) { return Tensor(alloc_floats(s.numel()), s); }
+
+Tensor Arena::alloc(Shape s) {
+  Tensor t = alloc_uninit(s);
+  std::memset(t.data(), 0, padded_floats(s.numel()) * sizeof(float));
+  return t;
+}
+
+}  // namespace ss::nn

@@ -1,0 +1,31 @@
+// Error type shared by every layer above kernels/. Each error carries a category
+// so the CLI can map it to a distinct exit code without parsing messages.
+#pragma once
+#include <stdexcept>
+#include <string>
+
+namespace ss {
+
+enum class ErrorKind {
+  Internal = 1,        // a bug: should never reach a user
+  Usage = 2,           // bad command-line arguments
+  InputMissing = 3,    // a file that does not exist or cannot be opened
+  BadWeights = 4,      // weight file corrupt, wrong variant, manifest mismatch
+  BadInput = 5,        // readable input with unusable content (sizes, too small, one frame)
+  NoEstimate = 6,      // the method ran but no frame gave an estimate
+  OutputFailed = 7,    // an output file or directory cannot be written
+};
+
+// Exit codes are part of the CLI contract (documented in README.md).
+inline int exit_code(ErrorKind k) { return static_cast<int>(k); }
+
+class Error : public std::runtime_error {
+ public:
+  Error(ErrorKind kind, const std::string& msg) : std::runtime_error(msg), kind_(kind) {}
+  ErrorKind kind() const { return kind_; }
+
+ private:
+  ErrorKind kind_;
+};
+
+}  // namespace ss

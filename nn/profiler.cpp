@@ -1,0 +1,45 @@
+#include "nn/profiler.h"
+
+#include <cstdio>
+
+namespace ss::nn {
+
+Profiler& Profiler::instance() {
+  static Profiler p;
+  return p;
+}
+
+void Profiler::add(const char* stage, double seconds, double flops) {
+  for (auto& s : stages_)
+    if (s.name == stage) {
+      s.seconds += seconds;
+      s.flops += flops;
+      ++s.calls;
+      return;
+    }
+  stages_.push_back({stage, seconds, flops, 1});
+}
+
+std::string Profiler::table(double peak_gflops) const {
+  double total = 0;
+  for (const auto& s : stages_) total += s.seconds;
+  std::string out;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-18s %10s %7s %9s %8s %7s\n", "stage", "time [ms]", "share", "GFLOP/s",
+                "% peak", "calls");
+  out += line;
+  for (const auto& s : stages_) {
+    const double gf = s.seconds > 0 ? s.flops / s.seconds * 1e-9 : 0;
+    std::snprintf(line, sizeof line, "%-18s %10.1f %6.1f%% %9.1f %7s %7lld\n", s.name.c_str(), s.seconds * 1e3,
+                  total > 0 ? 100 * s.seconds / total : 0, gf,
+                  (peak_gflops > 0 && s.flops > 0) ? (std::to_string(int(100 * gf / peak_gflops + 0.5)) + "%").c_str()
+                                                   : "-",
+                  static_cast<long long>(s.calls));
+    out += line;
+  }
+  std::snprintf(line, sizeof line, "%-18s %10.1f\n", "total", total * 1e3);
+  out += line;
+  return out;
+}
+
+}  // namespace ss::nn

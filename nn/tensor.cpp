@@ -1,0 +1,55 @@
+#include "nn/tensor.h"
+
+#include <cstdlib>
+#include <cstring>
+#include <new>
+
+#include "nn/error.h"
+
+namespace ss::nn {
+
+std::shared_ptr<float> alloc_floats(std::size_t n) {
+  const std::size_t bytes = padded_floats(n) * sizeof(float);
+  void* p = std::aligned_alloc(kTensorAlign, (bytes + kTensorAlign - 1) / kTensorAlign * kTensorAlign);
+  if (!p) throw std::bad_alloc();
+  std::memset(p, 0, bytes);
+  return std::shared_ptr<float>(static_cast<float*>(p), [](float* q) { std::free(q); });
+}
+
+std::string Shape::str() const {
+  return "(" + std::to_string(c) + "," + std::to_string(h) + "," + std::to_string(w) + ")";
+}
+
+Tensor Tensor::zeros(Shape s) {
+  Tensor t;
+  t.owner_ = alloc_floats(s.numel());
+  t.data_ = t.owner_.get();
+  t.shape_ = s;
+  return t;
+}
+
+Tensor Tensor::channels(int c0, int n) const {
+  if (c0 < 0 || n < 0 || c0 + n > shape_.c)
+    throw Error(ErrorKind::Internal, "Tensor::channels out of range: " + std::to_string(c0) + "+" +
+                                         std::to_string(n) + " of " + shape_.str());
+  Tensor t = *this;
+  t.data_ = data_ + c0 * plane();
+  t.shape_.c = n;
+  return t;
+}
+
+Tensor Tensor::reshaped(Shape s) const {
+  if (s.numel() != numel())
+    throw Error(ErrorKind::Internal, "Tensor::reshaped " + shape_.str() + " -> " + s.str());
+  Tensor t = *this;
+  t.shape_ = s;
+  return t;
+}
+
+Tensor Tensor::clone() const {
+  Tensor t = zeros(shape_);
+  if (numel()) std::memcpy(t.data_, data_, numel() * sizeof(float));
+  return t;
+}
+
+}  // namespace ss::nn

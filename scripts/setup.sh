@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Installs what is missing (Debian, as root, non-interactive, idempotent) and
+# builds shutterscope into ./build. Safe to run again: it only installs absent
+# packages and rebuilds what changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# Build: compiler, CMake, the C++ libraries. Reference/golden data: Debian's
+# torch + torchvision (PyTorch reference), numpy + h5py (converters, fixtures).
+PKGS=(build-essential cmake pkg-config libeigen3-dev libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev
+      libgtest-dev libbenchmark-dev libomp-dev
+      python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage
+      opencv-doc)
+missing=()
+for p in "${PKGS[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" != 0 ]; then
+    echo "setup: missing Debian packages: ${missing[*]} (run this script as root to install them)" >&2
+    exit 1
+  fi
+  echo "setup: installing ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+
+BUILD_DIR=${SHUTTERSCOPE_BUILD_DIR:-build}
+cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$BUILD_DIR" -j"$(nproc)"

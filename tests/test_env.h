@@ -1,0 +1,25 @@
+// Where the tests find data that is not committed: ../shared (the official
+// RAFT-small checkpoint, Sintel and FlyingChairs frames) and a cache of files
+// derived from it (converted weights, PyTorch reference outputs). Tests that
+// need them call GTEST_SKIP with the reason when they are absent.
+#pragma once
+#include <string>
+
+namespace ss::test {
+
+// $SHUTTERSCOPE_SHARED, else <source>/../shared; "" when neither exists.
+std::string shared_dir();
+// $SHUTTERSCOPE_CACHE, else <build>/cache; created on demand.
+std::string cache_dir();
+// <source>/tests/data: committed fixtures built from seeded random weights.
+std::string fixture_dir();
+std::string source_dir();
+// The Debian python3 that has torch, torchvision, numpy and h5py, or "" with
+// the reason in *why.
+std::string torch_python(std::string* why);
+// Runs a shell command, returning its exit status; output goes to the test log.
+int run_command(const std::string& cmd);
+std::string cli_path();
+bool file_exists(const std::string& path);
+
+}  // namespace ss::test
