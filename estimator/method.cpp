@@ -1,0 +1,267 @@
+#include "estimator/method.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <sstream>
+
+#include "nn/error.h"
+
+namespace ss::est {
+
+namespace {
+
+void check_fields(const nn::Tensor& flow, const nn::Tensor& blur) {
+  if (flow.c() != 2 || blur.c() != 2 || flow.shape() != blur.shape())
+    throw Error(ErrorKind::Internal, "method: flow " + flow.shape().str() + " and blur " + blur.shape().str() +
+                                         " must both be (2,H,W) of one size");
+}
+
+// Linear-interpolated quantile of sorted values, q in [0,1].
+double quantile_sorted(const std::vector<double>& s, double q) {
+  if (s.size() == 1) return s[0];
+  const double pos = q * double(s.size() - 1);
+  const size_t i = size_t(std::floor(pos));
+  if (i + 1 >= s.size()) return s.back();
+  const double t = pos - double(i);
+  return s[i] * (1 - t) + s[i + 1] * t;
+}
+
+}  // namespace
+
+const char* pixel_test_name(PixelTest t) {
+  switch (t) {
+    case PixelTest::Valid: return "valid";
+    case PixelTest::FlowTooSmall: return "flow<=1px";
+    case PixelTest::BlurTooSmall: return "blur<=1px";
+    case PixelTest::BlurLongerThanFlow: return "blur>flow";
+    case PixelTest::AngleTooLarge: return "angle>phi";
+    case PixelTest::NotFinite: return "not finite";
+  }
+  return "?";
+}
+
+std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg) {
+  check_fields(flow, blur);
+  const size_t n = flow.plane();
+  const float* fu = flow.channel(0);
+  const float* fv = flow.channel(1);
+  const float* ku = blur.channel(0);
+  const float* kv = blur.channel(1);
+  const double cos_phi = std::cos(max_angle_deg * M_PI / 180.0);
+  std::vector<PixelTest> out(n);
+  // Squared norms in double: the boundaries (|f| = 1, |K| = |f|) are then
+  // decided exactly for the values a test can write down.
+  for (size_t i = 0; i < n; ++i) {
+    const double a = fu[i], b = fv[i], c = ku[i], d = kv[i];
+    if (!std::isfinite(a) || !std::isfinite(b) || !std::isfinite(c) || !std::isfinite(d)) {
+      out[i] = PixelTest::NotFinite;
+      continue;
+    }
+    const double f2 = a * a + b * b, k2 = c * c + d * d;
+    if (f2 <= 1.0) {
+      out[i] = PixelTest::FlowTooSmall;
+    } else if (k2 <= 1.0) {
+      out[i] = PixelTest::BlurTooSmall;
+    } else if (k2 > f2) {
+      out[i] = PixelTest::BlurLongerThanFlow;
+    } else if (std::abs(a * c + b * d) < cos_phi * std::sqrt(f2 * k2)) {
+      out[i] = PixelTest::AngleTooLarge;
+    } else {
+      out[i] = PixelTest::Valid;
+    }
+  }
+  return out;
+}
+
+std::vector<uint8_t> valid_mask(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg) {
+  const std::vector<PixelTest> t = classify_pixels(flow, blur, max_angle_deg);
+  std::vector<uint8_t> m(t.size());
+  for (size_t i = 0; i < t.size(); ++i) m[i] = t[i] == PixelTest::Valid;
+  return m;
+}
+
+Patch find_best_patch(const std::vector<uint8_t>& mask, int H, int W, int D, const std::vector<uint8_t>& exclude) {
+  if (H <= 0 || W <= 0 || mask.size() != size_t(H) * W)
+    throw Error(ErrorKind::Internal, "find_best_patch: mask size does not match the frame");
+  if (!exclude.empty() && exclude.size() != mask.size())
+    throw Error(ErrorKind::Internal, "find_best_patch: exclude size does not match the frame");
+  D = std::max(1, std::min({D, H, W}));
+  const int W1 = W + 1;
+  // Integral images (H+1, W+1): S[y][x] = sum over rows < y, cols < x.
+  std::vector<int64_t> S(size_t(H + 1) * W1, 0), E;
+  if (!exclude.empty()) E.assign(S.size(), 0);
+  for (int y = 0; y < H; ++y) {
+    int64_t row = 0, erow = 0;
+    for (int x = 0; x < W; ++x) {
+      row += mask[size_t(y) * W + x] != 0;
+      S[size_t(y + 1) * W1 + x + 1] = S[size_t(y) * W1 + x + 1] + row;
+      if (!E.empty()) {
+        erow += exclude[size_t(y) * W + x] != 0;
+        E[size_t(y + 1) * W1 + x + 1] = E[size_t(y) * W1 + x + 1] + erow;
+      }
+    }
+  }
+  auto box = [&](const std::vector<int64_t>& I, int y, int x) {
+    return I[size_t(y + D) * W1 + x + D] - I[size_t(y) * W1 + x + D] - I[size_t(y + D) * W1 + x] + I[size_t(y) * W1 + x];
+  };
+  Patch best;
+  best.size = D;
+  best.valid = 0;
+  bool found = false;
+  // Raster scan with a strict '>' keeps the first maximum: smallest y, then x.
+  for (int y = 0; y + D <= H; ++y)
+    for (int x = 0; x + D <= W; ++x) {
+      if (!E.empty() && box(E, y, x) != 0) continue;
+      const int64_t c = box(S, y, x);
+      if (!found || c > best.valid) {
+        best.x = x;
+        best.y = y;
+        best.valid = c;
+        found = true;
+      }
+    }
+  if (!found) best.valid = 0;
+  return best;
+}
+
+std::optional<double> patch_alpha(const nn::Tensor& flow, const nn::Tensor& blur, const std::vector<uint8_t>& mask,
+                                  const std::vector<Patch>& patches, PatchRatio ratio) {
+  check_fields(flow, blur);
+  const int W = flow.w();
+  double sfu = 0, sfv = 0, sku = 0, skv = 0;
+  int64_t n = 0;
+  std::vector<double> ratios;
+  for (const Patch& p : patches)
+    for (int y = p.y; y < p.y + p.size; ++y)
+      for (int x = p.x; x < p.x + p.size; ++x) {
+        if (!mask[size_t(y) * W + x]) continue;
+        const double a = flow.at(0, y, x), b = flow.at(1, y, x);
+        double c = blur.at(0, y, x), d = blur.at(1, y, x);
+        // K has no sign: align it with f so opposite-signed K do not cancel.
+        if (a * c + b * d < 0) {
+          c = -c;
+          d = -d;
+        }
+        sfu += a;
+        sfv += b;
+        sku += c;
+        skv += d;
+        if (ratio == PatchRatio::MedianRatios) ratios.push_back(std::hypot(c, d) / std::hypot(a, b));
+        ++n;
+      }
+  if (n == 0) return std::nullopt;
+  if (ratio == PatchRatio::MedianRatios) return median(ratios);
+  const double nf = std::hypot(sfu, sfv);
+  if (!(nf > 0)) return std::nullopt;
+  return std::hypot(sku, skv) / nf;
+}
+
+FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index) {
+  check_fields(flow, blur);
+  const int H = flow.h(), W = flow.w();
+  FrameRecord r;
+  r.frame = frame_index;
+  const std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg);
+  r.test_counts.assign(6, 0);
+  std::vector<uint8_t> mask(tests.size());
+  for (size_t i = 0; i < tests.size(); ++i) {
+    r.test_counts[size_t(tests[i])]++;
+    mask[i] = tests[i] == PixelTest::Valid;
+  }
+  r.valid_pixels = r.test_counts[0];
+  if (r.valid_pixels == 0) {
+    std::ostringstream s;
+    s << "no valid pixel (";
+    bool first = true;
+    for (int t = 1; t < 6; ++t)
+      if (r.test_counts[t]) {
+        s << (first ? "" : ", ") << r.test_counts[t] << " " << pixel_test_name(PixelTest(t));
+        first = false;
+      }
+    s << ")";
+    r.reason = s.str();
+    return r;
+  }
+  std::vector<uint8_t> taken;
+  for (int k = 0; k < std::max(1, p.patches); ++k) {
+    const Patch q = find_best_patch(mask, H, W, p.patch, taken);
+    if (q.valid == 0) break;
+    r.patches.push_back(q);
+    r.patch_valid += q.valid;
+    if (k + 1 < p.patches) {
+      if (taken.empty()) taken.assign(mask.size(), 0);
+      for (int y = q.y; y < q.y + q.size; ++y) std::fill_n(taken.begin() + size_t(y) * W + q.x, q.size, 1);
+    }
+  }
+  r.alpha = patch_alpha(flow, blur, mask, r.patches, p.ratio);
+  if (!r.alpha) {
+    r.reason = "mean flow over the patch is zero";
+    return r;
+  }
+  // Magnitudes for the record (paper ratio's numerator and denominator).
+  double sfu = 0, sfv = 0, sku = 0, skv = 0;
+  for (const Patch& q : r.patches)
+    for (int y = q.y; y < q.y + q.size; ++y)
+      for (int x = q.x; x < q.x + q.size; ++x) {
+        if (!mask[size_t(y) * W + x]) continue;
+        const double a = flow.at(0, y, x), b = flow.at(1, y, x);
+        const double sg = (a * blur.at(0, y, x) + b * blur.at(1, y, x)) < 0 ? -1 : 1;
+        sfu += a;
+        sfv += b;
+        sku += sg * blur.at(0, y, x);
+        skv += sg * blur.at(1, y, x);
+      }
+  r.mean_flow_px = std::hypot(sfu, sfv) / double(r.patch_valid);
+  r.mean_blur_px = std::hypot(sku, skv) / double(r.patch_valid);
+  return r;
+}
+
+std::optional<double> median(std::vector<double> v) {
+  if (v.empty()) return std::nullopt;
+  const size_t n = v.size(), m = n / 2;
+  std::nth_element(v.begin(), v.begin() + m, v.end());
+  const double hi = v[m];
+  if (n % 2) return hi;
+  const double lo = *std::max_element(v.begin(), v.begin() + m);
+  return 0.5 * (lo + hi);
+}
+
+Interval bootstrap_median_interval(const std::vector<double>& values, double level, int resamples, uint64_t seed) {
+  Interval iv;
+  if (values.empty()) return iv;
+  if (values.size() == 1 || resamples <= 0) {
+    iv.lo = iv.hi = *median(values);
+    return iv;
+  }
+  std::mt19937_64 rng(seed);
+  std::uniform_int_distribution<size_t> pick(0, values.size() - 1);
+  std::vector<double> meds(static_cast<size_t>(resamples));
+  std::vector<double> sample(values.size());
+  for (int b = 0; b < resamples; ++b) {
+    for (auto& s : sample) s = values[pick(rng)];
+    meds[size_t(b)] = *median(sample);
+  }
+  std::sort(meds.begin(), meds.end());
+  iv.lo = quantile_sorted(meds, (1 - level) / 2);
+  iv.hi = quantile_sorted(meds, (1 + level) / 2);
+  return iv;
+}
+
+Aggregate aggregate(const std::vector<FrameRecord>& records) {
+  Aggregate a;
+  std::vector<double> v;
+  for (const auto& r : records) {
+    if (r.alpha) {
+      v.push_back(*r.alpha);
+      ++a.frames_used;
+    } else {
+      ++a.frames_skipped;
+    }
+  }
+  a.alpha = median(v);
+  if (a.alpha) a.interval = bootstrap_median_interval(v);
+  return a;
+}
+
+}  // namespace ss::est

@@ -1,0 +1,115 @@
+// The exposure-fraction method of Korcak & Matas (CVWW 2024), as pure functions
+// on a flow field f (RAFT, F_i -> F_{i+1}) and a blur field K (blur net on F_i),
+// both (2,H,W) in pixels.
+//
+//   1. valid pixel: |f| > 1, |K| > 1, |K| <= |f| and |<f,K>| / (|f||K|) >= cos(phi).
+//      The absolute value is there because a blur vector has no sign.
+//   2. the DxD patch with the most valid pixels (integral image). Ties go to the
+//      smallest top-left y, then the smallest top-left x (raster order), so the
+//      result does not depend on threads or on the order of a scan.
+//   3. alpha_patch = ||mean K'|| / ||mean f|| over that patch's valid pixels,
+//      where K' = K flipped where <f,K> < 0 (sign aligned with the flow).
+//   4. alpha = median of alpha_patch over the frames that have one; a frame
+//      without any valid pixel gives no estimate and says why.
+//
+// Options beyond the paper are off by default (MethodParams{} is the paper).
+#pragma once
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "nn/tensor.h"
+
+namespace ss::est {
+
+// Why a pixel is excluded; the tests run in this order and the first that
+// fails is recorded.
+enum class PixelTest : uint8_t {
+  Valid = 0,
+  FlowTooSmall = 1,   // |f| <= 1
+  BlurTooSmall = 2,   // |K| <= 1
+  BlurLongerThanFlow = 3,  // |K| > |f|
+  AngleTooLarge = 4,  // |cos(f,K)| < cos(phi)
+  NotFinite = 5,      // NaN/Inf in f or K
+};
+
+enum class PatchRatio {
+  MeanVectors,   // the paper: ||mean K'|| / ||mean f||
+  MedianRatios,  // median over valid pixels of |K| / |f| (robust to a few wrong pixels)
+};
+
+struct MethodParams {
+  int patch = 30;                // D: side of the square patch, px (clamped to the frame)
+  double max_angle_deg = 5.0;    // phi
+  // Improvement: pool the valid pixels of the best `patches` non-overlapping
+  // patches (greedy, best first; each later patch must not overlap an earlier
+  // one). 1 is the paper.
+  int patches = 1;
+  PatchRatio ratio = PatchRatio::MeanVectors;
+};
+
+// Per-pixel classification, row-major (H*W). flow, blur: (2,H,W), same shape.
+std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg);
+
+// 1 where valid, 0 elsewhere (H*W).
+std::vector<uint8_t> valid_mask(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg);
+
+struct Patch {
+  int x = 0, y = 0;   // top-left corner
+  int size = 0;       // side (D clamped to min(H, W))
+  int64_t valid = 0;  // valid pixels inside
+};
+
+// The DxD window with the most set pixels of mask (H*W); ties: smallest y, then
+// smallest x. `exclude` (H*W, may be empty) marks pixels a window must not
+// cover (used for the non-overlapping extra patches). Returns valid == 0 when
+// no window holds a set pixel.
+Patch find_best_patch(const std::vector<uint8_t>& mask, int H, int W, int D,
+                      const std::vector<uint8_t>& exclude = {});
+
+// The ratio over the valid pixels of the given patches. nullopt when they
+// hold no valid pixel or the mean flow vanishes.
+std::optional<double> patch_alpha(const nn::Tensor& flow, const nn::Tensor& blur, const std::vector<uint8_t>& mask,
+                                  const std::vector<Patch>& patches, PatchRatio ratio = PatchRatio::MeanVectors);
+
+struct FrameRecord {
+  int frame = 0;                   // index of F_i in the input
+  std::optional<double> alpha;     // alpha_patch; nullopt: no estimate
+  std::string reason;              // why there is no estimate ("" when there is one)
+  std::vector<Patch> patches;      // the selected patch(es); first is the best
+  int64_t valid_pixels = 0;        // valid pixels in the whole frame
+  int64_t patch_valid = 0;         // valid pixels inside the selected patch(es)
+  // Pixels excluded by each test, indexed by PixelTest (0 = valid count).
+  std::vector<int64_t> test_counts;
+  double mean_flow_px = 0;         // ||mean f|| over the patch (0 without estimate)
+  double mean_blur_px = 0;         // ||mean K'|| over the patch
+};
+
+FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index);
+
+// Median; for an even count the mean of the two middle values. nullopt if empty.
+std::optional<double> median(std::vector<double> v);
+
+struct Interval {
+  double lo = 0, hi = 0;
+};
+// Percentile bootstrap of the median: `resamples` resamplings with replacement
+// of the per-frame values, each's median, then the (1-level)/2 and
+// (1+level)/2 quantiles (linear interpolation) of those medians. Seeded
+// std::mt19937_64 so the same input always gives the same interval. With one
+// value the interval is that value.
+Interval bootstrap_median_interval(const std::vector<double>& values, double level = 0.95, int resamples = 2000,
+                                   uint64_t seed = 12345);
+
+struct Aggregate {
+  std::optional<double> alpha;  // median of the frames' alpha_patch
+  Interval interval;            // 95% bootstrap interval (valid when alpha)
+  int frames_used = 0;
+  int frames_skipped = 0;
+};
+Aggregate aggregate(const std::vector<FrameRecord>& records);
+
+const char* pixel_test_name(PixelTest t);
+
+}  // namespace ss::est

@@ -1,0 +1,239 @@
+// The method on hand-made flow/blur fields whose answer is known exactly.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "estimator/method.h"
+
+using namespace ss;
+using namespace ss::est;
+
+namespace {
+
+nn::Tensor field(int H, int W, float u, float v) {
+  nn::Tensor t = nn::Tensor::zeros({2, H, W});  // (2,H,W)
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      t.at(0, y, x) = u;
+      t.at(1, y, x) = v;
+    }
+  return t;
+}
+
+void set(nn::Tensor& t, int y, int x, double u, double v) {
+  t.at(0, y, x) = float(u);
+  t.at(1, y, x) = float(v);
+}
+
+PixelTest one(double fu, double fv, double ku, double kv, double phi = 5) {
+  nn::Tensor f = field(1, 1, float(fu), float(fv));  // (2,1,1)
+  nn::Tensor k = field(1, 1, float(ku), float(kv));  // (2,1,1)
+  return classify_pixels(f, k, phi)[0];
+}
+
+}  // namespace
+
+TEST(EstimatorMethod, FlowAndBlurMagnitudeBoundaries) {
+  // |f| <= 1 is excluded, exactly at 1 too.
+  EXPECT_EQ(one(1.0, 0.0, 1.0, 0.0), PixelTest::FlowTooSmall);
+  EXPECT_EQ(one(0.6, 0.8, 0.6, 0.8), PixelTest::FlowTooSmall);  // |f| = 1 along a diagonal
+  EXPECT_EQ(one(1.01, 0.0, 0.5, 0.0), PixelTest::BlurTooSmall);
+  // |K| <= 1 is excluded, exactly at 1 too.
+  EXPECT_EQ(one(4.0, 0.0, 1.0, 0.0), PixelTest::BlurTooSmall);
+  EXPECT_EQ(one(4.0, 0.0, 1.001, 0.0), PixelTest::Valid);
+  // |K| > |f| is excluded; |K| == |f| is kept.
+  EXPECT_EQ(one(3.0, 0.0, 3.0, 0.0), PixelTest::Valid);
+  EXPECT_EQ(one(3.0, 0.0, 3.01, 0.0), PixelTest::BlurLongerThanFlow);
+  EXPECT_EQ(one(0.0, 0.0, 0.0, 0.0), PixelTest::FlowTooSmall);
+  EXPECT_EQ(one(NAN, 0.0, 2.0, 0.0), PixelTest::NotFinite);
+}
+
+TEST(EstimatorMethod, AngleTestUsesTheAbsoluteValue) {
+  const double f = 10;
+  auto at = [&](double deg, bool flip) {
+    const double r = deg * M_PI / 180, s = flip ? -1 : 1;
+    return one(f, 0, s * 5 * std::cos(r), s * 5 * std::sin(r));
+  };
+  EXPECT_EQ(at(4.9, false), PixelTest::Valid);
+  EXPECT_EQ(at(5.1, false), PixelTest::AngleTooLarge);
+  // A blur vector pointing backwards is the same blur: still valid.
+  EXPECT_EQ(at(4.9, true), PixelTest::Valid);
+  EXPECT_EQ(at(5.1, true), PixelTest::AngleTooLarge);
+  EXPECT_EQ(at(90, false), PixelTest::AngleTooLarge);
+  // phi is a parameter.
+  EXPECT_EQ(one(f, 0, 5 * std::cos(6 * M_PI / 180), 5 * std::sin(6 * M_PI / 180), 7.0), PixelTest::Valid);
+}
+
+TEST(EstimatorMethod, PatchSearchFindsThePlantedPatch) {
+  const int H = 60, W = 80;
+  std::vector<uint8_t> mask(H * W, 0);
+  std::mt19937 rng(3);
+  // Sparse noise everywhere, a dense 10x10 block at (x=47, y=21).
+  for (auto& m : mask) m = (rng() % 10) == 0;
+  for (int y = 21; y < 31; ++y)
+    for (int x = 47; x < 57; ++x) mask[y * W + x] = 1;
+  const Patch p = find_best_patch(mask, H, W, 10);
+  EXPECT_EQ(p.x, 47);
+  EXPECT_EQ(p.y, 21);
+  EXPECT_EQ(p.valid, 100);
+  EXPECT_EQ(p.size, 10);
+  // Brute force over every window agrees on the maximum.
+  int64_t best = 0;
+  for (int y = 0; y + 10 <= H; ++y)
+    for (int x = 0; x + 10 <= W; ++x) {
+      int64_t c = 0;
+      for (int j = 0; j < 10; ++j)
+        for (int i = 0; i < 10; ++i) c += mask[(y + j) * W + x + i];
+      best = std::max(best, c);
+    }
+  EXPECT_EQ(p.valid, best);
+}
+
+TEST(EstimatorMethod, PatchTiesGoToSmallestYThenSmallestX) {
+  const int H = 40, W = 40;
+  std::vector<uint8_t> mask(H * W, 0);
+  auto block = [&](int x0, int y0) {
+    for (int y = y0; y < y0 + 5; ++y)
+      for (int x = x0; x < x0 + 5; ++x) mask[y * W + x] = 1;
+  };
+  block(30, 10);  // same count, smaller y: wins over both below
+  block(2, 25);
+  block(20, 25);
+  Patch p = find_best_patch(mask, H, W, 5);
+  EXPECT_EQ(p.y, 10);
+  EXPECT_EQ(p.x, 30);
+  std::fill(mask.begin(), mask.end(), 0);
+  block(20, 25);
+  block(2, 25);  // same y: smaller x wins
+  p = find_best_patch(mask, H, W, 5);
+  EXPECT_EQ(p.y, 25);
+  EXPECT_EQ(p.x, 2);
+  // A window larger than the frame is clamped to it.
+  p = find_best_patch(mask, H, W, 100);
+  EXPECT_EQ(p.size, 40);
+  EXPECT_EQ(p.x, 0);
+  EXPECT_EQ(p.valid, 50);
+}
+
+TEST(EstimatorMethod, KnownAlphaWithPlantedOutliers) {
+  const int H = 50, W = 70;
+  const double alpha = 0.37;
+  nn::Tensor f = field(H, W, 0, 0);  // (2,H,W)
+  nn::Tensor k = field(H, W, 0, 0);  // (2,H,W)
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> U(-1, 1);
+  // A 30x30 region at (x=33,y=12) of coherent motion, varying direction, K = +-alpha f
+  // with random signs: sign alignment must make the random signs harmless.
+  for (int y = 12; y < 42; ++y)
+    for (int x = 33; x < 63; ++x) {
+      const double u = 8 + 2 * U(rng), v = 3 + 2 * U(rng), s = (rng() & 1) ? 1 : -1;
+      set(f, y, x, u, v);
+      set(k, y, x, s * alpha * u, s * alpha * v);
+    }
+  // Outliers inside the patch that each test must drop: if one slipped in the ratio would move.
+  set(f, 20, 40, 8, 0), set(k, 20, 40, 0, 8);     // perpendicular
+  set(f, 21, 40, 8, 0), set(k, 21, 40, 9, 0);     // blur longer than flow
+  set(f, 22, 40, 0.5, 0), set(k, 22, 40, 0.4, 0); // flow too small
+  set(f, 23, 40, 8, 0), set(k, 23, 40, 0.9, 0);   // blur too small
+  // A few stray valid pixels elsewhere with a wrong alpha, too few to win the patch.
+  for (int i = 0; i < 5; ++i) set(f, 2, 2 + 3 * i, 10, 0), set(k, 2, 2 + 3 * i, 9, 0);
+  MethodParams p;  // D = 30, phi = 5
+  const FrameRecord r = estimate_frame(f, k, p, 4);
+  ASSERT_TRUE(r.alpha.has_value()) << r.reason;
+  EXPECT_EQ(r.frame, 4);
+  ASSERT_EQ(r.patches.size(), 1u);
+  EXPECT_EQ(r.patches[0].x, 33);
+  EXPECT_EQ(r.patches[0].y, 12);
+  EXPECT_EQ(r.patch_valid, 900 - 4);
+  EXPECT_EQ(r.valid_pixels, 900 - 4 + 5);
+  EXPECT_EQ(r.test_counts[size_t(PixelTest::AngleTooLarge)], 1);
+  EXPECT_EQ(r.test_counts[size_t(PixelTest::BlurLongerThanFlow)], 1);
+  EXPECT_EQ(r.test_counts[size_t(PixelTest::BlurTooSmall)], 1);
+  EXPECT_NEAR(*r.alpha, alpha, 1e-5);
+  // The median-of-ratios option sees the same pixels.
+  p.ratio = PatchRatio::MedianRatios;
+  EXPECT_NEAR(*estimate_frame(f, k, p, 4).alpha, alpha, 1e-5);
+}
+
+TEST(EstimatorMethod, NegatedBlurGivesAlphaNotGarbage) {
+  const int H = 32, W = 32;
+  nn::Tensor f = field(H, W, 6, -4);               // (2,H,W)
+  nn::Tensor k = field(H, W, -0.3f * 6, 0.3f * 4); // (2,H,W): K = -0.3 f everywhere
+  // Half the pixels with K = +0.3 f: without alignment the mean K would vanish.
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; x += 2) set(k, y, x, 0.3 * 6, -0.3 * 4);
+  const FrameRecord r = estimate_frame(f, k, MethodParams{}, 0);
+  ASSERT_TRUE(r.alpha.has_value());
+  EXPECT_NEAR(*r.alpha, 0.3, 1e-5);
+}
+
+TEST(EstimatorMethod, ExtraPatchesDoNotOverlap) {
+  const int H = 40, W = 100;
+  nn::Tensor f = field(H, W, 10, 0);  // (2,H,W)
+  nn::Tensor k = field(H, W, 0, 0);   // (2,H,W)
+  for (int y = 0; y < 10; ++y)
+    for (int x = 0; x < 10; ++x) {
+      set(k, 5 + y, 5 + x, 2, 0);    // alpha 0.2
+      set(k, 20 + y, 60 + x, 4, 0);  // alpha 0.4
+    }
+  MethodParams p;
+  p.patch = 10;
+  p.patches = 2;
+  const FrameRecord r = estimate_frame(f, k, p, 0);
+  ASSERT_EQ(r.patches.size(), 2u);
+  EXPECT_EQ(r.patches[0].x, 5);
+  EXPECT_EQ(r.patches[1].x, 60);
+  EXPECT_NEAR(*r.alpha, 0.3, 1e-6);  // pooled pixels: (2+4)/2 / 10
+}
+
+TEST(EstimatorMethod, FrameWithoutValidPixelSaysWhy) {
+  nn::Tensor f = field(20, 20, 0.2f, 0);  // (2,20,20): static scene
+  nn::Tensor k = field(20, 20, 0, 0);     // (2,20,20)
+  const FrameRecord r = estimate_frame(f, k, MethodParams{}, 9);
+  EXPECT_FALSE(r.alpha.has_value());
+  EXPECT_EQ(r.valid_pixels, 0);
+  EXPECT_TRUE(r.patches.empty());
+  EXPECT_NE(r.reason.find("no valid pixel"), std::string::npos) << r.reason;
+  EXPECT_NE(r.reason.find("400 flow<=1px"), std::string::npos) << r.reason;
+  const Aggregate a = aggregate({r});
+  EXPECT_FALSE(a.alpha.has_value());
+  EXPECT_EQ(a.frames_skipped, 1);
+  EXPECT_EQ(a.frames_used, 0);
+}
+
+TEST(EstimatorMethod, MedianOddEvenAndEmpty) {
+  EXPECT_FALSE(median({}).has_value());
+  EXPECT_DOUBLE_EQ(*median({3.0}), 3.0);
+  EXPECT_DOUBLE_EQ(*median({5.0, 1.0, 3.0}), 3.0);
+  EXPECT_DOUBLE_EQ(*median({4.0, 1.0, 3.0, 2.0}), 2.5);
+  EXPECT_DOUBLE_EQ(*median({0.1, 0.9}), 0.5);
+}
+
+TEST(EstimatorMethod, AggregateSkipsMissingFramesAndBootstrapIsSeededAndBrackets) {
+  std::vector<FrameRecord> recs(7);
+  const double vals[] = {0.2, 0.25, 0.22, 0.3, 0.21};
+  for (int i = 0; i < 5; ++i) recs[i].alpha = vals[i];
+  const Aggregate a = aggregate(recs);
+  EXPECT_EQ(a.frames_used, 5);
+  EXPECT_EQ(a.frames_skipped, 2);
+  EXPECT_DOUBLE_EQ(*a.alpha, 0.22);
+  EXPECT_LE(a.interval.lo, 0.22);
+  EXPECT_GE(a.interval.hi, 0.22);
+  EXPECT_GE(a.interval.lo, 0.2);
+  EXPECT_LE(a.interval.hi, 0.3);
+  const std::vector<double> v(vals, vals + 5);
+  const Interval i1 = bootstrap_median_interval(v), i2 = bootstrap_median_interval(v);
+  EXPECT_EQ(i1.lo, i2.lo);
+  EXPECT_EQ(i1.hi, i2.hi);
+  // More data from one distribution: the interval narrows.
+  std::mt19937 rng(1);
+  std::normal_distribution<double> N(0.24, 0.02);
+  std::vector<double> small, big;
+  for (int i = 0; i < 10; ++i) small.push_back(N(rng));
+  for (int i = 0; i < 400; ++i) big.push_back(N(rng));
+  const Interval is = bootstrap_median_interval(small), ib = bootstrap_median_interval(big);
+  EXPECT_LT(ib.hi - ib.lo, is.hi - is.lo);
+  EXPECT_LT(ib.lo, 0.24);
+  EXPECT_GT(ib.hi, 0.24);
+}
