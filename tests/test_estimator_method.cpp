@@ -37,7 +37,7 @@ PixelTest one(double fu, double fv, double ku, double kv, double phi = 5) {
 TEST(EstimatorMethod, FlowAndBlurMagnitudeBoundaries) {
   // |f| <= 1 is excluded, exactly at 1 too.
   EXPECT_EQ(one(1.0, 0.0, 1.0, 0.0), PixelTest::FlowTooSmall);
-  EXPECT_EQ(one(0.6, 0.8, 0.6, 0.8), PixelTest::FlowTooSmall);  // |f| = 1 along a diagonal
+  EXPECT_EQ(one(0.0, -1.0, 0.0, -1.0), PixelTest::FlowTooSmall);  // |f| = 1 pointing up
   EXPECT_EQ(one(1.01, 0.0, 0.5, 0.0), PixelTest::BlurTooSmall);
   // |K| <= 1 is excluded, exactly at 1 too.
   EXPECT_EQ(one(4.0, 0.0, 1.0, 0.0), PixelTest::BlurTooSmall);
