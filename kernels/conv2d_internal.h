@@ -1,0 +1,87 @@
+// Helpers shared by the reference and optimized convolution (private to kernels/).
+#pragma once
+#include <cmath>
+#include <cstddef>
+#include <cstdlib>
+#include <memory>
+#include <new>
+
+#include "kernels/conv2d.h"
+
+namespace ss::kernels {
+
+inline float apply_activation(Activation a, float v) {
+  switch (a) {
+    case Activation::ReLU: return v > 0.f ? v : 0.f;
+    case Activation::Sigmoid: return 1.f / (1.f + std::exp(-v));
+    case Activation::Tanh: return std::tanh(v);
+    case Activation::None: break;
+  }
+  return v;
+}
+
+// Register tile of the GEMM micro-kernel: kConvMR output channels (broadcast
+// weights) x kConvNR output pixels (vector lanes, contiguous in CHW output).
+#if defined(__AVX512F__)
+constexpr int kConvMR = 12, kConvNR = 32;  // 24 zmm accumulators
+#elif defined(__AVX2__) && defined(__FMA__)
+constexpr int kConvMR = 6, kConvNR = 16;   // 12 ymm accumulators
+#elif defined(__ARM_NEON)
+constexpr int kConvMR = 8, kConvNR = 8;    // 16 q accumulators
+#else
+constexpr int kConvMR = 4, kConvNR = 8;
+#endif
+// Reduction block: one B panel (kConvKC x kConvNR) stays in L1 across all
+// output-channel blocks.
+constexpr int kConvKC = 256;
+// Most pixel columns one thread packs at once: kConvKC x kConvNC floats of
+// scratch per thread (256 KiB with AVX-512), well inside L2.
+constexpr int kConvNC = 8 * kConvNR;
+// Scratch is planned for at most this many threads so its size does not
+// depend on the OpenMP setting at planning time; more threads are not used.
+constexpr int kConvMaxThreads = 8;
+
+struct ConvPlan {
+  int ho = 0, wo = 0;
+  std::size_t K = 0, P = 0;  // reduction length in_c*kh*kw; output pixels ho*wo
+  int kc = 0;                // reduction block actually used
+  int nc = 0;                // pixel columns per chunk (multiple of kConvNR)
+  int chunks = 0;
+  std::size_t per_thread = 0, scratch_floats = 0;
+};
+
+inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
+  ConvPlan c;
+  c.ho = s.out_h(H);
+  c.wo = s.out_w(W);
+  if (c.ho <= 0 || c.wo <= 0 || H <= 0 || W <= 0) {
+    c.ho = c.wo = 0;
+    return c;
+  }
+  c.K = std::size_t(s.in_c) * s.kh * s.kw;
+  c.P = std::size_t(c.ho) * c.wo;
+  c.kc = int(c.K < std::size_t(kConvKC) ? c.K : kConvKC);
+  const std::size_t panels = (c.P + kConvNR - 1) / kConvNR;
+  // Enough chunks that kConvMaxThreads threads all get work on small images.
+  std::size_t per_chunk = (panels + kConvMaxThreads - 1) / kConvMaxThreads;
+  if (per_chunk > std::size_t(kConvNC / kConvNR)) per_chunk = kConvNC / kConvNR;
+  if (per_chunk < 1) per_chunk = 1;
+  c.nc = int(per_chunk) * kConvNR;
+  c.chunks = int((panels + per_chunk - 1) / per_chunk);
+  c.per_thread = std::size_t(c.kc) * c.nc;
+  const int t = c.chunks < kConvMaxThreads ? c.chunks : kConvMaxThreads;
+  c.scratch_floats = c.per_thread * t;
+  return c;
+}
+
+inline std::shared_ptr<float> conv_alloc_aligned(std::size_t n) {
+  void* p = std::aligned_alloc(64, ((n * sizeof(float) + 63) / 64 + 1) * 64);
+  if (!p) throw std::bad_alloc();
+  return std::shared_ptr<float>(static_cast<float*>(p), [](float* q) { std::free(q); });
+}
+
+// The packed GEMM path (conv2d_opt.cpp); arguments already validated.
+void conv2d_f32_packed(const PackedConv2d& p, const ConvPlan& plan, const float* in, int H, int W, Activation act,
+                       float* out, float* scratch);
+
+}  // namespace ss::kernels

@@ -1,0 +1,41 @@
+// Shared helpers of the kernel tests: seeded random buffers with SIMD tail
+// slack, a thread-count scope, and the reduction-length tolerance.
+#pragma once
+#include <omp.h>
+
+#include <cfloat>
+#include <cmath>
+#include <cstddef>
+#include <random>
+#include <vector>
+
+namespace ss::test {
+
+// A vector with 16 floats of slack past the end, like nn::Tensor storage.
+inline std::vector<float> random_buffer(std::size_t n, unsigned seed, float lo = -1.f, float hi = 1.f) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(lo, hi);
+  std::vector<float> v(n + 16);
+  for (auto& x : v) x = u(rng);
+  return v;
+}
+
+// Bound on |fast - reference| for a sum of K products whose magnitudes add up
+// to abs_sum: each ordering of a float sum (blocked, FMA, pairwise) errs by at
+// most ~K*eps*abs_sum in the worst case and ~sqrt(K)*eps*abs_sum typically; we
+// use 4*sqrt(K)*eps*abs_sum plus a few ulps of the output for the final
+// activation's own rounding.
+inline float reduction_tol(std::size_t K, float abs_sum, float ref) {
+  return 4.f * FLT_EPSILON * std::sqrt(float(K)) * abs_sum + 4.f * FLT_EPSILON * std::fabs(ref) + 1e-30f;
+}
+
+class ScopedThreads {
+ public:
+  explicit ScopedThreads(int n) : saved_(omp_get_max_threads()) { omp_set_num_threads(n); }
+  ~ScopedThreads() { omp_set_num_threads(saved_); }
+
+ private:
+  int saved_;
+};
+
+}  // namespace ss::test
