@@ -1,0 +1,200 @@
+"""Trains the blur classifier on synthetic blur rendered on the fly (synth.py).
+
+Resumable: every --ckpt-every seconds (and on SIGTERM/SIGINT) it writes
+<out>/ckpt.pt atomically with the model, optimizer, step, and the numpy and
+torch RNG states; starting it again with the same command continues from
+there. Validation (a fixed, seeded set rendered from the held-out
+bsds500-test photos) runs every --val-every steps; results are appended to
+<out>/log.jsonl, and the best model so far (lowest validation end-point
+error, subpixel decoder) is kept in <out>/best.pt for convert_ckpt.py.
+
+Usage (CPU, niced, in the background):
+  nohup nice -n 10 /usr/bin/python3 weights-tools/blurnet/train.py --out build-blur/train \
+      > build-blur/train/stdout.txt 2>&1 &
+Uses CUDA when available.
+"""
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import labels  # noqa: E402
+import model as M  # noqa: E402
+import synth  # noqa: E402
+
+
+def atomic_save(obj, path):
+    tmp = path + ".tmp"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def make_batch(rng, imgs, B, P, device):
+    xs, ks = [], []
+    for _ in range(B):
+        rgb, K = synth.render(rng, imgs, P)
+        xs.append(rgb)
+        ks.append(K)
+    x = M.rgb_to_input(np.stack(xs)).to(device)
+    K = torch.from_numpy(np.stack(ks)).to(device)
+    return x, K
+
+
+def make_val(n, P, seed=12345):
+    rng = np.random.default_rng(seed)
+    imgs = synth.load_images("val")
+    xs, ks = [], []
+    for _ in range(n):
+        rgb, K = synth.render(rng, imgs, P)
+        xs.append(rgb)
+        ks.append(K)
+    return np.stack(xs), np.stack(ks)
+
+
+@torch.no_grad()
+def validate(net, val, u_cls, v_cls, device, bs=8):
+    net.eval()
+    xs, ks = val
+    res = {"epe_subpixel": [], "epe_argmax": [], "ang": [], "mag_abs": []}
+    loss = 0.0
+    for i in range(0, len(xs), bs):
+        x = M.rgb_to_input(xs[i:i + bs]).to(device)
+        K = torch.from_numpy(ks[i:i + bs]).to(device)
+        lg = net(x)
+        tu, tv = labels.soft_targets(K, u_cls, v_cls)
+        loss += float(labels.soft_ce(lg[:, :len(u_cls)], tu) + labels.soft_ce(lg[:, len(u_cls):], tv)) * len(x)
+        for mode in ["subpixel", "argmax"]:
+            Kh, _ = labels.decode(lg, u_cls, v_cls, mode)
+            epe, mag, ang = labels.errors(Kh, K)
+            res["epe_" + mode].append(epe.flatten().cpu())
+            if mode == "subpixel":
+                big = K.norm(dim=1) >= 4
+                res["ang"].append(ang[big].cpu())
+                res["mag_abs"].append(mag.abs().flatten().cpu())
+    net.train()
+    out = {"val_loss": loss / len(xs)}
+    for k, v in res.items():
+        v = torch.cat(v)
+        out[k + "_mean"] = float(v.mean())
+        out[k + "_median"] = float(v.median())
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default="build-blur/train")
+    ap.add_argument("--widths", default="32,64,128,128,256")
+    ap.add_argument("--u-max", type=int, default=labels.U_MAX)
+    ap.add_argument("--v-max", type=int, default=labels.V_MAX)
+    ap.add_argument("--patch", type=int, default=128)
+    ap.add_argument("--batch", type=int, default=6)
+    ap.add_argument("--lr", type=float, default=5e-4)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--max-steps", type=int, default=10 ** 9)
+    ap.add_argument("--ckpt-every", type=float, default=240.0, help="seconds")
+    ap.add_argument("--val-every", type=int, default=400)
+    ap.add_argument("--val-size", type=int, default=48)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    os.makedirs(args.out, exist_ok=True)
+    ckpt_path = os.path.join(args.out, "ckpt.pt")
+    best_path = os.path.join(args.out, "best.pt")
+    log_path = os.path.join(args.out, "log.jsonl")
+
+    widths = tuple(int(w) for w in args.widths.split(","))
+    u_cls, v_cls = labels.default_tables(args.u_max, args.v_max)
+    config = {"widths": widths, "u_classes": u_cls.tolist(), "v_classes": v_cls.tolist(),
+              "patch": args.patch, "batch": args.batch, "lr": args.lr}
+    net = M.BlurNet(widths, len(u_cls), len(v_cls)).to(device)
+    opt = torch.optim.Adam(net.parameters(), lr=args.lr)
+    rng = np.random.default_rng(args.seed)
+    torch.manual_seed(args.seed)
+    step, best, samples, train_seconds = 0, float("inf"), 0, 0.0
+    if os.path.exists(ckpt_path):
+        ck = torch.load(ckpt_path, map_location=device)
+        if tuple(ck["config"]["widths"]) != widths or ck["config"]["u_classes"] != config["u_classes"] \
+                or ck["config"]["v_classes"] != config["v_classes"]:
+            sys.exit("train.py: %s was trained with another configuration; use another --out" % ckpt_path)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["opt"])
+        step, best, samples = ck["step"], ck["best"], ck["samples"]
+        train_seconds = ck.get("train_seconds", 0.0)
+        rng.bit_generator.state = ck["np_rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        print("resumed from step", step, flush=True)
+
+    imgs = synth.load_images("train")
+    val = make_val(args.val_size, args.patch)
+    print("train images %d, val patches %d, device %s" % (len(imgs), len(val[0]), device), flush=True)
+
+    def checkpoint():
+        atomic_save({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "best": best,
+                     "samples": samples, "train_seconds": train_seconds, "config": config,
+                     "np_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, ckpt_path)
+
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    last_ckpt = time.time()
+    run_loss, run_n, t_window = 0.0, 0, time.time()
+    while step < args.max_steps and not stop["flag"]:
+        t0 = time.time()
+        # Warm-up, then halve the rate every 40k steps.
+        lr = args.lr * min(1.0, (step + 1) / 300.0) * (0.5 ** (step // 40000))
+        for g in opt.param_groups:
+            g["lr"] = lr
+        x, K = make_batch(rng, imgs, args.batch, args.patch, device)
+        tu, tv = labels.soft_targets(K, u_cls, v_cls)
+        lg = net(x)
+        loss = labels.soft_ce(lg[:, :len(u_cls)], tu) + labels.soft_ce(lg[:, len(u_cls):], tv)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+        opt.step()
+        step += 1
+        samples += args.batch
+        train_seconds += time.time() - t0
+        run_loss += float(loss)
+        run_n += 1
+        if step % 50 == 0:
+            print("step %d loss %.4f lr %.2e %.2f s/step" % (step, run_loss / run_n, lr,
+                                                             (time.time() - t_window) / run_n), flush=True)
+            with open(log_path, "a") as f:
+                f.write(json.dumps({"step": step, "train_loss": run_loss / run_n, "lr": lr,
+                                    "s_per_step": (time.time() - t_window) / run_n, "samples": samples,
+                                    "train_seconds": train_seconds, "time": time.time()}) + "\n")
+            run_loss, run_n, t_window = 0.0, 0, time.time()
+        if step % args.val_every == 0:
+            m = validate(net, val, u_cls, v_cls, device)
+            m.update({"step": step, "samples": samples, "time": time.time(), "train_seconds": train_seconds})
+            with open(log_path, "a") as f:
+                f.write(json.dumps(m) + "\n")
+            print("val", json.dumps(m), flush=True)
+            if m["epe_subpixel_mean"] < best:
+                best = m["epe_subpixel_mean"]
+                atomic_save({"model": net.state_dict(), "config": config, "step": step, "val": m}, best_path)
+            checkpoint()
+            last_ckpt = time.time()
+        if time.time() - last_ckpt > args.ckpt_every:
+            checkpoint()
+            last_ckpt = time.time()
+    checkpoint()
+    print("stopped at step", step, flush=True)
+
+
+if __name__ == "__main__":
+    main()
