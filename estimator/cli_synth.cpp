@@ -1,0 +1,96 @@
+// `shutterscope synth OUT`: a clip with known exposure fraction (see estimator/synth.h).
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <iostream>
+#include <random>
+
+#include "estimator/cli.h"
+#include "estimator/io.h"
+#include "estimator/synth.h"
+#include "estimator/video.h"
+#include "nn/error.h"
+
+namespace ss::cli {
+namespace {
+
+struct SynthArgs {
+  std::string out, source;
+  est::SynthSpec spec;
+  int objects = 2;
+  double object_speed = 6;
+  bool no_noise = false;
+  bool quiet = false;
+};
+
+void run_synth(SynthArgs& a) {
+  models::RgbImage src;
+  std::mt19937_64 rng(a.spec.seed);
+  if (a.source.empty()) {
+    src = est::procedural_texture(a.spec.width, a.spec.height, a.spec.seed);
+  } else if (std::filesystem::is_directory(a.source)) {
+    // A folder of photos: the seed picks one, so a benchmark of many seeds uses many photos.
+    const auto files = est::list_image_files(a.source);
+    if (files.empty()) throw Error(ErrorKind::BadInput, "no image files in " + a.source);
+    src = io::load_rgb(files[size_t(rng() % files.size())]);
+  } else {
+    src = io::load_rgb(a.source);
+  }
+  a.spec.noise = !a.no_noise;
+  std::uniform_real_distribution<double> U(0, 1);
+  const double bs = std::max({1.0, 1.1 * a.spec.width / src.width, 1.1 * a.spec.height / src.height});
+  for (int i = 0; i < a.objects; ++i) {
+    est::SynthObject o;
+    o.radius = (0.06 + 0.08 * U(rng)) * std::min(a.spec.width, a.spec.height);
+    o.x0 = o.radius + U(rng) * (a.spec.width - 2 * o.radius);
+    o.y0 = o.radius + U(rng) * (a.spec.height - 2 * o.radius);
+    const double dir = 2 * M_PI * U(rng);
+    o.vx = a.object_speed * std::cos(dir);
+    o.vy = a.object_speed * std::sin(dir);
+    // Texture from another part of the same photo, so the object is as textured as the scene.
+    o.tex_x = o.radius / bs + U(rng) * std::max(1.0, src.width - 2 * o.radius / bs);
+    o.tex_y = o.radius / bs + U(rng) * std::max(1.0, src.height - 2 * o.radius / bs);
+    a.spec.objects.push_back(o);
+  }
+  est::SynthRenderer r(a.spec, src);
+  nlohmann::json truth;
+  const auto frames = r.render_clip(&truth);
+  est::write_clip(frames, truth, a.spec.fps / a.spec.drop, a.out);
+  if (!a.quiet)
+    std::cout << "wrote " << frames.size() << " frames to " << a.out << " (alpha " << double(truth["alpha"])
+              << ", fps " << double(truth["fps"]) << ", " << r.subframes() << " sub-frames per frame)\n";
+}
+
+SubcommandRegistrar reg(40, [](CLI::App& app) {
+  auto args = std::make_shared<SynthArgs>();
+  CLI::App* c = app.add_subcommand("synth", "Make a synthetic clip with a known shutter angle (PNG folder or video + ground-truth JSON)");
+  c->add_option("OUT", args->out, "Output: a folder (PNG frames + ground_truth.json) or a .avi/.mkv (FFV1) / .mp4 file")
+      ->required();
+  auto& s = args->spec;
+  c->add_option("--source", args->source, "Sharp photo, or a folder of photos (the seed picks one); default: procedural texture");
+  c->add_option("--width", s.width, "Frame width")->capture_default_str();
+  c->add_option("--height", s.height, "Frame height")->capture_default_str();
+  c->add_option("--frames", s.frames, "Frames to render (before --duplicate/--insert-blended)")->capture_default_str();
+  c->add_option("--fps", s.fps, "Frame rate")->capture_default_str();
+  c->add_option("--alpha", s.alpha, "Exposure fraction (shutter angle / 360)")->capture_default_str();
+  c->add_option("--seed", s.seed, "Random seed (objects, noise, photo choice)")->capture_default_str();
+  c->add_option("--pan-x", s.pan_x, "Camera pan: content velocity x, px/frame")->capture_default_str();
+  c->add_option("--pan-y", s.pan_y, "Camera pan: content velocity y, px/frame")->capture_default_str();
+  c->add_option("--accel", s.accel, "Relative pan velocity change per frame (slowly varying motion)")->capture_default_str();
+  c->add_option("--zoom", s.zoom, "Zoom, log scale per frame")->capture_default_str();
+  c->add_option("--rotation", s.rotation_deg, "Rotation, degrees per frame")->capture_default_str();
+  c->add_option("--objects", args->objects, "Independently moving textured discs")->capture_default_str();
+  c->add_option("--object-speed", args->object_speed, "Their speed, px/frame")->capture_default_str();
+  c->add_flag("--no-noise", args->no_noise, "No sensor noise");
+  c->add_option("--full-well", s.full_well, "Electrons at full white (shot noise)")->capture_default_str();
+  c->add_option("--read-noise", s.read_noise, "Read noise, electrons")->capture_default_str();
+  c->add_option("--drop", s.drop, "Keep every K-th rendered frame (alpha' = alpha/K)")->capture_default_str();
+  c->add_option("--duplicate", s.duplicate, "Repeat every K-th frame (0: off)")->capture_default_str();
+  c->add_option("--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")
+      ->capture_default_str();
+  c->add_flag("--quiet", args->quiet, "Print nothing on success");
+  c->callback([args]() { run_synth(*args); });
+});
+
+}  // namespace
+}  // namespace ss::cli

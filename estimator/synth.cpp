@@ -1,0 +1,385 @@
+#include "estimator/synth.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+#include <random>
+
+#include "estimator/io.h"
+#include "nn/error.h"
+
+namespace ss::est {
+
+namespace fs = std::filesystem;
+
+double srgb_decode(double e) { return e <= 0.04045 ? e / 12.92 : std::pow((e + 0.055) / 1.055, 2.4); }
+double srgb_encode(double l) {
+  l = std::clamp(l, 0.0, 1.0);
+  return l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1 / 2.4) - 0.055;
+}
+
+nn::Tensor srgb_to_linear(const models::RgbImage& img) {
+  nn::Tensor t = nn::Tensor::zeros({3, img.height, img.width});  // (3,H,W)
+  float lut[256];
+  for (int i = 0; i < 256; ++i) lut[i] = float(srgb_decode(i / 255.0));
+  const size_t n = size_t(img.width) * img.height;
+  for (size_t i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) t.channel(c)[i] = lut[img.rgb[3 * i + c]];
+  return t;
+}
+
+void sample_clamped(const nn::Tensor& img, double x, double y, float* out) {
+  const int H = img.h(), W = img.w();
+  x = std::clamp(x, 0.0, double(W - 1));
+  y = std::clamp(y, 0.0, double(H - 1));
+  const int x0 = std::min(int(x), W - 2 < 0 ? 0 : W - 2), y0 = std::min(int(y), H - 2 < 0 ? 0 : H - 2);
+  const int x1 = std::min(x0 + 1, W - 1), y1 = std::min(y0 + 1, H - 1);
+  const float fx = float(x - x0), fy = float(y - y0);
+  for (int c = 0; c < img.c(); ++c) {
+    const float* p = img.channel(c);
+    const float a = p[size_t(y0) * W + x0], b = p[size_t(y0) * W + x1];
+    const float d = p[size_t(y1) * W + x0], e = p[size_t(y1) * W + x1];
+    out[c] = (a * (1 - fx) + b * fx) * (1 - fy) + (d * (1 - fx) + e * fx) * fy;
+  }
+}
+
+models::RgbImage procedural_texture(int width, int height, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> U(0, 1);
+  std::vector<double> img(size_t(width) * height * 3, 0.0);
+  // Value noise over four octaves: texture at every scale for the flow.
+  for (int cell : {96, 40, 16, 6}) {
+    const int gw = width / cell + 2, gh = height / cell + 2;
+    std::vector<double> g(size_t(gw) * gh * 3);
+    for (auto& v : g) v = U(rng);
+    const double amp = cell / 160.0;
+    for (int y = 0; y < height; ++y)
+      for (int x = 0; x < width; ++x) {
+        const double gx = double(x) / cell, gy = double(y) / cell;
+        const int ix = int(gx), iy = int(gy);
+        const double fx = gx - ix, fy = gy - iy;
+        for (int c = 0; c < 3; ++c) {
+          auto G = [&](int a, int b) { return g[(size_t(b) * gw + a) * 3 + c]; };
+          const double v = (G(ix, iy) * (1 - fx) + G(ix + 1, iy) * fx) * (1 - fy) +
+                           (G(ix, iy + 1) * (1 - fx) + G(ix + 1, iy + 1) * fx) * fy;
+          img[(size_t(y) * width + x) * 3 + c] += amp * v;
+        }
+      }
+  }
+  // Sharp-edged shapes: the blur classifier needs edges to see blur.
+  const int shapes = std::max(8, width * height / 4000);
+  for (int s = 0; s < shapes; ++s) {
+    const double cx = U(rng) * width, cy = U(rng) * height, r = 4 + U(rng) * 30;
+    const double col[3] = {U(rng), U(rng), U(rng)};
+    const bool disc = U(rng) < 0.5;
+    for (int y = std::max(0, int(cy - r)); y < std::min(height, int(cy + r) + 1); ++y)
+      for (int x = std::max(0, int(cx - r)); x < std::min(width, int(cx + r) + 1); ++x) {
+        const bool in = disc ? std::hypot(x - cx, y - cy) < r : true;
+        if (!in) continue;
+        for (int c = 0; c < 3; ++c) img[(size_t(y) * width + x) * 3 + c] = col[c];
+      }
+  }
+  double lo = 1e9, hi = -1e9;
+  for (double v : img) lo = std::min(lo, v), hi = std::max(hi, v);
+  models::RgbImage out;
+  out.width = width;
+  out.height = height;
+  out.rgb.resize(img.size());
+  for (size_t i = 0; i < img.size(); ++i)
+    out.rgb[i] = uint8_t(std::lround(10 + 235 * (img[i] - lo) / std::max(1e-9, hi - lo)));
+  return out;
+}
+
+SynthRenderer::SynthRenderer(const SynthSpec& spec, const models::RgbImage& source) : spec_(spec) {
+  if (spec.width < 8 || spec.height < 8 || spec.width > 8192 || spec.height > 8192)
+    throw Error(ErrorKind::Usage, "synth: resolution must be between 8x8 and 8192x8192");
+  if (spec.frames < 1 || spec.frames > 100000) throw Error(ErrorKind::Usage, "synth: need 1 to 100000 frames");
+  if (!(spec.fps > 0)) throw Error(ErrorKind::Usage, "synth: fps must be > 0");
+  if (!(spec.alpha >= 0 && spec.alpha <= 1)) throw Error(ErrorKind::Usage, "synth: alpha must be in [0, 1]");
+  if (spec.drop < 1 || spec.duplicate < 0 || spec.insert_blended < 0)
+    throw Error(ErrorKind::Usage, "synth: need --drop >= 1, --duplicate >= 0, --insert-blended >= 0");
+  if (source.width < 2 || source.height < 2) throw Error(ErrorKind::BadInput, "synth: source image too small");
+  src_ = srgb_to_linear(source);
+  // Sharpest view of the photo that still covers the frame (with margin for
+  // the zoom/rotation corners); never below the photo's own resolution.
+  base_scale_ = std::max({1.0, 1.1 * spec.width / source.width, 1.1 * spec.height / source.height});
+  const double T = double(spec.frames) * spec.drop + 1;
+  const double r = 0.5 * std::hypot(spec.width, spec.height);
+  const double rot = std::abs(spec.rotation_deg) * M_PI / 180;
+  for (double t : {0.0, T}) {
+    const double m = std::exp(spec.zoom * t);
+    const double v = std::hypot(spec.pan_x, spec.pan_y) * std::abs(1 + spec.accel * t);
+    max_speed_ = std::max(max_speed_, v + (std::abs(spec.zoom) + rot) * m * r);
+    for (const auto& o : spec.objects)
+      max_speed_ = std::max(max_speed_, std::hypot(o.vx + o.ax * t, o.vy + o.ay * t));
+  }
+  subframes_ = int(std::floor(2 * spec.alpha * max_speed_)) + 1;
+}
+
+void SynthRenderer::background_position(double x0, double y0, double t, double* x, double* y) const {
+  const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
+  const double m = std::exp(spec_.zoom * t), th = spec_.rotation_deg * M_PI / 180 * t;
+  const double s = t + 0.5 * spec_.accel * t * t;
+  const double dx = x0 - cx, dy = y0 - cy;
+  *x = cx + spec_.pan_x * s + m * (std::cos(th) * dx - std::sin(th) * dy);
+  *y = cy + spec_.pan_y * s + m * (std::sin(th) * dx + std::cos(th) * dy);
+}
+
+void SynthRenderer::scene_at(double t, nn::Tensor& out) const {
+  const int W = spec_.width, H = spec_.height;
+  const double cx = 0.5 * (W - 1), cy = 0.5 * (H - 1);
+  const double scx = 0.5 * (src_.w() - 1), scy = 0.5 * (src_.h() - 1);
+  const double m = std::exp(spec_.zoom * t), th = spec_.rotation_deg * M_PI / 180 * t;
+  const double s = t + 0.5 * spec_.accel * t * t;
+  const double dx = spec_.pan_x * s, dy = spec_.pan_y * s;
+  const double k = 1.0 / (base_scale_ * m), ct = std::cos(th), st = std::sin(th);
+  struct Obj {
+    double x, y, r, tx, ty;
+  };
+  std::vector<Obj> objs;
+  for (const auto& o : spec_.objects)
+    objs.push_back({o.x0 + o.vx * t + 0.5 * o.ax * t * t, o.y0 + o.vy * t + 0.5 * o.ay * t * t, o.radius, o.tex_x,
+                    o.tex_y});
+#pragma omp parallel for schedule(static)
+  for (int y = 0; y < H; ++y) {
+    float px[3], ob[3];
+    for (int x = 0; x < W; ++x) {
+      // Inverse camera: output pixel -> source point.
+      const double ux = x - cx - dx, uy = y - cy - dy;
+      sample_clamped(src_, scx + k * (ct * ux + st * uy), scy + k * (-st * ux + ct * uy), px);
+      for (const Obj& o : objs) {
+        const double d = std::hypot(x - o.x, y - o.y);
+        // One pixel of anti-aliased edge keeps the object's boundary motion smooth.
+        const double cover = std::clamp(o.r - d + 0.5, 0.0, 1.0);
+        if (cover <= 0) continue;
+        sample_clamped(src_, o.tx + (x - o.x) / base_scale_, o.ty + (y - o.y) / base_scale_, ob);
+        for (int c = 0; c < 3; ++c) px[c] = float(px[c] * (1 - cover) + ob[c] * cover);
+      }
+      for (int c = 0; c < 3; ++c) out.at(c, y, x) = px[c];
+    }
+  }
+}
+
+nn::Tensor SynthRenderer::render_sharp(double t) const {
+  nn::Tensor out = nn::Tensor::zeros({3, spec_.height, spec_.width});  // (3,H,W)
+  scene_at(t, out);
+  return out;
+}
+
+nn::Tensor SynthRenderer::render_exposure_linear(double t) const {
+  nn::Tensor acc = nn::Tensor::zeros({3, spec_.height, spec_.width});  // (3,H,W)
+  nn::Tensor sub = nn::Tensor::zeros({3, spec_.height, spec_.width});  // (3,H,W)
+  const int n = subframes_;
+  for (int j = 0; j < n; ++j) {
+    scene_at(t + spec_.alpha * (j + 0.5) / n, sub);
+    const size_t N = acc.numel();
+    float* a = acc.data();
+    const float* b = sub.data();
+    for (size_t i = 0; i < N; ++i) a[i] += b[i];
+  }
+  const float inv = 1.0f / float(n);
+  for (size_t i = 0; i < acc.numel(); ++i) acc.data()[i] *= inv;
+  return acc;
+}
+
+models::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) const {
+  const int W = lin.w(), H = lin.h();
+  models::RgbImage out;
+  out.width = W;
+  out.height = H;
+  out.rgb.resize(size_t(W) * H * 3);
+  std::mt19937_64 rng(frame_seed);
+  std::normal_distribution<double> N01(0, 1);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x)
+      for (int c = 0; c < 3; ++c) {
+        double v = lin.at(c, y, x);
+        if (spec_.noise) {
+          // Poisson shot noise on the electron count (exact below 50 e-, its
+          // Gaussian limit above), plus Gaussian read noise.
+          const double e = std::max(0.0, v) * spec_.full_well;
+          double shot;
+          if (e < 50) {
+            std::poisson_distribution<int> P(e);
+            shot = P(rng);
+          } else {
+            shot = e + std::sqrt(e) * N01(rng);
+          }
+          v = (shot + spec_.read_noise * N01(rng)) / spec_.full_well;
+        }
+        out.rgb[(size_t(y) * W + x) * 3 + c] = uint8_t(std::lround(255 * srgb_encode(v)));
+      }
+  return out;
+}
+
+std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) const {
+  using nlohmann::json;
+  std::vector<models::RgbImage> out;
+  json frames = json::array();
+  const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
+  auto describe = [&](double t) {
+    json f;
+    f["t_open"] = t;
+    f["t_close"] = t + spec_.alpha;
+    const double s = t + 0.5 * spec_.accel * t * t;
+    f["pan_dx"] = spec_.pan_x * s;
+    f["pan_dy"] = spec_.pan_y * s;
+    f["zoom_scale"] = std::exp(spec_.zoom * t);
+    f["rotation_deg"] = spec_.rotation_deg * t;
+    json objs = json::array();
+    for (const auto& o : spec_.objects)
+      objs.push_back({{"x", o.x0 + o.vx * t + 0.5 * o.ax * t * t}, {"y", o.y0 + o.vy * t + 0.5 * o.ay * t * t}});
+    f["objects"] = objs;
+    double x1, y1;
+    background_position(cx, cy, t + spec_.drop, &x1, &y1);
+    double x0, y0;
+    background_position(cx, cy, t, &x0, &y0);
+    // Motion of the frame centre's content to the next rendered frame.
+    f["center_motion_px"] = {x1 - x0, y1 - y0};
+    return f;
+  };
+  for (int k = 0; k < spec_.frames; ++k) {
+    const double t = double(k) * spec_.drop;
+    models::RgbImage img = finish(render_exposure_linear(t), spec_.seed * 1000003ULL + uint64_t(k));
+    json f = describe(t);
+    f["kind"] = "rendered";
+    f["index"] = out.size();
+    out.push_back(img);
+    frames.push_back(f);
+    if (spec_.duplicate > 0 && (k + 1) % spec_.duplicate == 0) {
+      json d = f;
+      d["kind"] = "duplicate";
+      d["index"] = out.size();
+      out.push_back(img);
+      frames.push_back(d);
+    }
+    if (spec_.insert_blended > 0 && (k + 1) % spec_.insert_blended == 0 && k + 1 < spec_.frames) {
+      // Blend of 8-bit frames k and k+1, as a frame-rate converter would do.
+      const double tn = double(k + 1) * spec_.drop;
+      models::RgbImage next = finish(render_exposure_linear(tn), spec_.seed * 1000003ULL + uint64_t(k + 1));
+      models::RgbImage b = img;
+      for (size_t i = 0; i < b.rgb.size(); ++i) b.rgb[i] = uint8_t((int(img.rgb[i]) + next.rgb[i] + 1) / 2);
+      json d = describe(t);
+      d["kind"] = "blend";
+      d["blend_of_t"] = {t, tn};
+      d["index"] = out.size();
+      out.push_back(b);
+      frames.push_back(d);
+    }
+  }
+  if (truth) {
+    json& j = *truth;
+    j["generator"] = "shutterscope synth";
+    const double alpha_out = spec_.alpha / spec_.drop, fps_out = spec_.fps / spec_.drop;
+    j["alpha"] = alpha_out;
+    j["fps"] = fps_out;
+    j["shutter_angle_deg"] = 360 * alpha_out;
+    j["exposure_s"] = spec_.alpha / spec_.fps;
+    j["alpha_rendered"] = spec_.alpha;
+    j["fps_rendered"] = spec_.fps;
+    j["width"] = spec_.width;
+    j["height"] = spec_.height;
+    j["subframes"] = subframes_;
+    j["max_speed_px_per_frame"] = max_speed_;
+    j["seed"] = spec_.seed;
+    j["camera"] = {{"pan_x", spec_.pan_x}, {"pan_y", spec_.pan_y}, {"accel", spec_.accel},
+                   {"zoom", spec_.zoom},   {"rotation_deg", spec_.rotation_deg}, {"base_scale", base_scale_}};
+    json objs = json::array();
+    for (const auto& o : spec_.objects)
+      objs.push_back({{"x0", o.x0}, {"y0", o.y0}, {"vx", o.vx}, {"vy", o.vy}, {"ax", o.ax}, {"ay", o.ay},
+                      {"radius", o.radius}});
+    j["objects"] = objs;
+    j["noise"] = spec_.noise ? json{{"full_well_e", spec_.full_well}, {"read_noise_e", spec_.read_noise}} : json();
+    j["tampering"] = {{"drop", spec_.drop}, {"duplicate", spec_.duplicate}, {"insert_blended", spec_.insert_blended}};
+    j["frames"] = frames;
+  }
+  return out;
+}
+
+namespace {
+
+std::string lower_ext(const std::string& p) {
+  std::string e = fs::path(p).extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e;
+}
+
+cv::Mat to_bgr(const models::RgbImage& f) {
+  cv::Mat rgb(f.height, f.width, CV_8UC3, const_cast<uint8_t*>(f.rgb.data()));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  return bgr;
+}
+
+void write_json_file(const std::string& path, const nlohmann::json& j) {
+  io::write_atomically(path, [&](const std::string& tmp) {
+    std::ofstream f(tmp);
+    f << j.dump(2) << "\n";
+    if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + path);
+  });
+}
+
+}  // namespace
+
+void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::json& truth, double fps,
+                const std::string& out) {
+  if (frames.empty()) throw Error(ErrorKind::Internal, "write_clip: no frames");
+  const std::string ext = lower_ext(out);
+  std::error_code ec;
+  if (ext == ".avi" || ext == ".mkv" || ext == ".mp4") {
+    const int fourcc = ext == ".mp4" ? cv::VideoWriter::fourcc('m', 'p', '4', 'v') : cv::VideoWriter::fourcc('F', 'F', 'V', '1');
+    io::write_atomically(out, [&](const std::string& tmp) {
+      cv::VideoWriter w;
+      try {
+        w.open(tmp, cv::CAP_FFMPEG, fourcc, fps, cv::Size(frames[0].width, frames[0].height));
+      } catch (const cv::Exception&) {
+      }
+      if (!w.isOpened()) throw Error(ErrorKind::OutputFailed, "cannot open a video writer for " + out);
+      for (const auto& f : frames) w.write(to_bgr(f));
+      w.release();
+      if (!fs::exists(tmp, ec) || fs::file_size(tmp, ec) == 0)
+        throw Error(ErrorKind::OutputFailed, "video writer produced nothing for " + out);
+    });
+    write_json_file((fs::path(out).parent_path() / fs::path(out).stem()).string() + ".json", truth);
+    return;
+  }
+  const fs::path target(out);
+  const fs::path parent = target.has_parent_path() ? target.parent_path() : fs::path(".");
+  if (!fs::is_directory(parent, ec)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + parent.string());
+  if (fs::exists(target, ec)) {
+    const bool ours = fs::exists(target / "ground_truth.json", ec);
+    const bool empty = fs::is_directory(target, ec) && fs::is_empty(target, ec);
+    if (!ours && !empty)
+      throw Error(ErrorKind::OutputFailed, "refusing to overwrite " + out + " (not a synth clip folder)");
+  }
+  const fs::path tmp = parent / ("." + target.filename().string() + ".tmp" + std::to_string(getpid()));
+  fs::remove_all(tmp, ec);
+  if (!fs::create_directory(tmp, ec)) throw Error(ErrorKind::OutputFailed, "cannot create a folder in " + parent.string());
+  try {
+    char name[32];
+    for (size_t i = 0; i < frames.size(); ++i) {
+      std::snprintf(name, sizeof name, "frame_%05zu.png", i);
+      bool ok = false;
+      try {
+        ok = cv::imwrite((tmp / name).string(), to_bgr(frames[i]));
+      } catch (const cv::Exception&) {
+      }
+      if (!ok) throw Error(ErrorKind::OutputFailed, "cannot write frame " + std::string(name) + " into " + out);
+    }
+    write_json_file((tmp / "ground_truth.json").string(), truth);
+    fs::remove_all(target, ec);
+    fs::rename(tmp, target, ec);
+    if (ec) throw Error(ErrorKind::OutputFailed, "cannot move the clip into place at " + out + ": " + ec.message());
+  } catch (...) {
+    fs::remove_all(tmp, ec);
+    throw;
+  }
+}
+
+}  // namespace ss::est

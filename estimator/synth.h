@@ -1,0 +1,107 @@
+// Synthetic clips with a known exposure fraction alpha.
+//
+// Scene: a sharp source image seen by a camera that pans, zooms and rotates,
+// plus textured discs moving independently on top. Times are in frame
+// intervals: frame i opens its shutter at t = i and closes it at t = i + alpha.
+// The content point q of the source appears in the output at
+//     p(t) = c_out + d(t) + m(t) R(theta(t)) (q - c_src) * base_scale
+// with d(t) = v (t + accel t^2 / 2), m(t) = exp(zoom t), theta(t) = rot t.
+// Each frame is the mean, in linear light, of n sub-frames at
+// t = i + alpha (j + 0.5) / n, with n chosen so that no pixel moves by 0.5 px
+// or more between adjacent sub-frames (from the largest speed in the clip),
+// then Poisson-Gaussian sensor noise, the sRGB curve and 8-bit rounding.
+// Sampling is our own bilinear interpolation with edge clamping.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "models/interfaces.h"
+#include "nn/tensor.h"
+
+namespace ss::est {
+
+struct SynthObject {
+  double x0 = 0, y0 = 0;    // centre at t = 0, output px
+  double vx = 0, vy = 0;    // px / frame
+  double ax = 0, ay = 0;    // px / frame^2
+  double radius = 40;       // px
+  double tex_x = 0, tex_y = 0;  // texture origin in the source (source px)
+};
+
+struct SynthSpec {
+  int width = 640, height = 480;
+  int frames = 12;          // output frames (after tampering)
+  double fps = 15;
+  double alpha = 0.24;      // exposure fraction of the rendered frames
+  uint64_t seed = 1;
+  // Camera: content velocity (px/frame), relative velocity change per frame,
+  // zoom (log-scale per frame), rotation (deg per frame).
+  double pan_x = 10, pan_y = 0, accel = 0, zoom = 0, rotation_deg = 0;
+  std::vector<SynthObject> objects;
+  // Sensor: electrons at full white, read noise (electrons). noise=false
+  // gives the exact linear-light average through the sRGB curve.
+  bool noise = true;
+  double full_well = 4000, read_noise = 3;
+  // Tampering: drop > 1 keeps every drop-th rendered frame (alpha' = alpha/drop,
+  // fps' = fps/drop); duplicate > 0 repeats every duplicate-th frame;
+  // insert_blended > 0 inserts the 50/50 blend of frames k and k+1 after every
+  // insert_blended-th frame.
+  int drop = 1, duplicate = 0, insert_blended = 0;
+};
+
+// Source image in linear light, (3, H, W), floats in [0, 1].
+nn::Tensor srgb_to_linear(const models::RgbImage& img);
+// A seeded procedural texture (value noise + sharp-edged shapes) for when no
+// photo is given.
+models::RgbImage procedural_texture(int width, int height, uint64_t seed);
+
+double srgb_encode(double linear);  // [0,1] -> [0,1]
+double srgb_decode(double encoded);
+
+// Bilinear sample of a (C,H,W) image at (x, y), coordinates clamped to the
+// image so the border is repeated; out gets C values.
+void sample_clamped(const nn::Tensor& img, double x, double y, float* out);
+
+class SynthRenderer {
+ public:
+  SynthRenderer(const SynthSpec& spec, const models::RgbImage& source);
+
+  // Output px of a background content point at time t (frames), given the
+  // point's output position at t = 0 (the inverse of the camera model's mapping).
+  void background_position(double x0, double y0, double t, double* x, double* y) const;
+  // The sharp scene at time t, linear light (3,H,W).
+  nn::Tensor render_sharp(double t) const;
+  // Rendered frame opening at t (frame units), exposure alpha: linear (3,H,W).
+  nn::Tensor render_exposure_linear(double t) const;
+  // Number of sub-frames render_exposure_linear uses.
+  int subframes() const { return subframes_; }
+  double max_speed() const { return max_speed_; }
+  // Noise, sRGB, 8 bit.
+  models::RgbImage finish(const nn::Tensor& linear, uint64_t frame_seed) const;
+
+  // The output clip (tampering applied), and the ground truth describing it.
+  std::vector<models::RgbImage> render_clip(nlohmann::json* truth) const;
+
+  const SynthSpec& spec() const { return spec_; }
+
+ private:
+  void scene_at(double t, nn::Tensor& out) const;
+  SynthSpec spec_;
+  nn::Tensor src_;  // (3,Hs,Ws) linear
+  double base_scale_ = 1;  // output px per source px at t = 0
+  double max_speed_ = 0;   // px / frame, the largest in the clip
+  int subframes_ = 1;
+};
+
+// Writes the clip: a folder (PNG frames frame_00000.png... and
+// ground_truth.json inside) when `out` has no video extension, else a video
+// (.avi/.mkv: lossless FFV1; .mp4: mp4v) with ground truth at <out minus
+// extension>.json. Folder output goes to a temporary sibling first and is
+// renamed into place, so a failure leaves nothing behind.
+void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::json& truth, double fps,
+                const std::string& out);
+
+}  // namespace ss::est

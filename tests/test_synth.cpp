@@ -1,0 +1,186 @@
+// The generator's frames move and blur as its ground truth says.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "estimator/synth.h"
+
+using namespace ss;
+using namespace ss::est;
+
+namespace {
+
+SynthSpec still_spec(int W, int H) {
+  SynthSpec s;
+  s.width = W;
+  s.height = H;
+  s.noise = false;
+  s.pan_x = s.pan_y = 0;
+  s.frames = 2;
+  return s;
+}
+
+// Sum of squared differences of a and b shifted by (dx,dy), over the interior.
+double ssd_shift(const nn::Tensor& a, const nn::Tensor& b, int dx, int dy, int margin) {
+  double s = 0;
+  for (int c = 0; c < 3; ++c)
+    for (int y = margin; y < a.h() - margin; ++y)
+      for (int x = margin; x < a.w() - margin; ++x) {
+        const double d = a.at(c, y, x) - b.at(c, y + dy, x + dx);
+        s += d * d;
+      }
+  return s;
+}
+
+// Independent plain bilinear lookup (no clamping needed in the interior).
+double bilerp(const nn::Tensor& img, int c, double x, double y) {
+  const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+  const double fx = x - x0, fy = y - y0;
+  return (img.at(c, y0, x0) * (1 - fx) + img.at(c, y0, x0 + 1) * fx) * (1 - fy) +
+         (img.at(c, y0 + 1, x0) * (1 - fx) + img.at(c, y0 + 1, x0 + 1) * fx) * fy;
+}
+
+}  // namespace
+
+TEST(Synth, PurePanMovesByTheClaimedIntegerShift) {
+  SynthSpec s = still_spec(160, 120);
+  s.pan_x = 3;
+  s.pan_y = -2;
+  s.alpha = 0;
+  const models::RgbImage src = procedural_texture(200, 150, 5);
+  SynthRenderer r(s, src);
+  const nn::Tensor f0 = r.render_exposure_linear(0);  // (3,120,160)
+  const nn::Tensor f1 = r.render_exposure_linear(1);  // (3,120,160)
+  int bx = 99, by = 99;
+  double best = 1e300;
+  for (int dy = -6; dy <= 6; ++dy)
+    for (int dx = -6; dx <= 6; ++dx) {
+      const double e = ssd_shift(f0, f1, dx, dy, 8);
+      if (e < best) best = e, bx = dx, by = dy;
+    }
+  EXPECT_EQ(bx, 3);
+  EXPECT_EQ(by, -2);
+  EXPECT_LT(best, 1e-6);  // an exact integer shift of a bilinear image
+  double px, py;
+  r.background_position(50, 60, 1, &px, &py);
+  EXPECT_DOUBLE_EQ(px, 53);
+  EXPECT_DOUBLE_EQ(py, 58);
+}
+
+TEST(Synth, ZoomRotationPanFollowTheClaimedMapping) {
+  SynthSpec s = still_spec(160, 120);
+  s.pan_x = 2.5;
+  s.pan_y = 1;
+  s.zoom = 0.02;
+  s.rotation_deg = 1.5;
+  const SynthRenderer r(s, procedural_texture(240, 180, 9));
+  const nn::Tensor a = r.render_sharp(0);  // (3,120,160)
+  const nn::Tensor b = r.render_sharp(2);  // (3,120,160)
+  double err = 0, err_still = 0;
+  int n = 0;
+  for (int y = 20; y < 100; y += 3)
+    for (int x = 20; x < 140; x += 3) {
+      double X, Y;
+      r.background_position(x, y, 2, &X, &Y);
+      for (int c = 0; c < 3; ++c) {
+        err += std::abs(a.at(c, y, x) - bilerp(b, c, X, Y));
+        err_still += std::abs(a.at(c, y, x) - b.at(c, y, x));
+      }
+      ++n;
+    }
+  err /= 3 * n;
+  err_still /= 3 * n;
+  EXPECT_LT(err, 0.02);
+  EXPECT_GT(err_still, 5 * err);  // the test would see a wrong mapping
+}
+
+TEST(Synth, ExposureBlurMatchesDirectIntegration) {
+  SynthSpec s = still_spec(160, 100);
+  s.pan_x = 8;
+  s.pan_y = 0;
+  s.alpha = 0.5;
+  const models::RgbImage src = procedural_texture(200, 120, 3);
+  const SynthRenderer r(s, src);
+  // Sub-frames close enough that none moves 0.5 px or more.
+  EXPECT_LT(s.alpha * r.max_speed() / r.subframes(), 0.5);
+  const nn::Tensor got = r.render_exposure_linear(0);  // (3,100,160)
+  // Direct integration of the source along the pan, 2000 samples, with the
+  // inverse camera written out independently: q = c_src + (p - c_out - v t) / b.
+  const nn::Tensor lin = srgb_to_linear(src);  // (3,120,200)
+  const double b = std::max({1.0, 1.1 * 160 / 200.0, 1.1 * 100 / 120.0});
+  auto integrate = [&](double alpha, int c, int x, int y) {
+    const int N = 2000;
+    double acc = 0;
+    for (int k = 0; k < N; ++k) {
+      const double t = alpha * (k + 0.5) / N;
+      acc += bilerp(lin, c, 99.5 + (x - 79.5 - 8 * t) / b, 59.5 + (y - 49.5) / b);
+    }
+    return acc / N;
+  };
+  double err = 0, err_wrong = 0, maxerr = 0;
+  int n = 0;
+  for (int y = 10; y < 90; y += 2)
+    for (int x = 10; x < 150; x += 2)
+      for (int c = 0; c < 3; ++c) {
+        const double e = std::abs(got.at(c, y, x) - integrate(0.5, c, x, y));
+        err += e;
+        maxerr = std::max(maxerr, e);
+        err_wrong += std::abs(got.at(c, y, x) - integrate(0.35, c, x, y));
+        ++n;
+      }
+  err /= n;
+  err_wrong /= n;
+  EXPECT_LT(err, 2e-3);
+  EXPECT_LT(maxerr, 0.04);
+  EXPECT_GT(err_wrong, 3 * err);  // a 30% shorter exposure is clearly told apart
+}
+
+TEST(Synth, NoiseAndQuantisationAreSeededAndUnbiased) {
+  SynthSpec s = still_spec(64, 48);
+  s.noise = true;
+  const models::RgbImage src = procedural_texture(64, 48, 2);
+  const SynthRenderer r(s, src);
+  nn::Tensor flat = nn::Tensor::zeros({3, 48, 64});  // (3,48,64): mid-grey in linear light
+  for (size_t i = 0; i < flat.numel(); ++i) flat.data()[i] = 0.2f;
+  const models::RgbImage a = r.finish(flat, 7), b = r.finish(flat, 7), c = r.finish(flat, 8);
+  EXPECT_EQ(a.rgb, b.rgb);
+  EXPECT_NE(a.rgb, c.rgb);
+  double mean = 0, var = 0;
+  for (uint8_t v : a.rgb) mean += srgb_decode(v / 255.0);
+  mean /= a.rgb.size();
+  for (uint8_t v : a.rgb) var += std::pow(srgb_decode(v / 255.0) - mean, 2);
+  var /= a.rgb.size();
+  EXPECT_NEAR(mean, 0.2, 0.003);
+  // Shot noise: variance of e/full_well is 0.2/full_well (+ read noise), quantisation adds a little.
+  const double expect = 0.2 / s.full_well + std::pow(s.read_noise / s.full_well, 2);
+  EXPECT_GT(var, 0.7 * expect);
+  EXPECT_LT(var, 1.6 * expect);
+}
+
+TEST(Synth, TamperingChangesTheClaimedAlphaAndFrames) {
+  SynthSpec s = still_spec(48, 32);
+  s.pan_x = 4;
+  s.frames = 6;
+  s.alpha = 0.3;
+  s.drop = 3;
+  s.duplicate = 2;
+  const SynthRenderer r(s, procedural_texture(64, 48, 4));
+  nlohmann::json t;
+  const auto frames = r.render_clip(&t);
+  EXPECT_DOUBLE_EQ(double(t["alpha"]), 0.1);
+  EXPECT_DOUBLE_EQ(double(t["fps"]), 5.0);
+  ASSERT_EQ(frames.size(), 9u);  // 6 rendered + 3 duplicates
+  EXPECT_EQ(frames[1].rgb, frames[2].rgb);
+  EXPECT_EQ(std::string(t["frames"][2]["kind"]), "duplicate");
+  EXPECT_DOUBLE_EQ(double(t["frames"][3]["t_open"]), 6.0);  // rendered frame 2 of the 3x faster clip
+  EXPECT_DOUBLE_EQ(double(t["frames"][0]["center_motion_px"][0]), 12.0);
+  s.drop = 1;
+  s.duplicate = 0;
+  s.insert_blended = 2;
+  const SynthRenderer rb(s, procedural_texture(64, 48, 4));
+  const auto fb = rb.render_clip(&t);
+  ASSERT_EQ(fb.size(), 8u);  // blends after frames 2 and 4 (and none after the last)
+  EXPECT_EQ(std::string(t["frames"][2]["kind"]), "blend");
+  for (size_t i = 0; i < fb[2].rgb.size(); ++i)
+    ASSERT_EQ(int(fb[2].rgb[i]), (int(fb[1].rgb[i]) + fb[3].rgb[i] + 1) / 2);
+}
