@@ -31,7 +31,7 @@ def _attr_value(key, v):
     if isinstance(v, (float, np.floating)):
         return np.float64(v)
     if isinstance(v, str):
-        return v
+        return str(v)  # plain str: subclasses (torch.__version__) would reach h5py as numpy unicode
     raise WriteError("attribute %s has unsupported type %s" % (key, type(v).__name__))
 
 
@@ -52,9 +52,10 @@ def write_h5(out_path, attrs, datasets, compress=False):
                     raise WriteError("dataset name %r is not a plain root name" % name)
                 arr = np.asarray(arr)
                 if compress and arr.ndim > 0 and arr.size > 1:
-                    f.create_dataset(name, data=arr, compression="gzip", compression_opts=9, shuffle=True)
+                    f.create_dataset(name, data=arr, compression="gzip", compression_opts=9, shuffle=True,
+                                     track_times=False)
                 else:
-                    f.create_dataset(name, data=arr)
+                    f.create_dataset(name, data=arr, track_times=False)
         os.replace(tmp, out_path)
     except BaseException as e:
         try:
