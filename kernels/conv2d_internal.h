@@ -7,6 +7,7 @@
 #include <new>
 
 #include "kernels/conv2d.h"
+#include "kernels/gemm.h"
 
 namespace ss::kernels {
 
@@ -20,17 +21,9 @@ inline float apply_activation(Activation a, float v) {
   return v;
 }
 
-// Register tile of the GEMM micro-kernel: kConvMR output channels (broadcast
-// weights) x kConvNR output pixels (vector lanes, contiguous in CHW output).
-#if defined(__AVX512F__)
-constexpr int kConvMR = 12, kConvNR = 32;  // 24 zmm accumulators
-#elif defined(__AVX2__) && defined(__FMA__)
-constexpr int kConvMR = 6, kConvNR = 16;   // 12 ymm accumulators
-#elif defined(__ARM_NEON)
-constexpr int kConvMR = 8, kConvNR = 8;    // 16 q accumulators
-#else
-constexpr int kConvMR = 4, kConvNR = 8;
-#endif
+// Register tile of the GEMM micro-kernel (gemm.h): kConvMR output channels
+// (broadcast weights) x kConvNR output pixels (vector lanes, contiguous in CHW).
+constexpr int kConvMR = kGemmMR, kConvNR = kGemmNR;
 // Reduction block: one B panel (kConvKC x kConvNR) stays in L1 across all
 // output-channel blocks.
 constexpr int kConvKC = 256;
