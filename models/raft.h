@@ -1,0 +1,135 @@
+// RAFT optical flow (Teed & Deng, ECCV 2020), both of the authors' variants,
+// inference only, batch 1, float32, with every layer our own code.
+//
+//   large: BasicEncoder fnet (256, instance norm) + cnet (256, batch norm ->
+//          hidden 128 tanh | context 128 relu), 4-level pyramid radius 4,
+//          BasicMotionEncoder, SepConvGRU (1x5 then 5x1), FlowHead 256,
+//          mask head (x0.25) and convex 8x upsampling.
+//   small: SmallEncoder fnet (128, instance norm) + cnet (160, no norm ->
+//          hidden 96 | context 64), radius 3, SmallMotionEncoder, ConvGRU 3x3,
+//          FlowHead 128, bilinear (align_corners) 8x upsampling.
+//
+// Numerics follow the authors' core/raft.py and its InputPadder ("sintel"
+// mode: replicate padding to a multiple of 8, split evenly). Everything the
+// update loop touches lives in one nn::Arena planned per input resolution.
+#pragma once
+#include <functional>
+#include <string>
+
+#include "models/interfaces.h"
+#include "nn/arena.h"
+#include "nn/layers.h"
+#include "nn/weights.h"
+
+namespace ss::models {
+
+struct RaftConfig {
+  bool small = true;
+  int hidden = 96, context = 64, fnet_dim = 128;
+  int levels = 4, radius = 3;
+  static RaftConfig for_variant(const std::string& variant);  // "small" | "large"
+  int corr_planes() const { return levels * (2 * radius + 1) * (2 * radius + 1); }
+  // Motion-encoder output without the 2 flow channels: small 80, large 126.
+  int motion_dim() const { return small ? 80 : 126; }
+};
+
+// The authors' InputPadder in "sintel" mode.
+struct RaftPadding {
+  int left = 0, right = 0, top = 0, bottom = 0;
+  static RaftPadding for_size(int h, int w);
+};
+
+class Raft : public OpticalFlowModel {
+ public:
+  // Validates the store against the manifest of its `variant` attribute
+  // (throws Error(BadWeights) listing every mismatch), then folds and packs.
+  explicit Raft(const nn::WeightStore& ws, const FlowOptions& opt = {});
+
+  static nn::Manifest manifest(const std::string& variant);
+
+  std::string name() const override { return cfg_.small ? "raft-small" : "raft-large"; }
+  FlowOptions& options() override { return opt_; }
+  const RaftConfig& config() const { return cfg_; }
+
+  // Interface entry point. warm_start (2,H,W), when given, is reduced to the
+  // 1/8 grid by padding it like the images and averaging each 8x8 block of
+  // the padded flow, divided by 8 (the low-res grid's pixel unit). This is
+  // the plain box downsample, not the authors' forward_interpolate of a
+  // previous low-res flow: both only seed the iterations.
+  nn::Tensor flow(const RgbImage& a, const RgbImage& b, const nn::Tensor& warm_start = {}) override;
+
+  // The engine itself: flow_init_lowres, when non-null, is (2, Hp/8, Wp/8)
+  // and sets coords1 = coords0 + flow_init exactly as the authors' forward().
+  // Returns the unpadded flow (2,H,W).
+  nn::Tensor run(const RgbImage& a, const RgbImage& b, const nn::Tensor* flow_init_lowres, int iters);
+
+  // Receives every named intermediate (names as in the golden files: fmap1,
+  // fmap2, net0, inp, corr_level{l}, iter{k}_corr, iter{k}_net,
+  // iter{k}_delta_flow, iter{k}_flow_lowres, iter{k}_mask, iter{k}_flow_up,
+  // flow). Views are only valid during the call. Tracing also computes the
+  // mask and upsampled flow of every iteration, not only the last.
+  using TraceFn = std::function<void(const std::string& name, const nn::Tensor& t)>;
+  void set_trace(TraceFn f) { trace_ = std::move(f); }
+
+  // What CorrMode::Auto resolves to for an (h, w) input, and the pyramid size
+  // it compares with the budget.
+  CorrMode corr_mode_for(int h, int w) const;
+  static std::size_t pyramid_bytes(int h8, int w8, int levels);
+  // Arena capacity planned for the last resolution.
+  std::size_t arena_bytes() const { return arena_.capacity(); }
+  // Multiply-add FLOPs of one frame pair at (h, w) with `iters` iterations.
+  double flops(int h, int w, int iters) const;
+
+ private:
+  Raft() = default;  // layers only, for manifest()
+  void init_layers();
+  nn::Manifest layer_manifest(bool bn_aliases) const;
+  void plan(int hp, int wp, CorrMode mode);
+  template <class Alloc>
+  void layout(Alloc&& alloc, int hp, int wp, CorrMode mode);
+  void emit(const std::string& name, const nn::Tensor& t) const {
+    if (trace_) trace_(name, t);
+  }
+  void update_step(int k, bool last);
+
+  RaftConfig cfg_;
+  FlowOptions opt_;
+  TraceFn trace_;
+
+  // Layers (names are the authors' module paths).
+  nn::Encoder fnet_, cnet_;
+  nn::Conv2d convc1_, convc2_, convf1_, convf2_, conv_;                 // motion encoder
+  nn::Conv2d convz_[2], convr_[2], convq_[2], convzr_[2];              // GRU; [1] only for SepConvGRU
+  nn::Conv2d fh1_, fh2_, mask0_, mask2_, fh1_mask0_;                   // heads (fh1_mask0_ fused, large)
+
+  // Per-resolution state.
+  nn::Arena arena_;
+  int hp_ = 0, wp_ = 0;
+  CorrMode planned_mode_ = CorrMode::Auto;
+  struct Bufs {
+    nn::Tensor img1, img2;        // (3, Hp, Wp) normalised
+    nn::Tensor fmap1, fmap2;      // (fnet_dim, h, w), h = Hp/8, w = Wp/8
+    nn::Tensor corr_lvl[4];       // (h*w, h>>l, w>>l) all-pairs pyramid
+    nn::Tensor f2_lvl[4];         // (fnet_dim, h>>l, w>>l) pooled fmap2 (alternate); [0] aliases fmap2
+    nn::Tensor hx;                // (hidden + context + motion + 2, h, w) = [net | inp | motion | flow]
+    nn::Tensor rhx;               // same shape: [r*net | inp | motion | flow]
+    nn::Tensor coords0, coords1;  // (2, h, w) absolute level-0 pixel coords
+    nn::Tensor flow_init;         // (2, h, w)
+    nn::Tensor corr;              // (levels*(2r+1)^2, h, w) lookup output
+    nn::Tensor c1;                // (256 | 96, h, w) convc1 output (large only stored here)
+    nn::Tensor f1;                // (128 | 64, h, w) convf1 output
+    nn::Tensor cor_flo;           // (256 | 128, h, w) [convc2|convc1 out | convf2 out]
+    nn::Tensor zr;                // (2*hidden, h, w) [z | r]
+    nn::Tensor q;                 // (hidden, h, w)
+    nn::Tensor head;              // (512 | 128, h, w) [flow_head.conv1 | mask.0] after relu
+    nn::Tensor delta;             // (2, h, w)
+    nn::Tensor flow_lr;           // (2, h, w) coords1 - coords0
+    nn::Tensor mask;              // (576, h, w) large only
+    nn::Tensor flow_up;           // (2, Hp, Wp)
+    float* scratch = nullptr;     // conv / lookup scratch, scratch_floats
+    std::size_t scratch_floats = 0;
+    int pyr_levels = 0;           // levels with a non-empty grid
+  } b_;
+};
+
+}  // namespace ss::models

@@ -1,0 +1,286 @@
+// RAFT against PyTorch, tensor by tensor, on the committed fixtures: seeded
+// random weights (quantised, BatchNorm statistics randomised) run through
+// torchvision's raft_small / raft_large by weights-tools/make_raft_fixtures.py,
+// with every intermediate saved. No torch is needed here.
+//
+// Errors reached (this machine, AVX-512 build, 2 threads, 125x131 fixture,
+// 4 iterations), max |ours - torch| / max(1, max |torch|), worst tensor over
+// all names, identical in both kernel paths and both corr modes:
+//   small: 4.2e-6 (net0); final flow max 5.0e-5 px, mean 7.1e-6 px
+//   large: 1.05e-5 (net0); final flow max 1.7e-5 px, mean 3.4e-6 px
+//   warm start (2 iters): small max 2.8e-5 px, large 9.5e-6 px
+// The bounds below sit just above these (per variant).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <iostream>
+#include <map>
+#include <set>
+
+#include "kernels/kernel_path.h"
+#include "models/raft.h"
+#include "nn/error.h"
+#include "tests/golden.h"
+#include "tests/test_env.h"
+
+using namespace ss;
+using ss::models::CorrMode;
+using ss::models::Raft;
+
+namespace {
+
+struct Fixture {
+  nn::WeightStore ws;
+  test::GoldenFile g;
+};
+
+Fixture load_fixture(const std::string& variant) {
+  const std::string d = test::fixture_dir();
+  return {nn::WeightStore::load(d + "/raft_" + variant + "_random_weights.h5"),
+          test::GoldenFile::load(d + "/raft_" + variant + "_random_golden.h5")};
+}
+
+// Per-tensor bound: |ours - torch| <= tol * max(1, max|torch|).
+double tol_for(const std::string& variant) { return variant == "small" ? 1e-5 : 2e-5; }
+
+struct Result {
+  std::map<std::string, test::Diff> diffs;
+};
+
+Result run_traced(Raft& m, const test::GoldenFile& g, CorrMode mode) {
+  Result r;
+  m.options().corr = mode;
+  m.set_trace([&](const std::string& name, const nn::Tensor& t) {
+    if (g.has(name)) r.diffs[name] = test::compare(t, g.get(name).tensor());
+  });
+  m.run(g.get("image1").rgb(), g.get("image2").rgb(), nullptr, int(g.attr_int("iters")));
+  m.set_trace({});
+  return r;
+}
+
+void check_all(const std::string& variant, kernels::KernelPath path, CorrMode mode) {
+  Fixture f = load_fixture(variant);
+  kernels::ScopedKernelPath kp(path);
+  Raft m(f.ws);
+  ASSERT_EQ(m.name(), "raft-" + variant);
+  const Result r = run_traced(m, f.g, mode);
+  // Every golden intermediate must have been produced (except the inputs, the
+  // warm-start data checked separately, and the pyramid in alternate mode).
+  std::set<std::string> expected;
+  for (const std::string& n : f.g.names()) {
+    if (n == "image1" || n == "image2" || n == "warm_init" || n == "flow_warm") continue;
+    if (mode == CorrMode::Alternate && n.rfind("corr_level", 0) == 0) continue;
+    expected.insert(n);
+  }
+  double worst = 0;
+  std::string worst_name;
+  for (const std::string& n : expected) {
+    auto it = r.diffs.find(n);
+    ASSERT_NE(it, r.diffs.end()) << "the model never produced " << n;
+    const test::Diff& d = it->second;
+    const double bound = tol_for(variant) * std::max(1.0, d.ref_max);
+    EXPECT_LE(d.max_abs, bound) << variant << " " << n << ": max |d| " << d.max_abs << " mean " << d.mean_abs
+                                << " (max |ref| " << d.ref_max << ")";
+    const double rel = d.max_abs / std::max(1.0, d.ref_max);
+    if (rel > worst) {
+      worst = rel;
+      worst_name = n;
+    }
+  }
+  const test::Diff& fl = r.diffs.at("flow");
+  std::cout << "[raft-" << variant << (path == kernels::KernelPath::Reference ? " reference" : " optimized")
+            << (mode == CorrMode::Alternate ? " alternate" : " all-pairs") << "] worst tensor " << worst_name
+            << " rel " << worst << "; flow max |d| " << fl.max_abs << " px, mean " << fl.mean_abs << " px\n";
+  ::testing::Test::RecordProperty("worst_rel", std::to_string(worst));
+  ::testing::Test::RecordProperty("flow_max_abs", std::to_string(fl.max_abs));
+}
+
+}  // namespace
+
+TEST(RaftGolden, SmallOptimizedAllPairs) { check_all("small", kernels::KernelPath::Optimized, CorrMode::AllPairs); }
+TEST(RaftGolden, SmallOptimizedAlternate) { check_all("small", kernels::KernelPath::Optimized, CorrMode::Alternate); }
+TEST(RaftGolden, SmallReferenceAllPairs) { check_all("small", kernels::KernelPath::Reference, CorrMode::AllPairs); }
+TEST(RaftGolden, SmallReferenceAlternate) { check_all("small", kernels::KernelPath::Reference, CorrMode::Alternate); }
+TEST(RaftGolden, LargeOptimizedAllPairs) { check_all("large", kernels::KernelPath::Optimized, CorrMode::AllPairs); }
+TEST(RaftGolden, LargeOptimizedAlternate) { check_all("large", kernels::KernelPath::Optimized, CorrMode::Alternate); }
+TEST(RaftGolden, LargeReferenceAllPairs) { check_all("large", kernels::KernelPath::Reference, CorrMode::AllPairs); }
+TEST(RaftGolden, LargeReferenceAlternate) { check_all("large", kernels::KernelPath::Reference, CorrMode::Alternate); }
+
+// Warm start: coords1 = coords0 + warm_init for warm_iters iterations.
+TEST(RaftGolden, WarmStartMatchesTorch) {
+  for (const std::string variant : {"small", "large"}) {
+    Fixture f = load_fixture(variant);
+    Raft m(f.ws);
+    m.options().corr = CorrMode::AllPairs;
+    const nn::Tensor init = f.g.get("warm_init").tensor();  // (2, Hp/8, Wp/8)
+    const nn::Tensor out = m.run(f.g.get("image1").rgb(), f.g.get("image2").rgb(), &init, int(f.g.attr_int("warm_iters")));
+    const test::Diff d = test::compare(out, f.g.get("flow_warm").tensor());
+    EXPECT_LE(d.max_abs, tol_for(variant) * std::max(1.0, d.ref_max)) << variant << " warm start: max |d| " << d.max_abs;
+    std::cout << "[raft-" << variant << " warm] flow max |d| " << d.max_abs << " px, mean " << d.mean_abs << " px\n";
+  }
+}
+
+// Alternate correlation computes the pyramid lookups on the fly; by linearity
+// of pooling the final flow must equal the all-pairs one.
+TEST(RaftGolden, AlternateEqualsAllPairsOnFixture) {
+  for (const std::string variant : {"small", "large"}) {
+    Fixture f = load_fixture(variant);
+    Raft m(f.ws);
+    const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+    m.options().corr = CorrMode::AllPairs;
+    const nn::Tensor all = m.run(a, b, nullptr, 4);  // (2, H, W)
+    m.options().corr = CorrMode::Alternate;
+    const nn::Tensor alt = m.run(a, b, nullptr, 4);  // (2, H, W)
+    const test::Diff d = test::compare(alt, all);
+    EXPECT_LE(d.mean_abs, 1e-4) << variant;
+    EXPECT_LE(d.max_abs, 1e-3) << variant;
+    std::cout << "[raft-" << variant << "] alternate vs all-pairs: mean |d| " << d.mean_abs << " px, max " << d.max_abs
+              << " px\n";
+  }
+}
+
+// Auto picks alternate exactly when the pyramid exceeds the budget, with the
+// same flow either way.
+TEST(RaftGolden, AutoCorrModeFollowsTheBudget) {
+  Fixture f = load_fixture("small");
+  Raft m(f.ws);
+  const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+  const auto p = models::RaftPadding::for_size(a.height, a.width);
+  const int h8 = (a.height + p.top + p.bottom) / 8, w8 = (a.width + p.left + p.right) / 8;
+  std::size_t want = 0;  // sum over the 4 levels of (h8*w8) x (h8>>l) x (w8>>l) floats
+  for (int l = 0; l < 4; ++l) want += std::size_t(h8) * w8 * (h8 >> l) * (w8 >> l) * 4;
+  const std::size_t need = Raft::pyramid_bytes(h8, w8, 4);
+  EXPECT_EQ(need, want);
+  m.options().corr = CorrMode::Auto;
+  m.options().corr_budget_bytes = need;
+  EXPECT_EQ(m.corr_mode_for(a.height, a.width), CorrMode::AllPairs);
+  m.options().corr_budget_bytes = need - 1;
+  EXPECT_EQ(m.corr_mode_for(a.height, a.width), CorrMode::Alternate);
+}
+
+// The interface's full-resolution warm start: a constant flow (u, v) must
+// become the constant low-res init (u/8, v/8).
+TEST(RaftGolden, FullResWarmStartIsBoxDownsampled) {
+  Fixture f = load_fixture("small");
+  Raft m(f.ws);
+  m.options().iterations = 2;
+  const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+  nn::Tensor warm = nn::Tensor::zeros({2, a.height, a.width});  // (2, H, W)
+  for (int y = 0; y < a.height; ++y)
+    for (int x = 0; x < a.width; ++x) {
+      warm.at(0, y, x) = 4.f;
+      warm.at(1, y, x) = -2.f;
+    }
+  const models::RaftPadding p = models::RaftPadding::for_size(a.height, a.width);
+  const int h8 = (a.height + p.top + p.bottom) / 8, w8 = (a.width + p.left + p.right) / 8;
+  nn::Tensor low = nn::Tensor::zeros({2, h8, w8});  // (2, Hp/8, Wp/8)
+  for (int y = 0; y < h8; ++y)
+    for (int x = 0; x < w8; ++x) {
+      low.at(0, y, x) = 0.5f;
+      low.at(1, y, x) = -0.25f;
+    }
+  const nn::Tensor via_iface = m.flow(a, b, warm);
+  const nn::Tensor direct = m.run(a, b, &low, 2);
+  const test::Diff d = test::compare(via_iface, direct);
+  EXPECT_EQ(d.max_abs, 0.0);
+}
+
+TEST(RaftGolden, PaddingIsTheAuthorsSintelMode) {
+  const auto p = models::RaftPadding::for_size(436, 1024);  // Sintel: 436 -> 440
+  EXPECT_EQ(p.top, 2);
+  EXPECT_EQ(p.bottom, 2);
+  EXPECT_EQ(p.left + p.right, 0);
+  const auto q = models::RaftPadding::for_size(69, 94);  // 69 -> 72 (1 + 2), 94 -> 96 (1 + 1)
+  EXPECT_EQ(q.top, 1);
+  EXPECT_EQ(q.bottom, 2);
+  EXPECT_EQ(q.left, 1);
+  EXPECT_EQ(q.right, 1);
+  for (const std::string v : {"small", "large"}) {
+    const test::GoldenFile g = load_fixture(v).g;
+    const auto r = models::RaftPadding::for_size(int(g.attr_int("height")), int(g.attr_int("width")));
+    EXPECT_EQ(r.left, g.attr_int("pad_left"));
+    EXPECT_EQ(r.right, g.attr_int("pad_right"));
+    EXPECT_EQ(r.top, g.attr_int("pad_top"));
+    EXPECT_EQ(r.bottom, g.attr_int("pad_bottom"));
+  }
+}
+
+TEST(RaftModel, RejectsBadWeightsAndInputsWithOneLineErrors) {
+  Fixture f = load_fixture("small");
+  // A missing tensor and a wrong shape are both named in one message.
+  std::map<std::string, nn::WeightTensor> t = f.ws.tensors();
+  t.erase("update_block.gru.convq.bias");
+  t["fnet.conv2.bias"].shape = {7};
+  t["fnet.conv2.bias"].data.resize(7);
+  const nn::WeightStore broken = nn::WeightStore::from_tensors(t, f.ws.attrs());
+  try {
+    Raft m(broken);
+    FAIL() << "accepted a broken weight file";
+  } catch (const Error& e) {
+    const std::string msg = e.what();
+    EXPECT_EQ(e.kind(), ErrorKind::BadWeights);
+    EXPECT_NE(msg.find("missing tensor update_block.gru.convq.bias"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("fnet.conv2.bias has shape (7)"), std::string::npos) << msg;
+    EXPECT_EQ(msg.find('\n'), std::string::npos);
+  }
+  // The small file declared as large: hundreds of mismatches, still one error.
+  auto attrs = f.ws.attrs();
+  attrs["variant"] = "large";
+  attrs.erase("corr_radius");
+  attrs.erase("hidden_dim");
+  attrs.erase("context_dim");
+  attrs.erase("fnet_dim");
+  EXPECT_THROW(Raft(nn::WeightStore::from_tensors(f.ws.tensors(), attrs)), Error);
+  attrs = f.ws.attrs();
+  attrs["model"] = "blurnet";
+  try {
+    Raft m(nn::WeightStore::from_tensors(f.ws.tensors(), attrs));
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::BadWeights);
+    EXPECT_NE(std::string(e.what()).find("expected 'raft'"), std::string::npos) << e.what();
+  }
+
+  Raft m(f.ws);
+  const auto a = f.g.get("image1").rgb();
+  models::RgbImage small;
+  small.width = 15;
+  small.height = 40;
+  small.rgb.assign(15 * 40 * 3, 128);
+  models::RgbImage other = a;
+  other.width = a.width - 1;
+  other.rgb.resize(std::size_t(other.width) * other.height * 3);
+  const auto kind_of = [](auto&& fn) {
+    try {
+      fn();
+    } catch (const Error& e) {
+      return e.kind();
+    }
+    return ErrorKind::Internal;
+  };
+  EXPECT_EQ(kind_of([&] { m.flow(a, other); }), ErrorKind::BadInput);
+  EXPECT_EQ(kind_of([&] { m.flow(small, small); }), ErrorKind::BadInput);
+  EXPECT_EQ(kind_of([&] { m.flow(a, a, nn::Tensor::zeros({2, 3, 3})); }), ErrorKind::BadInput);
+}
+
+// Changing resolution replans the arena; going back gives the same numbers.
+TEST(RaftModel, ReplansPerResolutionAndStaysDeterministic) {
+  Fixture f = load_fixture("small");
+  Raft m(f.ws);
+  m.options().iterations = 2;
+  const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+  const nn::Tensor first = m.flow(a, b);  // (2, H, W)
+  // A 40x33 crop of the same frames.
+  models::RgbImage ca, cb;
+  ca.width = cb.width = 33;
+  ca.height = cb.height = 40;
+  for (int y = 0; y < 40; ++y)
+    for (int x = 0; x < 33 * 3; ++x) {
+      ca.rgb.push_back(a.rgb[std::size_t(y) * a.width * 3 + x]);
+      cb.rgb.push_back(b.rgb[std::size_t(y) * b.width * 3 + x]);
+    }
+  const nn::Tensor crop = m.flow(ca, cb);
+  EXPECT_EQ(crop.shape(), (nn::Shape{2, 40, 33}));
+  const nn::Tensor again = m.flow(a, b);
+  EXPECT_EQ(test::compare(again, first).max_abs, 0.0);
+}
