@@ -1,0 +1,101 @@
+// `shutterscope flow IMG1 IMG2 -o OUT.flo`: dense RAFT optical flow between
+// two images, as Middlebury .flo and optionally a colour-wheel PNG.
+#include <omp.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+
+#include "estimator/cli.h"
+#include "estimator/flow_viz.h"
+#include "estimator/io.h"
+#include "estimator/weights_locator.h"
+#include "models/interfaces.h"
+#include "nn/error.h"
+
+namespace ss::cli {
+namespace {
+
+struct FlowArgs {
+  std::string img1, img2, out, png, weights, corr = "auto";
+  int iters = 12;
+  CommonOptions common;
+};
+
+// Fails before any compute when an output could not be written, so a bad
+// path costs nothing and leaves nothing behind.
+void check_output_dir(const std::string& path) {
+  namespace fs = std::filesystem;
+  const fs::path p(path);
+  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
+  if (fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
+}
+
+void run_flow(FlowArgs& a) {
+  apply_common_options(a.common);
+  check_output_dir(a.out);
+  if (!a.png.empty()) check_output_dir(a.png);
+  const models::RgbImage im1 = io::load_rgb(a.img1);
+  const models::RgbImage im2 = io::load_rgb(a.img2);
+  if (im1.width != im2.width || im1.height != im2.height)
+    throw Error(ErrorKind::BadInput, "images differ in size: " + a.img1 + " is " + std::to_string(im1.width) + "x" +
+                                         std::to_string(im1.height) + ", " + a.img2 + " is " +
+                                         std::to_string(im2.width) + "x" + std::to_string(im2.height));
+  if (im1.width < 16 || im1.height < 16)
+    throw Error(ErrorKind::BadInput, "images are " + std::to_string(im1.width) + "x" + std::to_string(im1.height) +
+                                         ", RAFT needs at least 16 px in each dimension");
+  models::FlowOptions opt;
+  opt.iterations = a.iters;
+  opt.corr = a.corr == "all-pairs" ? models::CorrMode::AllPairs
+             : a.corr == "alternate" ? models::CorrMode::Alternate
+                                     : models::CorrMode::Auto;
+  const std::string weights = a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights;
+  auto model = models::load_flow_model(weights, opt);
+
+  const auto t0 = std::chrono::steady_clock::now();
+  const nn::Tensor flow = model->flow(im1, im2);  // (2, H, W)
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  io::write_flo(a.out, flow);
+  if (!a.png.empty()) {
+    try {
+      io::save_rgb(viz::flow_to_rgb(flow), a.png);
+    } catch (...) {
+      std::remove(a.out.c_str());  // all outputs or none
+      throw;
+    }
+  }
+  double mean = 0;
+  for (int y = 0; y < flow.h(); ++y)
+    for (int x = 0; x < flow.w(); ++x) mean += std::hypot(flow.at(0, y, x), flow.at(1, y, x));
+  mean /= double(flow.plane());
+  char line[512];
+  std::snprintf(line, sizeof line, "%s %dx%d, %d iterations, %.2f s, %d threads, mean |f| %.3f px -> %s%s%s",
+                model->name().c_str(), flow.w(), flow.h(), a.iters, secs, omp_get_max_threads(), mean, a.out.c_str(),
+                a.png.empty() ? "" : ", ", a.png.c_str());
+  std::cout << line << "\n";
+  finish_common_options(a.common);
+}
+
+SubcommandRegistrar reg(10, [](CLI::App& app) {
+  auto a = std::make_shared<FlowArgs>();
+  CLI::App* c = app.add_subcommand("flow", "Dense optical flow between two images (RAFT), as .flo and a colour PNG");
+  c->add_option("IMG1", a->img1, "First image")->required();
+  c->add_option("IMG2", a->img2, "Second image (the flow maps IMG1 pixels into it)")->required();
+  c->add_option("-o,--output", a->out, "Output Middlebury .flo file")->required();
+  c->add_option("--png", a->png, "Also write the Middlebury colour-wheel visualisation (PNG)");
+  c->add_option("--weights", a->weights, "RAFT weight file (.h5 from weights-tools/convert.py); default raft-small.h5");
+  c->add_option("--iters", a->iters, "Refinement iterations")->check(CLI::Range(1, 1000))->capture_default_str();
+  c->add_option("--corr", a->corr, "Correlation: all-pairs volume, alternate (on the fly, low memory) or auto")
+      ->check(CLI::IsMember({"all-pairs", "alternate", "auto"}))
+      ->capture_default_str();
+  add_common_options(c, a->common);
+  c->callback([a] { run_flow(*a); });
+});
+
+}  // namespace
+}  // namespace ss::cli
