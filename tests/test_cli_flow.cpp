@@ -1,0 +1,193 @@
+// `shutterscope flow` as a user runs it: the built executable on bad inputs
+// (exit code, one line on stderr, nothing written) and on a good pair.
+#include <gtest/gtest.h>
+#include <hdf5.h>
+
+#include <algorithm>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include "estimator/io.h"
+#include "nn/error.h"
+#include "tests/golden.h"
+#include "tests/test_env.h"
+
+using namespace ss;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CliRun {
+  int rc = -1;
+  std::string err, out;
+};
+
+std::string slurp(const std::string& p) {
+  std::ifstream f(p);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+class CliFlow : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) /
+           ("cli_flow_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
+    img1_ = (dir_ / "a.png").string();
+    img2_ = (dir_ / "b.png").string();
+    io::save_rgb(g.get("image1").rgb(), img1_);
+    io::save_rgb(g.get("image2").rgb(), img2_);
+    weights_ = test::fixture_dir() + "/raft_small_random_weights.h5";
+    out_ = (dir_ / "out.flo").string();
+    png_ = (dir_ / "out.png").string();
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  CliRun run(const std::string& args) {
+    const std::string e = (dir_ / "stderr.txt").string(), o = (dir_ / "stdout.txt").string();
+    CliRun r;
+    r.rc = test::run_command("OMP_NUM_THREADS=2 " + test::cli_path() + " flow " + args + " >" + o + " 2>" + e);
+    r.err = slurp(e);
+    r.out = slurp(o);
+    fs::remove(e);
+    fs::remove(o);
+    return r;
+  }
+
+  // A bad run: the documented exit code, exactly one stderr line naming the
+  // problem, and no output (nor a temporary) left in the folder.
+  void expect_failure(const std::string& args, ErrorKind kind, const std::string& needle) {
+    const std::set<std::string> before = listing();
+    const CliRun r = run(args);
+    EXPECT_EQ(r.rc, exit_code(kind)) << args << "\nstderr: " << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_EQ(r.err.rfind("shutterscope: error: ", 0), 0u) << r.err;
+    EXPECT_NE(r.err.find(needle), std::string::npos) << "stderr: " << r.err;
+    EXPECT_EQ(listing(), before) << "a failed run left files behind";
+  }
+
+  std::set<std::string> listing() const {
+    std::set<std::string> s;
+    for (const auto& e : fs::directory_iterator(dir_)) s.insert(e.path().filename().string());
+    return s;
+  }
+
+  std::string write_image(const std::string& name, int w, int h) {
+    models::RgbImage im;
+    im.width = w;
+    im.height = h;
+    im.rgb.assign(std::size_t(w) * h * 3, 90);
+    const std::string p = (dir_ / name).string();
+    io::save_rgb(im, p);
+    return p;
+  }
+
+  // A well-formed shutterscope weight file that is not RAFT's.
+  std::string write_foreign_weights() {
+    const std::string p = (dir_ / "blurnet.h5").string();
+    hid_t f = H5Fcreate(p.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t space = H5Screate(H5S_SCALAR);
+    const auto str_attr = [&](const char* k, const char* v) {
+      hid_t t = H5Tcopy(H5T_C_S1);
+      H5Tset_size(t, std::strlen(v));
+      hid_t a = H5Acreate2(f, k, t, space, H5P_DEFAULT, H5P_DEFAULT);
+      H5Awrite(a, t, v);
+      H5Aclose(a);
+      H5Tclose(t);
+    };
+    str_attr("format", "shutterscope-weights");
+    str_attr("model", "blurnet");
+    str_attr("variant", "gong2017");
+    const long long one = 1;
+    hid_t a = H5Acreate2(f, "format_version", H5T_NATIVE_LLONG, space, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, H5T_NATIVE_LLONG, &one);
+    H5Aclose(a);
+    H5Sclose(space);
+    H5Fclose(f);
+    return p;
+  }
+
+  fs::path dir_;
+  std::string img1_, img2_, weights_, out_, png_;
+};
+
+}  // namespace
+
+TEST_F(CliFlow, GoodRunWritesFloAndPngMatchingTorch) {
+  const CliRun r = run(img1_ + " " + img2_ + " -o " + out_ + " --png " + png_ + " --weights " + weights_ +
+                       " --iters 4 --corr all-pairs --threads 2");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_NE(r.out.find("raft-small 131x125, 4 iterations"), std::string::npos) << r.out;
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1) << r.out;
+  const nn::Tensor flow = io::read_flo(out_);  // (2, 125, 131)
+  const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
+  // PNG round trip of the inputs is lossless, so this is the golden flow.
+  const test::Diff d = test::compare(flow, g.get("flow").tensor());
+  EXPECT_LE(d.max_abs, 1e-4) << "mean " << d.mean_abs;
+  const models::RgbImage viz = io::load_rgb(png_);
+  EXPECT_EQ(viz.width, 131);
+  EXPECT_EQ(viz.height, 125);
+  EXPECT_EQ(listing(), (std::set<std::string>{"a.png", "b.png", "out.flo", "out.png"}));
+}
+
+TEST_F(CliFlow, MissingWeightFile) {
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --png " + png_ + " --weights " + (dir_ / "nope.h5").string(),
+                 ErrorKind::InputMissing, "nope.h5");
+}
+
+TEST_F(CliFlow, CorruptWeightFile) {
+  const std::string w = (dir_ / "corrupt.h5").string();
+  std::ofstream(w) << "this is not HDF5";
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + w, ErrorKind::BadWeights, "corrupt.h5");
+}
+
+TEST_F(CliFlow, TruncatedWeightFile) {
+  const std::string w = (dir_ / "trunc.h5").string();
+  {
+    std::ifstream in(weights_, std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::ofstream(w, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  }
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + w, ErrorKind::BadWeights, "trunc.h5");
+}
+
+TEST_F(CliFlow, WeightsForAnotherModel) {
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + write_foreign_weights(), ErrorKind::BadWeights,
+                 "expected 'raft'");
+}
+
+TEST_F(CliFlow, ImagesOfDifferentSizes) {
+  const std::string c = write_image("c.png", 130, 125);
+  expect_failure(img1_ + " " + c + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput, "differ in size");
+}
+
+TEST_F(CliFlow, UnreadableAndMissingImages) {
+  const std::string bad = (dir_ / "bad.png").string();
+  std::ofstream(bad) << "not a png";
+  expect_failure(img1_ + " " + bad + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput, "bad.png");
+  expect_failure((dir_ / "absent.png").string() + " " + img2_ + " -o " + out_ + " --weights " + weights_,
+                 ErrorKind::InputMissing, "absent.png");
+}
+
+TEST_F(CliFlow, ImagesBelowSixteenPixels) {
+  const std::string s1 = write_image("s1.png", 15, 64), s2 = write_image("s2.png", 15, 64);
+  expect_failure(s1 + " " + s2 + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput, "at least 16 px");
+  const std::string t1 = write_image("t1.png", 64, 8), t2 = write_image("t2.png", 64, 8);
+  expect_failure(t1 + " " + t2 + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput, "at least 16 px");
+}
+
+TEST_F(CliFlow, UnwritableOutputAndBadOptions) {
+  expect_failure(img1_ + " " + img2_ + " -o " + (dir_ / "no_such_dir" / "x.flo").string() + " --weights " + weights_,
+                 ErrorKind::OutputFailed, "does not exist");
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ + " --corr sideways", ErrorKind::Usage,
+                 "sideways");
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ + " --iters 0", ErrorKind::Usage,
+                 "iters");
+}
