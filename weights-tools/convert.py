@@ -272,7 +272,10 @@ def raft_tensors(sd):
     for k, v in sd.items():
         if k.endswith(".num_batches_tracked"):
             continue
-        names = [k] if naming == "authors" else torchvision_to_authors(k, variant)
+        try:
+            names = [k] if naming == "authors" else torchvision_to_authors(k, variant)
+        except ConvertError:
+            names = [k]  # no rule fits: reported below among the unexpected keys
         for n in names:
             if n in mapped:
                 raise ConvertError("two source keys map to %s" % n)
@@ -357,7 +360,7 @@ def convert(in_path, out_path, compress=False):
         return "converted %s (Caffe blur net) -> %s" % (in_path, out_path)
     fmt = torch_reader.detect_format(in_path)
     if fmt is None:
-        raise ConvertError("%s is neither a torch checkpoint (zip or legacy) nor a .caffemodel" % in_path)
+        raise ConvertError("%s is not a torch checkpoint (neither zip nor legacy torch.save format) nor a .caffemodel" % in_path)
     if not _looks_like_raft(in_path):
         _dispatch_blurnet("convert_ckpt.py", in_path, out_path)
         return "converted %s (blur-net checkpoint) -> %s" % (in_path, out_path)

@@ -1,0 +1,284 @@
+// weights-tools/convert.py end to end: checkpoints written by torch itself
+// (weights-tools/make_test_checkpoints.py) in both torch.save containers, with
+// and without DataParallel's "module." prefix, are converted and read back with
+// nn::WeightStore; every tensor must equal torch's value bit for bit. Broken
+// inputs must fail with one line on stderr and leave no output file. The
+// official RAFT-small checkpoint, when ../shared has it, must convert to the
+// 106 tensors / 990,162 parameters recorded in raft-small_tensors.txt.
+// Needs Debian's python3 with torch; skips with the reason otherwise.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "nn/error.h"
+#include "nn/weights.h"
+#include "tests/test_env.h"
+
+using namespace ss;
+using ss::nn::WeightStore;
+using ss::nn::WeightTensor;
+
+namespace {
+
+std::string tools() { return test::source_dir() + "/weights-tools"; }
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+std::string shell_quote(const std::string& s) { return "'" + s + "'"; }
+
+// The checkpoints are regenerated once per test process so stale cache files
+// from an older generator can never be what passes.
+const std::string& checkpoint_dir(std::string* skip) {
+  static std::string dir, why;
+  static bool done = false;
+  if (!done) {
+    done = true;
+    const std::string py = test::torch_python(&why);
+    if (!py.empty()) {
+      const std::string d = test::cache_dir() + "/convert_test";
+      std::filesystem::remove_all(d);
+      const int rc = test::run_command(py + " " + shell_quote(tools() + "/make_test_checkpoints.py") + " " +
+                                       shell_quote(d) + " >/dev/null");
+      if (rc == 0)
+        dir = d;
+      else
+        why = "make_test_checkpoints.py failed with status " + std::to_string(rc);
+    }
+  }
+  if (skip) *skip = why;
+  return dir;
+}
+
+struct RunResult {
+  int status;
+  std::string out, err;
+};
+
+RunResult run_convert(const std::string& in, const std::string& out) {
+  std::string why;
+  const std::string py = test::torch_python(&why);
+  const std::string log = out + ".log";
+  const std::string errf = out + ".err";
+  RunResult r;
+  r.status = test::run_command(py + " " + shell_quote(tools() + "/convert.py") + " " + shell_quote(in) + " " +
+                               shell_quote(out) + " >" + shell_quote(log) + " 2>" + shell_quote(errf));
+  r.out = slurp(log);
+  r.err = slurp(errf);
+  std::remove(log.c_str());
+  std::remove(errf.c_str());
+  return r;
+}
+
+std::string sha256_of(const std::string& path) {
+  const std::string tmp = path + ".sha";
+  test::run_command("sha256sum " + shell_quote(path) + " >" + shell_quote(tmp));
+  std::string s = slurp(tmp);
+  std::remove(tmp.c_str());
+  return s.substr(0, 64);
+}
+
+bool bit_equal(const WeightTensor& a, const WeightTensor& b) {
+  return a.shape == b.shape && a.data.size() == b.data.size() &&
+         std::memcmp(a.data.data(), b.data.data(), a.data.size() * sizeof(float)) == 0;
+}
+
+#define REQUIRE_CHECKPOINTS(dir)                                  \
+  std::string skip_reason_;                                       \
+  const std::string dir = checkpoint_dir(&skip_reason_);          \
+  if (dir.empty()) GTEST_SKIP() << "needs Debian torch: " << skip_reason_
+
+void expect_small_attrs(const WeightStore& ws) {
+  EXPECT_EQ(ws.attr("format"), "shutterscope-weights");
+  EXPECT_EQ(ws.attr_int("format_version", -1), 1);
+  EXPECT_EQ(ws.attr("model"), "raft");
+  EXPECT_EQ(ws.attr("variant"), "small");
+  EXPECT_EQ(ws.attr_int("corr_levels", -1), 4);
+  EXPECT_EQ(ws.attr_int("corr_radius", -1), 3);
+  EXPECT_EQ(ws.attr_int("hidden_dim", -1), 96);
+  EXPECT_EQ(ws.attr_int("context_dim", -1), 64);
+  EXPECT_EQ(ws.attr_int("fnet_dim", -1), 128);
+  EXPECT_FALSE(ws.attr("converter_version").empty());
+}
+
+}  // namespace
+
+TEST(ConvertPy, SmallInBothContainersWithAndWithoutModulePrefixEqualsTorch) {
+  REQUIRE_CHECKPOINTS(dir);
+  // The reference holds torch's own values under the authors' names, assigned
+  // by position (not through convert.py's rules).
+  const WeightStore ref = WeightStore::load(dir + "/small_reference.h5");
+  ASSERT_EQ(ref.tensors().size(), 106u);
+  for (const char* name : {"small_zip", "small_legacy", "small_zip_module", "small_legacy_module"}) {
+    SCOPED_TRACE(name);
+    const std::string in = dir + "/" + name + ".pth", out = dir + "/" + name + ".h5";
+    const RunResult r = run_convert(in, out);
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_NE(r.out.find("raft-small"), std::string::npos) << r.out;
+    EXPECT_NE(r.out.find("106 tensors, 990162 parameters"), std::string::npos) << r.out;
+    const WeightStore ws = WeightStore::load(out);
+    expect_small_attrs(ws);
+    EXPECT_EQ(ws.attr("source_sha256"), sha256_of(in));
+    EXPECT_EQ(ws.attr("source_format"), std::string(name).find("zip") != std::string::npos ? "torch-zip"
+                                                                                          : "torch-legacy");
+    EXPECT_EQ(ws.attr("source_naming"), "torchvision");
+    ASSERT_EQ(ws.tensors().size(), ref.tensors().size());
+    int64_t params = 0;
+    for (const auto& kv : ref.tensors()) {
+      ASSERT_TRUE(ws.has(kv.first)) << kv.first;
+      const WeightTensor& t = ws.get(kv.first);
+      EXPECT_EQ(t.dtype, "float32");
+      EXPECT_TRUE(bit_equal(t, kv.second)) << kv.first << " differs from torch's value";
+      params += t.numel();
+    }
+    EXPECT_EQ(params, 990162);
+  }
+}
+
+TEST(ConvertPy, LargeTorchvisionNamesMapOntoTheAuthorsNames) {
+  REQUIRE_CHECKPOINTS(dir);
+  const std::string out = dir + "/large.h5";
+  const RunResult r = run_convert(dir + "/large_zip_module.pth", out);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const WeightStore ws = WeightStore::load(out);
+  const WeightStore tv = WeightStore::load(dir + "/large_reference.h5");  // torchvision names
+  EXPECT_EQ(ws.attr("variant"), "large");
+  EXPECT_EQ(ws.attr_int("corr_radius", -1), 4);
+  EXPECT_EQ(ws.attr_int("hidden_dim", -1), 128);
+  EXPECT_EQ(ws.attr_int("context_dim", -1), 128);
+  EXPECT_EQ(ws.attr_int("fnet_dim", -1), 256);
+  // 154 torchvision tensors; the two strided cnet blocks' BatchNorms appear
+  // twice in the authors' state dict (norm3 and downsample.1): 154 + 8.
+  EXPECT_EQ(ws.tensors().size(), 162u);
+  // One hand-checked pair per kind of rule (written here independently of convert.py).
+  const std::vector<std::pair<std::string, std::string>> pairs = {
+      {"fnet.conv1.weight", "feature_encoder.convnormrelu.0.weight"},
+      {"fnet.conv2.bias", "feature_encoder.conv.bias"},
+      {"fnet.layer1.1.conv2.weight", "feature_encoder.layer1.1.convnormrelu2.0.weight"},
+      {"fnet.layer3.0.downsample.0.weight", "feature_encoder.layer3.0.downsample.0.weight"},
+      {"cnet.norm1.running_var", "context_encoder.convnormrelu.1.running_var"},
+      {"cnet.layer2.1.norm2.running_mean", "context_encoder.layer2.1.convnormrelu2.1.running_mean"},
+      {"cnet.layer2.0.norm3.weight", "context_encoder.layer2.0.downsample.1.weight"},
+      {"cnet.layer2.0.downsample.1.weight", "context_encoder.layer2.0.downsample.1.weight"},
+      {"cnet.layer3.0.norm3.bias", "context_encoder.layer3.0.downsample.1.bias"},
+      {"update_block.encoder.convc2.weight", "update_block.motion_encoder.convcorr2.0.weight"},
+      {"update_block.encoder.convf1.bias", "update_block.motion_encoder.convflow1.0.bias"},
+      {"update_block.encoder.conv.weight", "update_block.motion_encoder.conv.0.weight"},
+      {"update_block.gru.convz1.weight", "update_block.recurrent_block.convgru1.convz.weight"},
+      {"update_block.gru.convq2.weight", "update_block.recurrent_block.convgru2.convq.weight"},
+      {"update_block.gru.convr2.bias", "update_block.recurrent_block.convgru2.convr.bias"},
+      {"update_block.flow_head.conv2.weight", "update_block.flow_head.conv2.weight"},
+      {"update_block.mask.0.weight", "mask_predictor.convrelu.0.weight"},
+      {"update_block.mask.2.bias", "mask_predictor.conv.bias"},
+  };
+  for (const auto& p : pairs) {
+    ASSERT_TRUE(ws.has(p.first)) << p.first;
+    EXPECT_TRUE(bit_equal(ws.get(p.first), tv.get(p.second))) << p.first << " != torchvision " << p.second;
+  }
+  EXPECT_FALSE(ws.has("cnet.norm1.num_batches_tracked"));
+}
+
+TEST(ConvertPy, MappingAgreesWithTorchvisionsModuleTree) {
+  std::string why;
+  const std::string py = test::torch_python(&why);
+  if (py.empty()) GTEST_SKIP() << "needs Debian torch: " << why;
+  std::string cmd = py + " " + shell_quote(tools() + "/check_mapping.py");
+  const std::string official = test::shared_dir().empty() ? "" : test::shared_dir() + "/weights/raft-small.pth";
+  if (!official.empty() && test::file_exists(official)) cmd += " " + shell_quote(official);
+  EXPECT_EQ(test::run_command(cmd), 0) << "check_mapping.py reported a mismatch (see log)";
+}
+
+TEST(ConvertPy, BrokenInputsFailWithOneLineAndNoOutput) {
+  REQUIRE_CHECKPOINTS(dir);
+  const std::map<std::string, std::string> cases = {
+      {"not_a_checkpoint", "not a torch checkpoint"},
+      {"truncated_legacy", "truncated"},
+      {"truncated_zip", "truncated"},
+      {"nan", "NaN/Inf"},
+      {"incomplete", "unknown key set for RAFT-small"},
+      {"does_not_exist", "not found"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.first);
+    const std::string out = dir + "/" + c.first + ".h5";
+    std::remove(out.c_str());
+    const RunResult r = run_convert(dir + "/" + c.first + ".pth", out);
+    EXPECT_NE(r.status, 0);
+    EXPECT_EQ(r.err.rfind("convert.py: error: ", 0), 0u) << r.err;
+    EXPECT_NE(r.err.find(c.second), std::string::npos) << r.err;
+    ASSERT_FALSE(r.err.empty());
+    EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << "stderr must be one line: " << r.err;
+    EXPECT_FALSE(test::file_exists(out)) << "left an output file";
+    EXPECT_FALSE(test::file_exists(out + ".tmp")) << "left a temporary file";
+  }
+}
+
+TEST(ConvertPy, OfficialRaftSmallCheckpoint) {
+  const std::string shared = test::shared_dir();
+  const std::string pth = shared + "/weights/raft-small.pth";
+  if (shared.empty() || !test::file_exists(pth)) GTEST_SKIP() << "../shared/weights/raft-small.pth is absent";
+  std::string why;
+  if (test::torch_python(&why).empty()) GTEST_SKIP() << "needs Debian python3 with numpy/h5py: " << why;
+  const std::string out = test::cache_dir() + "/convert_test_official_raft-small.h5";
+  std::remove(out.c_str());
+  const RunResult r = run_convert(pth, out);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const WeightStore ws = WeightStore::load(out);
+  expect_small_attrs(ws);
+  EXPECT_EQ(ws.attr("source_naming"), "authors");
+  EXPECT_EQ(ws.attr("source_format"), "torch-legacy");
+  const std::string sums = slurp(shared + "/weights/SHA256SUMS");
+  EXPECT_EQ(ws.attr("source_sha256"), sums.substr(0, 64));
+
+  // raft-small_tensors.txt: "('module.NAME', 'FloatStorage', (d0, d1, ...), offset)" per tensor,
+  // "n_entries N total_params P", then "module.NAME (v0, v1, ...)" sample lines.
+  std::ifstream txt(shared + "/weights/raft-small_tensors.txt");
+  ASSERT_TRUE(txt) << "raft-small_tensors.txt missing";
+  const std::regex entry(R"(^\('module\.([^']+)', 'FloatStorage', \(([0-9, ]*)\), \d+\)$)");
+  const std::regex sample(R"(^module\.(\S+) \(([-0-9eE+., ]+)\)$)");
+  std::string line;
+  size_t entries = 0, samples = 0;
+  int64_t params = 0;
+  while (std::getline(txt, line)) {
+    std::smatch m;
+    if (std::regex_match(line, m, entry)) {
+      ++entries;
+      std::vector<int64_t> shape;
+      std::stringstream dims(m[2].str());
+      std::string d;
+      while (std::getline(dims, d, ','))
+        if (d.find_first_not_of(' ') != std::string::npos) shape.push_back(std::stoll(d));
+      ASSERT_TRUE(ws.has(m[1].str())) << m[1].str();
+      EXPECT_EQ(ws.get(m[1].str()).shape, shape) << m[1].str();
+      params += ws.get(m[1].str()).numel();
+    } else if (std::regex_match(line, m, sample)) {
+      const WeightTensor& t = ws.get(m[1].str());
+      std::stringstream vals(m[2].str());
+      std::string v;
+      size_t i = 0;
+      while (std::getline(vals, v, ',')) {
+        ASSERT_LT(i, t.data.size());
+        // The list prints float32 values widened to double: exact after narrowing.
+        EXPECT_EQ(t.data[i], static_cast<float>(std::stod(v))) << m[1].str() << "[" << i << "]";
+        ++i;
+      }
+      samples += i;
+    }
+  }
+  EXPECT_EQ(entries, 106u);
+  EXPECT_EQ(ws.tensors().size(), 106u);
+  EXPECT_EQ(params, 990162);
+  EXPECT_GE(samples, 8u);
+}
