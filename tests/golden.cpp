@@ -125,7 +125,7 @@ nn::Tensor GoldenArray::tensor() const {
     s = {1, 1, int(shape[0])};
   else
     throw Error(ErrorKind::BadInput, "golden array of rank " + std::to_string(shape.size()) + " has no CHW view");
-  nn::Tensor t = nn::Tensor::zeros(s);
+  nn::Tensor t = nn::Tensor::zeros(s);  // (C, H, W) as mapped above
   std::memcpy(t.data(), f32.data(), f32.size() * sizeof(float));
   return t;
 }

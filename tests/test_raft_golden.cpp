@@ -113,7 +113,7 @@ TEST(RaftGolden, WarmStartMatchesTorch) {
     Raft m(f.ws);
     m.options().corr = CorrMode::AllPairs;
     const nn::Tensor init = f.g.get("warm_init").tensor();  // (2, Hp/8, Wp/8)
-    const nn::Tensor out = m.run(f.g.get("image1").rgb(), f.g.get("image2").rgb(), &init, int(f.g.attr_int("warm_iters")));
+    const nn::Tensor out = m.run(f.g.get("image1").rgb(), f.g.get("image2").rgb(), &init, int(f.g.attr_int("warm_iters")));  // (2, H, W)
     const test::Diff d = test::compare(out, f.g.get("flow_warm").tensor());
     EXPECT_LE(d.max_abs, tol_for(variant) * std::max(1.0, d.ref_max)) << variant << " warm start: max |d| " << d.max_abs;
     std::cout << "[raft-" << variant << " warm] flow max |d| " << d.max_abs << " px, mean " << d.mean_abs << " px\n";
@@ -179,8 +179,8 @@ TEST(RaftGolden, FullResWarmStartIsBoxDownsampled) {
       low.at(0, y, x) = 0.5f;
       low.at(1, y, x) = -0.25f;
     }
-  const nn::Tensor via_iface = m.flow(a, b, warm);
-  const nn::Tensor direct = m.run(a, b, &low, 2);
+  const nn::Tensor via_iface = m.flow(a, b, warm);  // (2, H, W)
+  const nn::Tensor direct = m.run(a, b, &low, 2);  // (2, H, W)
   const test::Diff d = test::compare(via_iface, direct);
   EXPECT_EQ(d.max_abs, 0.0);
 }
@@ -279,8 +279,8 @@ TEST(RaftModel, ReplansPerResolutionAndStaysDeterministic) {
       ca.rgb.push_back(a.rgb[std::size_t(y) * a.width * 3 + x]);
       cb.rgb.push_back(b.rgb[std::size_t(y) * b.width * 3 + x]);
     }
-  const nn::Tensor crop = m.flow(ca, cb);
+  const nn::Tensor crop = m.flow(ca, cb);  // (2, 40, 33)
   EXPECT_EQ(crop.shape(), (nn::Shape{2, 40, 33}));
-  const nn::Tensor again = m.flow(a, b);
+  const nn::Tensor again = m.flow(a, b);  // (2, H, W)
   EXPECT_EQ(test::compare(again, first).max_abs, 0.0);
 }

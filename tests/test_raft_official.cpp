@@ -83,7 +83,7 @@ TEST_F(RaftOfficial, SintelFullResolutionMatchesPyTorch) {
   const nn::Tensor ref = torch_flow(d + "frame_0016.png", d + "frame_0017.png", "sintel_0016_0017");  // (2,436,1024)
   auto model = models::load_flow_model(h5_);
   model->options().iterations = 12;
-  const nn::Tensor ours = model->flow(io::load_rgb(d + "frame_0016.png"), io::load_rgb(d + "frame_0017.png"));
+  const nn::Tensor ours = model->flow(io::load_rgb(d + "frame_0016.png"), io::load_rgb(d + "frame_0017.png"));  // (2, 436, 1024)
   ASSERT_EQ(ours.shape(), (nn::Shape{2, 436, 1024}));
   const Epe e = epe(ours, ref);
   std::cout << "[raft-small official, Sintel 0016->0017 1024x436, 12 iters] |ours - torch| mean " << e.mean
@@ -97,11 +97,11 @@ TEST_F(RaftOfficial, SintelFullResolutionMatchesPyTorch) {
 TEST_F(RaftOfficial, FlyingChairsEpeEqualsPyTorch) {
   const std::string d = shared_ + "/data/flyingchairs/";
   const nn::Tensor gt = io::read_flo(d + "11439_flow.flo");  // (2, 384, 512)
-  const nn::Tensor ref = torch_flow(d + "11439_img1.ppm", d + "11439_img2.ppm", "chairs_11439", d + "11439_flow.flo");
+  const nn::Tensor ref = torch_flow(d + "11439_img1.ppm", d + "11439_img2.ppm", "chairs_11439", d + "11439_flow.flo");  // (2, 384, 512)
   const auto a = io::load_rgb(d + "11439_img1.ppm"), b = io::load_rgb(d + "11439_img2.ppm");
   models::Raft model(nn::WeightStore::load(h5_));
   model.options().corr = CorrMode::AllPairs;
-  const nn::Tensor ours = model.flow(a, b);
+  const nn::Tensor ours = model.flow(a, b);  // (2, 384, 512)
   const double epe_ours = epe(ours, gt).mean, epe_torch = epe(ref, gt).mean;
   std::cout << "[raft-small official, FlyingChairs 11439] EPE ours " << epe_ours << " px, PyTorch " << epe_torch
             << " px\n";
@@ -112,7 +112,7 @@ TEST_F(RaftOfficial, FlyingChairsEpeEqualsPyTorch) {
 
   // Alternate correlation on real features: the same flow.
   model.options().corr = CorrMode::Alternate;
-  const nn::Tensor alt = model.flow(a, b);
+  const nn::Tensor alt = model.flow(a, b);  // (2, 384, 512)
   const Epe e = epe(alt, ours);
   std::cout << "[raft-small official, FlyingChairs 11439] alternate vs all-pairs: mean " << e.mean << " px, max "
             << e.max << " px\n";
