@@ -284,3 +284,32 @@ TEST(RaftModel, ReplansPerResolutionAndStaysDeterministic) {
   const nn::Tensor again = m.flow(a, b);  // (2, H, W)
   EXPECT_EQ(test::compare(again, first).max_abs, 0.0);
 }
+
+// The smallest accepted inputs leave the coarse pyramid levels empty (16 px ->
+// a 2x2 grid -> levels 2x2, 1x1, none, none); those levels must read as zeros
+// in both corr modes, never as garbage or NaN.
+TEST(RaftModel, SmallestInputsGiveFiniteEqualFlowInBothCorrModes) {
+  for (const std::string variant : {"small", "large"}) {
+    Fixture f = load_fixture(variant);
+    Raft m(f.ws);
+    m.options().iterations = 3;
+    const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+    for (const auto& [cw, ch] : {std::pair{16, 16}, std::pair{23, 17}}) {
+      models::RgbImage ca, cb;
+      ca.width = cb.width = cw;
+      ca.height = cb.height = ch;
+      for (int y = 0; y < ch; ++y)
+        for (int x = 0; x < cw * 3; ++x) {
+          ca.rgb.push_back(a.rgb[std::size_t(y + 40) * a.width * 3 + 60 * 3 + x]);
+          cb.rgb.push_back(b.rgb[std::size_t(y + 40) * b.width * 3 + 60 * 3 + x]);
+        }
+      m.options().corr = CorrMode::AllPairs;
+      const nn::Tensor all = m.flow(ca, cb);  // (2, ch, cw)
+      m.options().corr = CorrMode::Alternate;
+      const nn::Tensor alt = m.flow(ca, cb);  // (2, ch, cw)
+      ASSERT_EQ(all.shape(), (nn::Shape{2, ch, cw}));
+      for (std::size_t i = 0; i < all.numel(); ++i) ASSERT_TRUE(std::isfinite(all.data()[i])) << variant;
+      EXPECT_LE(test::compare(alt, all).max_abs, 1e-4) << variant << " " << cw << "x" << ch;
+    }
+  }
+}
