@@ -179,3 +179,174 @@ void ConvShapes(benchmark::internal::Benchmark* b) {
 BENCHMARK(BM_Kernels_Conv)->Apply(ConvShapes)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond)->MinTime(0.2);
 
 }  // namespace
+
+namespace {
+
+// RAFT's 1/8 feature maps of a 440x1024 frame: 55x128.
+constexpr int kH8 = 55, kW8 = 128;
+
+// args: C, threads
+void BM_Kernels_CorrAllPairs(benchmark::State& st) {
+  const int C = int(st.range(0));
+  omp_set_num_threads(int(st.range(1)));
+  const std::size_t HW = std::size_t(kH8) * kW8;
+  auto f1 = rnd(C * HW, 1), f2 = rnd(C * HW, 2);
+  std::vector<float> corr(HW * HW + 16);
+  for (auto _ : st) {
+    corr_all_pairs_f32(f1.data(), f2.data(), C, kH8, kW8, corr.data());
+    benchmark::ClobberMemory();
+  }
+  const double flops = 2.0 * HW * HW * C;
+  st.counters["GFLOPs"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["pct_peak"] = benchmark::Counter(flops * 100.0 / fma_peak(), benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_CorrAllPairs)->ArgsProduct({{128, 256}, {1, 2}})->ArgNames({"C", "thr"})
+    ->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
+
+// Flow of a few pixels with sub-pixel parts, as in RAFT's later iterations.
+std::vector<float> coords_for(int H, int W) {
+  const std::size_t HW = std::size_t(H) * W;
+  auto f = rnd(2 * HW, 5, -4.f, 4.f);
+  std::vector<float> c(2 * HW + 16);
+  for (std::size_t p = 0; p < HW; ++p) {
+    c[p] = float(p % W) + f[p];
+    c[HW + p] = float(p / W) + f[HW + p];
+  }
+  return c;
+}
+
+// args: levels, radius, threads. The all-pairs pyramid of a 440x1024 frame
+// (RAFT-small: 4 levels, r=3; RAFT-large: 4 levels, r=4).
+void BM_Kernels_CorrLookup(benchmark::State& st) {
+  const int levels = int(st.range(0)), r = int(st.range(1));
+  omp_set_num_threads(int(st.range(2)));
+  const std::size_t HW = std::size_t(kH8) * kW8;
+  std::vector<std::vector<float>> vol(levels);
+  CorrPyramid pyr;
+  pyr.levels = levels;
+  int h = kH8, w = kW8;
+  for (int l = 0; l < levels; ++l) {
+    vol[l] = rnd(HW * h * w, 10 + l);
+    pyr.data[l] = vol[l].data(), pyr.h[l] = h, pyr.w[l] = w;
+    h /= 2, w /= 2;
+  }
+  auto coords = coords_for(kH8, kW8);
+  const int d = 2 * r + 1;
+  std::vector<float> out(std::size_t(levels) * d * d * HW + 16);
+  for (auto _ : st) {
+    corr_lookup_f32(pyr, kH8, kW8, coords.data(), r, out.data());
+    benchmark::ClobberMemory();
+  }
+  st.counters["Msamples"] = benchmark::Counter(double(out.size() - 16) * 1e-6, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_CorrLookup)->Args({4, 3, 1})->Args({4, 3, 2})->Args({4, 4, 1})->Args({4, 4, 2})
+    ->ArgNames({"L", "r", "thr"})->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
+
+// args: C, levels, radius, threads: the alternate lookup on the pooled f2 pyramid.
+void BM_Kernels_CorrLookupAlt(benchmark::State& st) {
+  const int C = int(st.range(0)), levels = int(st.range(1)), r = int(st.range(2));
+  omp_set_num_threads(int(st.range(3)));
+  const std::size_t HW = std::size_t(kH8) * kW8;
+  auto f1 = rnd(C * HW, 1);
+  std::vector<std::vector<float>> f2(levels);
+  FeaturePyramid fp;
+  fp.levels = levels;
+  int h = kH8, w = kW8;
+  for (int l = 0; l < levels; ++l) {
+    f2[l] = rnd(std::size_t(C) * h * w, 20 + l);
+    fp.data[l] = f2[l].data(), fp.h[l] = h, fp.w[l] = w;
+    h /= 2, w /= 2;
+  }
+  auto coords = coords_for(kH8, kW8);
+  const int d = 2 * r + 1;
+  std::vector<float> out(std::size_t(levels) * d * d * HW + 16);
+  std::vector<float> scratch(corr_lookup_alt_scratch_floats(C, kH8, kW8, r) + 16);
+  for (auto _ : st) {
+    corr_lookup_alt_f32(f1.data(), C, kH8, kW8, fp, coords.data(), r, out.data(), scratch.data());
+    benchmark::ClobberMemory();
+  }
+  // Useful work: one C-long dot per window tap, (2r+2)^2 taps per pixel and level.
+  const double flops = 2.0 * C * (2 * r + 2) * (2 * r + 2) * double(HW) * levels;
+  st.counters["GFLOPs"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["pct_peak"] = benchmark::Counter(flops * 100.0 / fma_peak(), benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_CorrLookupAlt)->Args({128, 4, 3, 1})->Args({128, 4, 3, 2})->Args({256, 4, 4, 1})
+    ->Args({256, 4, 4, 2})->ArgNames({"C", "L", "r", "thr"})->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
+
+// The first pyramid pooling of the all-pairs volume: 7040 planes of 55x128.
+void BM_Kernels_AvgPoolCorrVolume(benchmark::State& st) {
+  omp_set_num_threads(int(st.range(0)));
+  const std::size_t HW = std::size_t(kH8) * kW8;
+  auto in = rnd(HW * HW, 1);
+  std::vector<float> out(HW * (kH8 / 2) * (kW8 / 2) + 16);
+  for (auto _ : st) {
+    avg_pool2x2_f32(in.data(), int(HW), kH8, kW8, out.data());
+    benchmark::ClobberMemory();
+  }
+  st.SetBytesProcessed(int64_t(st.iterations()) * int64_t((HW * HW + out.size()) * 4));
+}
+BENCHMARK(BM_Kernels_AvgPoolCorrVolume)->Arg(1)->Arg(2)->ArgName("thr")->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMillisecond);
+
+// Blur net pool1: 96 channels of conv1's 534x694 output (640x480 input, pad 30).
+void BM_Kernels_MaxPoolCeilBlur(benchmark::State& st) {
+  omp_set_num_threads(int(st.range(0)));
+  const int C = 96, H = 534, W = 694;
+  auto in = rnd(std::size_t(C) * H * W, 1);
+  std::vector<float> out(std::size_t(C) * ((H + 1) / 2) * ((W + 1) / 2) + 16);
+  for (auto _ : st) {
+    max_pool2x2_ceil_f32(in.data(), C, H, W, out.data());
+    benchmark::ClobberMemory();
+  }
+  st.SetBytesProcessed(int64_t(st.iterations()) * int64_t((in.size() + out.size()) * 4));
+}
+BENCHMARK(BM_Kernels_MaxPoolCeilBlur)->Arg(1)->Arg(2)->ArgName("thr")->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMillisecond);
+
+// RAFT-small's final flow upsampling 55x128 -> 440x1024 (x8).
+void BM_Kernels_UpsampleBilinear8(benchmark::State& st) {
+  omp_set_num_threads(int(st.range(0)));
+  auto in = rnd(2 * kH8 * kW8, 1);
+  std::vector<float> out(2 * 64 * kH8 * kW8 + 16);
+  for (auto _ : st) {
+    upsample_bilinear_ac_f32(in.data(), 2, kH8, kW8, 8 * kH8, 8 * kW8, 8.f, out.data());
+    benchmark::ClobberMemory();
+  }
+  st.SetBytesProcessed(int64_t(st.iterations()) * int64_t(out.size() * 4));
+}
+BENCHMARK(BM_Kernels_UpsampleBilinear8)->Arg(1)->Arg(2)->ArgName("thr")->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMillisecond);
+
+// RAFT-large's convex upsampling at 55x128 (mask 576 channels).
+void BM_Kernels_ConvexUpsample8(benchmark::State& st) {
+  omp_set_num_threads(int(st.range(0)));
+  const std::size_t HW = std::size_t(kH8) * kW8;
+  auto flow = rnd(2 * HW, 1), mask = rnd(576 * HW, 2, -4.f, 4.f);
+  std::vector<float> out(2 * 64 * HW + 16);
+  for (auto _ : st) {
+    convex_upsample8_f32(flow.data(), mask.data(), kH8, kW8, out.data());
+    benchmark::ClobberMemory();
+  }
+  st.counters["Mpix_out"] = benchmark::Counter(64e-6 * HW, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_ConvexUpsample8)->Arg(1)->Arg(2)->ArgName("thr")->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMillisecond);
+
+// Bilinear sampling of a 128-channel 1/8 map at one point per pixel (a warp).
+void BM_Kernels_BilinearSample(benchmark::State& st) {
+  omp_set_num_threads(int(st.range(0)));
+  const int C = 128;
+  const std::size_t HW = std::size_t(kH8) * kW8;
+  auto img = rnd(C * HW, 1);
+  auto coords = coords_for(kH8, kW8);
+  std::vector<float> out(C * HW + 16);
+  for (auto _ : st) {
+    bilinear_sample_zeros_f32(img.data(), C, kH8, kW8, coords.data(), coords.data() + HW, int(HW), out.data());
+    benchmark::ClobberMemory();
+  }
+  st.counters["Msamples"] = benchmark::Counter(1e-6 * C * HW, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_BilinearSample)->Arg(1)->Arg(2)->ArgName("thr")->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMillisecond);
+
+}  // namespace

@@ -6,7 +6,9 @@
 // alternate path, compute) that window once and interpolate it separably:
 // (2r+2)(2r+1) horizontal lerps then (2r+1)^2 vertical ones, instead of
 // 4 (2r+1)^2 bounds-checked taps. Pixels are processed in blocks of kPB so
-// each output channel is written as one contiguous run.
+// each output channel is written as one contiguous run. The alternate path
+// computes its window as (2r+2)^2 dot products on channels-last copies of f1
+// and the f2 pyramid made in caller scratch at the start of each call.
 #include "kernels/correlation.h"
 
 #include <omp.h>
@@ -92,55 +94,83 @@ inline void fetch_window(const float* plane, int h, int w, const Window& win, in
   }
 }
 
-// Alternate path: D[jj][ii] = <f1[:,p], f2[:, ys+jj, xs+ii]> * inv, zero
-// outside. Channel-outer so every f2 access is a run of 2r+2 floats of one row.
-inline void dot_window(const float* f1p, std::size_t HW1, int C, const float* g, int h, int w, const Window& win,
-                       int n, float inv, float* D) {
+// The alternate path works on channels-last copies (HWC, channels padded
+// with zeros to a multiple of 16) in caller scratch: a window tap is then one
+// contiguous C-vector, dotted with the pixel's f1 vector at full SIMD width.
+inline std::size_t padded_channels(int C) { return (std::size_t(C) + 15) / 16 * 16; }
+
+// dst[q][c] = src[c][q] for q < hw, c < Cp (zero for c >= C), in 16x16 tiles;
+// a work-shared loop, called inside a parallel region.
+void transpose_to_hwc(const float* src, int C, std::size_t hw, std::size_t Cp, float* dst) {
+  const long qblocks = long((hw + 15) / 16);
+#pragma omp for schedule(static)
+  for (long qb = 0; qb < qblocks; ++qb) {
+    const std::size_t q0 = std::size_t(qb) * 16, nq = std::min<std::size_t>(16, hw - q0);
+    for (std::size_t c0 = 0; c0 < Cp; c0 += 16)
+      for (std::size_t q = q0; q < q0 + nq; ++q) {
+        float* d = dst + q * Cp + c0;
+        for (std::size_t c = c0; c < c0 + 16; ++c) d[c - c0] = c < std::size_t(C) ? src[c * hw + q] : 0.f;
+      }
+  }
+}
+
+// D[jj][ii] = <f1[:,p], f2[:, ys+jj, xs+ii]> * inv for in-plane taps, zero
+// elsewhere. f1p: the pixel's Cp-vector; g: the level in HWC.
+inline void dot_window_hwc(const float* f1p, std::size_t Cp, const float* g, int h, int w, const Window& win, int n,
+                           float inv, float* D) {
   const long y_lo = std::max<long>(0, -win.ys), y_hi = std::min<long>(n, h - win.ys);  // valid rows [y_lo, y_hi)
   const long x_lo = std::max<long>(0, -win.xs), x_hi = std::min<long>(n, w - win.xs);
   for (int jj = 0; jj < n; ++jj)
     for (int ii = 0; ii < n; ++ii) D[jj * kMaxWin + ii] = 0.f;
   if (y_lo >= y_hi || x_lo >= x_hi) return;
-  const std::size_t hw = std::size_t(h) * w;
+  for (long jj = y_lo; jj < y_hi; ++jj) {
+    const float* row = g + ((win.ys + jj) * w + win.xs) * Cp;
+    float* drow = D + jj * kMaxWin;
+    long ii = x_lo;
 #if defined(__AVX512F__)
-  // One zmm accumulator per window row; lanes [x_lo, x_hi) are the in-plane taps.
-  const __mmask16 m = __mmask16(((1u << x_hi) - 1) & ~((1u << x_lo) - 1));
-  __m512 acc[kMaxWin];
-  for (int jj = 0; jj < kMaxWin; ++jj) acc[jj] = _mm512_setzero_ps();
-  const float* base = g + win.ys * w + win.xs;  // may point before g; only masked lanes are read
-  const int ny = int(y_hi - y_lo);
-  if (n <= 8 && ny == n) {
-    // Full-height window of side <= 8 (radius <= 3): fixed-count inner loop.
-    for (int c = 0; c < C; ++c) {
-      const __m512 f = _mm512_set1_ps(f1p[c * HW1]);
-      const float* row = base + c * hw;
-#pragma GCC unroll 8
-      for (int jj = 0; jj < 8; ++jj)
-        if (jj < n) acc[jj] = _mm512_fmadd_ps(f, _mm512_maskz_loadu_ps(m, row + jj * w), acc[jj]);
+    // Four taps at a time: f1 is loaded once per 16 channels for four FMAs,
+    // and four independent chains hide the FMA latency.
+    for (; ii + 4 <= x_hi; ii += 4) {
+      const float* t = row + ii * Cp;
+      __m512 a0 = _mm512_setzero_ps(), a1 = a0, a2 = a0, a3 = a0;
+      for (std::size_t c = 0; c < Cp; c += 16) {
+        const __m512 f = _mm512_loadu_ps(f1p + c);
+        a0 = _mm512_fmadd_ps(f, _mm512_loadu_ps(t + c), a0);
+        a1 = _mm512_fmadd_ps(f, _mm512_loadu_ps(t + Cp + c), a1);
+        a2 = _mm512_fmadd_ps(f, _mm512_loadu_ps(t + 2 * Cp + c), a2);
+        a3 = _mm512_fmadd_ps(f, _mm512_loadu_ps(t + 3 * Cp + c), a3);
+      }
+      drow[ii] = _mm512_reduce_add_ps(a0) * inv;
+      drow[ii + 1] = _mm512_reduce_add_ps(a1) * inv;
+      drow[ii + 2] = _mm512_reduce_add_ps(a2) * inv;
+      drow[ii + 3] = _mm512_reduce_add_ps(a3) * inv;
     }
-  } else {
-    for (int c = 0; c < C; ++c) {
-      const __m512 f = _mm512_set1_ps(f1p[c * HW1]);
-      const float* row = base + c * hw;
-      for (long jj = y_lo; jj < y_hi; ++jj)
-        acc[jj] = _mm512_fmadd_ps(f, _mm512_maskz_loadu_ps(m, row + jj * w), acc[jj]);
+    for (; ii < x_hi; ++ii) {
+      const float* t = row + ii * Cp;
+      __m512 a0 = _mm512_setzero_ps();
+      for (std::size_t c = 0; c < Cp; c += 16) a0 = _mm512_fmadd_ps(_mm512_loadu_ps(f1p + c), _mm512_loadu_ps(t + c), a0);
+      drow[ii] = _mm512_reduce_add_ps(a0) * inv;
     }
-  }
-  const __m512 vinv = _mm512_set1_ps(inv);
-  for (long jj = y_lo; jj < y_hi; ++jj) _mm512_storeu_ps(D + jj * kMaxWin, _mm512_mul_ps(acc[jj], vinv));
 #else
-  float acc[kMaxWin][kMaxWin] = {};
-  for (int c = 0; c < C; ++c) {
-    const float f = f1p[c * HW1];
-    const float* plane = g + c * hw;
-    for (long jj = y_lo; jj < y_hi; ++jj) {
-      const float* row = plane + (win.ys + jj) * w + win.xs;
-      for (long ii = x_lo; ii < x_hi; ++ii) acc[jj][ii] += f * row[ii];
+    for (; ii < x_hi; ++ii) {
+      const float* t = row + ii * Cp;
+      float acc[16] = {};  // 16 partial sums the compiler can keep in vector lanes
+      for (std::size_t c = 0; c < Cp; c += 16)
+        for (int k = 0; k < 16; ++k) acc[k] += f1p[c + k] * t[c + k];
+      float sum = 0.f;
+      for (int k = 0; k < 16; ++k) sum += acc[k];
+      drow[ii] = sum * inv;
     }
-  }
-  for (long jj = y_lo; jj < y_hi; ++jj)
-    for (long ii = x_lo; ii < x_hi; ++ii) D[jj * kMaxWin + ii] = acc[jj][ii] * inv;
 #endif
+  }
+}
+
+// Sum over the 8 pyramid levels a pooled H1 x W1 map can have: the largest
+// f2 pyramid the scratch is planned for.
+std::size_t pyramid_pixels(int H1, int W1) {
+  std::size_t n = 0;
+  for (int l = 0; l < 8; ++l) n += std::size_t(H1 >> l) * std::size_t(W1 >> l);
+  return n;
 }
 
 }  // namespace
@@ -241,29 +271,44 @@ void corr_lookup_alt_f32(const float* f1, int C, int H1, int W1, const FeaturePy
   }
   check_radius(radius);
   const std::size_t HW1 = std::size_t(H1) * W1;
+  if (HW1 == 0 || f2.levels <= 0) return;
+  const std::size_t Cp = padded_channels(C);
+  std::size_t f2_pixels = 0;
+  for (int l = 0; l < f2.levels; ++l) f2_pixels += std::size_t(f2.h[l]) * f2.w[l];
+  if (f2.levels > 8 || f2_pixels > pyramid_pixels(H1, W1))
+    throw Error(ErrorKind::Internal, "corr_lookup_alt_f32: f2 pyramid larger than the planned scratch");
+  if (!scratch) throw Error(ErrorKind::Internal, "corr_lookup_alt_f32: needs corr_lookup_alt_scratch_floats() of scratch");
+  float* f1t = scratch;  // (HW1, Cp)
+  float* f2t[8];         // level l: (h*w, Cp)
+  f2t[0] = f1t + HW1 * Cp;
+  for (int l = 1; l < f2.levels; ++l) f2t[l] = f2t[l - 1] + std::size_t(f2.h[l - 1]) * f2.w[l - 1] * Cp;
   const int d = 2 * radius + 1, n = d + 1, nch = f2.levels * d * d;
   const float inv = 1.f / std::sqrt(float(C));
   const long blocks = long((HW1 + kPB - 1) / kPB);
 #pragma omp parallel
   {
+    transpose_to_hwc(f1, C, HW1, Cp, f1t);
+    for (int l = 0; l < f2.levels; ++l) transpose_to_hwc(f2.data[l], C, std::size_t(f2.h[l]) * f2.w[l], Cp, f2t[l]);
     alignas(64) float D[kMaxWin * kMaxWin];
     alignas(64) float res[8 * (2 * kMaxRadius + 1) * (2 * kMaxRadius + 1) * kPB];
 #pragma omp for schedule(static)
     for (long b = 0; b < blocks; ++b) {
       const std::size_t p0 = std::size_t(b) * kPB;
       const int np = int(std::min<std::size_t>(kPB, HW1 - p0));
-      for (int k = 0; k < np; ++k) {
-        const std::size_t p = p0 + k;
-        for (int l = 0; l < f2.levels; ++l) {
-          const int h = f2.h[l], w = f2.w[l];
-          const float s = 1.f / float(1 << l);
+      // Level outermost: consecutive pixels' windows overlap, so at one level
+      // most of the next window's taps are still in L1.
+      for (int l = 0; l < f2.levels; ++l) {
+        const int h = f2.h[l], w = f2.w[l];
+        const float s = 1.f / float(1 << l);
+        for (int k = 0; k < np; ++k) {
+          const std::size_t p = p0 + k;
           float* r = res + std::size_t(l) * d * d * kPB + k;
           Window win;
           if (!place_window(coords[p] * s, coords[HW1 + p] * s, radius, h, w, &win)) {
             for (int c = 0; c < d * d; ++c) r[c * kPB] = 0.f;
             continue;
           }
-          dot_window(f1 + p, HW1, C, f2.data[l], h, w, win, n, inv, D);
+          dot_window_hwc(f1t + p * Cp, Cp, f2t[l], h, w, win, n, inv, D);
           interpolate_window(D, radius, win.fx, win.fy, r);
         }
       }
@@ -272,8 +317,10 @@ void corr_lookup_alt_f32(const float* f1, int C, int H1, int W1, const FeaturePy
   }
 }
 
-// The alternate lookup keeps its window accumulators in registers and its
-// per-block results on the stack, so it needs no caller scratch.
-std::size_t corr_lookup_alt_scratch_floats(int C, int H1, int W1, int radius) { return 0; }
+// Channels-last copies of f1 and of the largest f2 pyramid an H1 x W1 map
+// can have (8 floor-pooled levels), channels padded to a multiple of 16.
+std::size_t corr_lookup_alt_scratch_floats(int C, int H1, int W1, int radius) {
+  return padded_channels(C) * (std::size_t(H1) * W1 + pyramid_pixels(H1, W1));
+}
 
 }  // namespace ss::kernels

@@ -190,8 +190,9 @@ TEST_P(KernelsCorrOpt, AllPairsAndBothLookupsMatchReferenceOnOneAndTwoThreads) {
     std::vector<float> out(nch * HW + 16, 777.f), alt(nch * HW + 16, 777.f);
     corr_lookup_f32(pb.pyr, c.H, c.W, pb.coords.data(), c.radius, out.data());
     const std::size_t sf = corr_lookup_alt_scratch_floats(c.C, c.H, c.W, c.radius);
-    std::vector<float> scratch(sf + 16);
+    std::vector<float> scratch(sf + 64, 777.f);
     corr_lookup_alt_f32(pb.f1.data(), c.C, c.H, c.W, pb.fp, pb.coords.data(), c.radius, alt.data(), scratch.data());
+    for (std::size_t i = sf; i < sf + 64; ++i) ASSERT_EQ(scratch[i], 777.f) << "scratch overrun";
     for (std::size_t i = 0; i < nch * HW; ++i) {
       ASSERT_NEAR(out[i], ref[i], lookup_tol(pb, i % HW, false, vmax, abs_max)) << "lookup ch " << i / HW << " px " << i % HW;
       ASSERT_NEAR(alt[i], ref_alt[i], lookup_tol(pb, i % HW, true, vmax, abs_max)) << "alt ch " << i / HW << " px " << i % HW;
@@ -223,4 +224,11 @@ TEST(KernelsCorr, ReferenceModeAndRadiusLimit) {
   EXPECT_EQ(a, b);
   std::vector<float> big(2 * 17 * 17 * HW);
   EXPECT_ANY_THROW(corr_lookup_f32(pb.pyr, 4, 6, pb.coords.data(), 8, big.data()));
+  // An f2 pyramid bigger than the scratch was planned for is refused, not overrun.
+  std::vector<float> scratch(corr_lookup_alt_scratch_floats(5, 4, 6, 1));
+  FeaturePyramid wide = pb.fp;
+  std::vector<float> f2big(5 * 8 * 12);
+  wide.data[0] = f2big.data(), wide.h[0] = 8, wide.w[0] = 12;
+  EXPECT_ANY_THROW(corr_lookup_alt_f32(pb.f1.data(), 5, 4, 6, wide, pb.coords.data(), 1, big.data(), scratch.data()));
+  EXPECT_ANY_THROW(corr_lookup_alt_f32(pb.f1.data(), 5, 4, 6, pb.fp, pb.coords.data(), 1, big.data(), nullptr));
 }
