@@ -1,0 +1,46 @@
+// Transposed 2-D convolution (Caffe "Deconvolution" = PyTorch ConvTranspose2d,
+// groups 1, no padding, no bias), float32, CHW, batch 1.
+//   out[o][y][x] = sum_{i, ky, kx : y = s*iy + ky, x = s*ix + kx} in[i][iy][ix] * w[i][o][ky][kx]
+// Output size (H - 1) * s + k. Weight layout (in_c, out_c, k, k) as both
+// frameworks store it.
+#pragma once
+#include <cstddef>
+#include <memory>
+#include <vector>
+
+namespace ss::kernels {
+
+struct Deconv2dShape {
+  int in_c = 0, out_c = 0;
+  int k = 1;       // square kernel side
+  int stride = 1;  // same on both axes
+  int out_h(int h) const { return (h - 1) * stride + k; }
+  int out_w(int w) const { return (w - 1) * stride + k; }
+  double macs(int h, int w) const { return double(in_c) * out_c * k * k * h * w; }
+};
+
+// Reference: the scatter form of the definition, one input pixel at a time.
+void deconv2d_f32_ref(const Deconv2dShape& s, const float* in /* (in_c,H,W) */, int H, int W,
+                      const float* weight_iokk /* (in_c,out_c,k,k) */, float* out /* (out_c,Ho,Wo) */);
+
+// Weights re-laid once for the optimized path as a row-major (out_c*k*k, in_c)
+// matrix, so each band of input rows becomes one GEMM followed by col2im.
+struct PackedDeconv2d {
+  Deconv2dShape shape;
+  std::vector<float> weight_iokk;  // (in_c,out_c,k,k): the reference path runs from the same object
+  std::vector<float> wt;           // (out_c*k*k, in_c)
+};
+
+PackedDeconv2d deconv2d_pack(const Deconv2dShape& s, const float* weight_iokk);
+
+// Floats of scratch deconv2d_f32 wants for an (H,W) input with up to `threads`
+// OpenMP threads (0: omp_get_max_threads()); one band buffer per thread.
+std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W, int threads = 0);
+
+// Dispatches on kernel_path(). The optimized path runs on as many threads as
+// `scratch_floats` floats of scratch allow (at least one band buffer is
+// required); scratch may be null only in reference mode. `out` is overwritten.
+void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float* out, float* scratch,
+                  std::size_t scratch_floats);
+
+}  // namespace ss::kernels
