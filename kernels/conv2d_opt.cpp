@@ -9,16 +9,73 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <cstring>
 
 #include "kernels/conv2d.h"
 #include "kernels/conv2d_internal.h"
 #include "kernels/gemm.h"
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 
 namespace ss::kernels {
 
 namespace {
+
+// d[n] = row[ix0 + n*sw] for n < cnt where that index lies in [0, W), else 0.
+// One im2col run of a panel row; cnt <= kConvNR. The AVX-512 version reads
+// with masked loads (stride 1) or masked gathers (stride > 1) and masked
+// stores, so it never touches memory outside the row or the panel row.
+inline void fill_run(const float* row, long W, long ix0, int sw, float* d, int cnt) {
+#if defined(__AVX512F__)
+  const __m512i step = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                                          _mm512_set1_epi32(sw));
+  const __m512i zero = _mm512_setzero_si512(), wv = _mm512_set1_epi32(int(W));
+  for (int base = 0; base < cnt; base += 16) {
+    const int m = std::min(16, cnt - base);
+    const __mmask16 lanes = m == 16 ? __mmask16(0xFFFF) : __mmask16((1u << m) - 1);
+    const long first = ix0 + long(base) * sw;
+    __mmask16 ok = lanes;
+    __m512 v;
+    if (first >= 0 && first + long(m - 1) * sw < W) {
+      if (sw == 1) {
+        v = _mm512_maskz_loadu_ps(ok, row + first);
+      } else if (sw == 2) {
+        // Gathers are slow on this core; two masked loads and a lane permute
+        // (even lanes of the 32 floats from `first`) do the same job.
+        const long avail = std::min<long>(32, W - first);
+        const __mmask16 mlo = avail >= 16 ? __mmask16(0xFFFF) : __mmask16((1u << avail) - 1);
+        const __mmask16 mhi = avail >= 32 ? __mmask16(0xFFFF) : avail > 16 ? __mmask16((1u << (avail - 16)) - 1) : 0;
+        const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+        v = _mm512_permutex2var_ps(_mm512_maskz_loadu_ps(mlo, row + first), even,
+                                   _mm512_maskz_loadu_ps(mhi, row + first + 16));
+      } else {
+        v = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), ok, step, row + first, 4);
+      }
+    } else {
+      // Partly outside: lanes whose index is in range; far-outside runs
+      // (|first| beyond int) have no lane inside at all.
+      if (first >= W || first + long(m - 1) * sw < 0) {
+        ok = 0;
+        v = _mm512_setzero_ps();
+      } else {
+        const __m512i ix = _mm512_add_epi32(_mm512_set1_epi32(int(first)), step);
+        ok &= _mm512_cmpge_epi32_mask(ix, zero) & _mm512_cmplt_epi32_mask(ix, wv);
+        v = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), ok, ix, row, 4);
+      }
+    }
+    _mm512_mask_storeu_ps(d + base, lanes, v);
+  }
+#else
+  for (int n = 0; n < cnt; ++n) {
+    const long ix = ix0 + long(n) * sw;
+    d[n] = (ix >= 0 && ix < W) ? row[ix] : 0.f;
+  }
+#endif
+}
 
 // im2col of K rows [k0, k0+kc) for pixel columns [p0, p0+ncols) into
 // kConvNR-wide panels: dst[panel][kk][n]. Columns past P are zero so a
@@ -29,6 +86,19 @@ void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H,
   const bool pointwise = khw == 1 && s.stride_h == 1 && s.stride_w == 1 && s.pad_h == 0 && s.pad_w == 0;
   const std::size_t HW = std::size_t(H) * W;
   const int panels = (ncols + kConvNR - 1) / kConvNR;
+  // Decode each K row into (channel, ky, kx) once per block, incrementally:
+  // integer division per row and panel cost more than the copy itself.
+  int row_ci[kConvKC], row_ky[kConvKC], row_kx[kConvKC];
+  if (!pointwise) {
+    int ci = k0 / khw, ky = (k0 % khw) / s.kw, kx = (k0 % khw) % s.kw;
+    for (int kk = 0; kk < kc; ++kk) {
+      row_ci[kk] = ci, row_ky[kk] = ky, row_kx[kk] = kx;
+      if (++kx == s.kw) {
+        kx = 0;
+        if (++ky == s.kh) ky = 0, ++ci;
+      }
+    }
+  }
   for (int j = 0; j < panels; ++j) {
     const std::size_t ps = p0 + std::size_t(j) * kConvNR;
     const int valid = int(std::min<std::size_t>(kConvNR, pl.P - ps));
@@ -37,7 +107,11 @@ void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H,
       // Output pixel p reads input pixel p: each K row is one contiguous run.
       for (int kk = 0; kk < kc; ++kk) {
         float* d = pd + kk * kConvNR;
-        std::memcpy(d, in + std::size_t(k0 + kk) * HW + ps, valid * sizeof(float));
+        if (valid == kConvNR) {
+          std::memcpy(d, in + std::size_t(k0 + kk) * HW + ps, kConvNR * sizeof(float));
+          continue;
+        }
+        fill_run(in + std::size_t(k0 + kk) * HW, long(HW), long(ps), 1, d, valid);
         for (int n = valid; n < kConvNR; ++n) d[n] = 0.f;
       }
       continue;
@@ -54,9 +128,37 @@ void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H,
       n += std::min(valid - n, pl.wo - ox);
     }
     seg_n0[nseg] = valid;
+    // Common case on wide images: the whole panel is one output-row run.
+    // Rows whose input run lies inside the image are a plain kConvNR-float
+    // copy; only border rows take the general path.
+    const bool one_run = nseg == 1 && valid == kConvNR;
     for (int kk = 0; kk < kc; ++kk) {
-      const int k = k0 + kk;
-      const int ci = k / khw, rem = k % khw, ky = rem / s.kw, kx = rem % s.kw;
+      if (one_run) {
+        const int iy = seg_oy[0] * s.stride_h + row_ky[kk] - s.pad_h;
+        const int ix0 = seg_ox[0] * s.stride_w + row_kx[kk] - s.pad_w;
+        if (s.stride_w == 1 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + kConvNR <= W) {
+          std::memcpy(pd + kk * kConvNR, in + (std::size_t(row_ci[kk]) * H + iy) * W + ix0, kConvNR * sizeof(float));
+          continue;
+        }
+#if defined(__AVX512F__)
+        if (s.stride_w == 1 && ix0 > -kConvNR && ix0 < W) {
+          // Left/right border rows: lanes [lo, hi) read the image, the rest are padding.
+          float* d = pd + kk * kConvNR;
+          if (iy < 0 || iy >= H) {
+            _mm512_storeu_ps(d, _mm512_setzero_ps());
+            _mm512_storeu_ps(d + 16, _mm512_setzero_ps());
+            continue;
+          }
+          const int lo = std::max(0, -ix0), hi = std::min(kConvNR, W - ix0);
+          const uint64_t m = ((hi >= 64 ? ~0ull : (1ull << hi) - 1)) & ~((1ull << lo) - 1);
+          const float* src = in + (std::size_t(row_ci[kk]) * H + iy) * W + ix0;  // lanes < lo never read
+          _mm512_storeu_ps(d, _mm512_maskz_loadu_ps(__mmask16(m & 0xFFFF), src));
+          _mm512_storeu_ps(d + 16, _mm512_maskz_loadu_ps(__mmask16(m >> 16), src + 16));
+          continue;
+        }
+#endif
+      }
+      const int ci = row_ci[kk], ky = row_ky[kk], kx = row_kx[kk];
       const float* plane = in + std::size_t(ci) * HW;
       float* d = pd + kk * kConvNR;
       for (int g = 0; g < nseg; ++g) {
@@ -68,19 +170,7 @@ void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H,
         }
         const float* row = plane + std::size_t(iy) * W;
         const int ix0 = seg_ox[g] * s.stride_w + kx - s.pad_w;
-        if (s.stride_w == 1) {
-          // Columns whose input x lies in [0, W): one memcpy, zeros around it.
-          const int a = std::clamp(n0 - ix0 + 0, n0, n1);       // first n with ix >= 0
-          const int b = std::clamp(n0 + (W - ix0), n0, n1);     // first n with ix >= W
-          for (int n = n0; n < a; ++n) d[n] = 0.f;
-          if (b > a) std::memcpy(d + a, row + (ix0 + (a - n0)), (b - a) * sizeof(float));
-          for (int n = std::max(a, b); n < n1; ++n) d[n] = 0.f;
-        } else {
-          for (int n = n0; n < n1; ++n) {
-            const int ix = ix0 + (n - n0) * s.stride_w;
-            d[n] = (ix >= 0 && ix < W) ? row[ix] : 0.f;
-          }
-        }
+        fill_run(row, W, ix0, s.stride_w, d + n0, n1 - n0);
       }
       for (int n = valid; n < kConvNR; ++n) d[n] = 0.f;
     }
