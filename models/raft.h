@@ -12,6 +12,13 @@
 // Numerics follow the authors' core/raft.py and its InputPadder ("sintel"
 // mode: replicate padding to a multiple of 8, split evenly). Everything the
 // update loop touches lives in one nn::Arena planned per input resolution.
+//
+// Small inputs (our own behaviour, documented): below 128 px padded a coarse
+// pyramid level is 1 px wide or tall, where the authors' and torchvision's
+// samplers divide by W-1 = 0 and return NaN flow. Our lookups sample in pixel
+// coordinates, so such a level is well defined (one tap, zeros outside), and
+// a level with no pixels at all (padded side < 8 * 2^level) reads as zeros.
+// Inputs under 16 px in either dimension are refused (Error BadInput).
 #pragma once
 #include <functional>
 #include <string>
@@ -77,7 +84,8 @@ class Raft : public OpticalFlowModel {
   static std::size_t pyramid_bytes(int h8, int w8, int levels);
   // Arena capacity planned for the last resolution.
   std::size_t arena_bytes() const { return arena_.capacity(); }
-  // Multiply-add FLOPs of one frame pair at (h, w) with `iters` iterations.
+  // FLOPs (2 per multiply-add, convolutions and the all-pairs product) of one
+  // frame pair at (h, w) with `iters` iterations.
   double flops(int h, int w, int iters) const;
 
  private:
