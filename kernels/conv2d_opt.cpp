@@ -141,6 +141,15 @@ void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H,
           continue;
         }
 #if defined(__AVX512F__)
+        if (s.stride_w == 2 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + 2 * kConvNR <= W) {
+          // Interior stride-2 row: even lanes of 64 consecutive inputs.
+          const float* src = in + (std::size_t(row_ci[kk]) * H + iy) * W + ix0;
+          const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+          float* d = pd + kk * kConvNR;
+          _mm512_storeu_ps(d, _mm512_permutex2var_ps(_mm512_loadu_ps(src), even, _mm512_loadu_ps(src + 16)));
+          _mm512_storeu_ps(d + 16, _mm512_permutex2var_ps(_mm512_loadu_ps(src + 32), even, _mm512_loadu_ps(src + 48)));
+          continue;
+        }
         if (s.stride_w == 1 && ix0 > -kConvNR && ix0 < W) {
           // Left/right border rows: lanes [lo, hi) read the image, the rest are padding.
           float* d = pd + kk * kConvNR;

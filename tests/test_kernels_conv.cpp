@@ -148,7 +148,12 @@ INSTANTIATE_TEST_SUITE_P(
         ConvCase{"kblocks3x3", 300, 12, 3, 3, 1, 1, 1, 1, 6, 7}, ConvCase{"onepixel", 5, 7, 3, 3, 1, 1, 1, 1, 1, 1},
         ConvCase{"scalar", 1, 1, 1, 1, 1, 1, 0, 0, 1, 1}, ConvCase{"row", 4, 5, 3, 3, 1, 1, 1, 1, 1, 70},
         ConvCase{"column", 4, 5, 3, 3, 1, 1, 1, 1, 70, 1}, ConvCase{"chunks", 8, 16, 3, 3, 1, 1, 1, 1, 64, 80},
-        ConvCase{"oc1", 9, 1, 3, 3, 2, 2, 1, 1, 15, 16}),
+        ConvCase{"oc1", 9, 1, 3, 3, 2, 2, 1, 1, 15, 16},
+        // Output rows wider than a register tile: interior/border fast paths of the packing.
+        ConvCase{"enc7x7s2_wide", 3, 20, 7, 7, 2, 2, 3, 3, 21, 150},
+        ConvCase{"c3x3s2_wide", 16, 24, 3, 3, 2, 2, 1, 1, 9, 140},
+        ConvCase{"gru1x5_wide", 40, 13, 1, 5, 1, 1, 0, 2, 3, 130},
+        ConvCase{"c3x3_wide", 10, 14, 3, 3, 1, 1, 1, 1, 4, 97}, ConvCase{"pw_wide", 20, 14, 1, 1, 1, 1, 0, 0, 3, 100}),
     [](const auto& info) { return std::string(info.param.name); });
 
 TEST(KernelsConv, ReferenceModeRunsTheReferenceAndBadSizesThrow) {
