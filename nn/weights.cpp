@@ -153,6 +153,24 @@ WeightStore WeightStore::load(const std::string& path) {
   return ws;
 }
 
+std::map<std::string, std::string> WeightStore::read_attrs(const std::string& path) {
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  if (FILE* f = std::fopen(path.c_str(), "rb")) {
+    std::fclose(f);
+  } else {
+    throw Error(ErrorKind::InputMissing, "weight file not found or unreadable: " + path);
+  }
+  if (H5Fis_hdf5(path.c_str()) <= 0)
+    throw Error(ErrorKind::BadWeights, "weight file is not HDF5 (corrupt or wrong format): " + path);
+  H5Id file{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
+  if (file.id < 0) throw Error(ErrorKind::BadWeights, "cannot open HDF5 weight file (corrupt?): " + path);
+  H5Id root{H5Gopen2(file.id, "/", H5P_DEFAULT), H5Gclose};
+  std::map<std::string, std::string> attrs;
+  hsize_t idx = 0;
+  H5Aiterate2(root.id, H5_INDEX_NAME, H5_ITER_INC, &idx, visit_attr, &attrs);
+  return attrs;
+}
+
 WeightStore WeightStore::from_tensors(std::map<std::string, WeightTensor> tensors,
                                       std::map<std::string, std::string> attrs) {
   WeightStore ws;

@@ -36,6 +36,9 @@ class WeightStore {
   // Throws Error(InputMissing) when the file cannot be opened, Error(BadWeights)
   // when it is not a shutterscope weight file or is unreadable.
   static WeightStore load(const std::string& path);
+  // Only the root attributes (no tensor data): cheap identity of a weight file
+  // for reports. Throws like load().
+  static std::map<std::string, std::string> read_attrs(const std::string& path);
   // Builds a store in memory (tests, converters in C++).
   static WeightStore from_tensors(std::map<std::string, WeightTensor> tensors,
                                   std::map<std::string, std::string> attrs);

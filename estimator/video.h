@@ -1,0 +1,85 @@
+// Frame input for the estimator: a video file (OpenCV VideoCapture) or a folder
+// of images, delivered as 8-bit RGB in order.
+//
+// Video files are checked against the frame count the container announces.
+// Some real files (a GoPro MP4 with its GPMF/timecode data tracks, for one) make
+// OpenCV's first-choice backend stop early; when decoding ends more than a few
+// frames before the announced count, the source reopens the file with the next
+// backend (FFMPEG, GSTREAMER, then OpenCV's own choice), skips the frames it has
+// already delivered, and goes on. When no backend gets further it throws
+// Error(BadInput) saying how many frames were decoded of how many announced,
+// rather than silently measuring the first second of a clip.
+//
+// A folder is every file with an image extension (png jpg jpeg ppm pgm bmp tif
+// tiff webp), sorted by file name (byte order, so number frames with leading
+// zeros); every image must have the first one's size.
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "models/interfaces.h"
+
+namespace ss::est {
+
+class FrameSource {
+ public:
+  virtual ~FrameSource() = default;
+  // Opens `path` (a video file or a folder of images). Throws
+  // Error(InputMissing) when absent, Error(BadInput) when it is neither.
+  static std::unique_ptr<FrameSource> open(const std::string& path);
+
+  // The next frame; false at the end. Throws Error(BadInput) for an
+  // undecodable or differently sized image, or a video that ends early.
+  virtual bool read(models::RgbImage& out) = 0;
+  // Moves past the next frame without converting it; false at the end.
+  virtual bool skip() = 0;
+
+  // Frames per second from the container; nullopt for folders or when the
+  // container has none (0, NaN or absurd values).
+  virtual std::optional<double> fps() const = 0;
+  // Frame count from the container or the folder listing; -1 when unknown.
+  virtual int64_t announced_frames() const = 0;
+  virtual int width() const = 0;
+  virtual int height() const = 0;
+  // "video (FFMPEG)", "image folder", ...
+  virtual std::string description() const = 0;
+  // Index of the frame read()/skip() delivers next.
+  int64_t position() const { return pos_; }
+
+ protected:
+  int64_t pos_ = 0;
+};
+
+// Which pairs to estimate: pair k is (F_j, F_{j+1}) with j = start + k*stride,
+// at most max_pairs of them (0: all). stride > 1 thins the pairs; each pair
+// stays two consecutive frames, since alpha is relative to one frame interval.
+struct PairSelection {
+  int64_t start = 0;
+  int64_t stride = 1;
+  int64_t max_pairs = 0;
+};
+
+class PairReader {
+ public:
+  PairReader(FrameSource& src, PairSelection sel);
+  // The next pair; false when there is none. `index` is j (F_j's index in the
+  // input). Throws Error(BadInput) when the input has fewer than 2 frames
+  // after `start` (no pair at all).
+  bool next(int64_t& index, models::RgbImage& a, models::RgbImage& b);
+  int64_t pairs_read() const { return pairs_; }
+
+ private:
+  FrameSource& src_;
+  PairSelection sel_;
+  int64_t pairs_ = 0;
+  bool have_prev_ = false;  // prev_ is F_{position-1}, reusable as the next pair's first frame
+  models::RgbImage prev_;
+};
+
+// Lists a folder's image files as FrameSource::open would use them.
+std::vector<std::string> list_image_files(const std::string& dir);
+
+}  // namespace ss::est
