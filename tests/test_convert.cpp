@@ -39,6 +39,18 @@ std::string slurp(const std::string& path) {
 
 std::string shell_quote(const std::string& s) { return "'" + s + "'"; }
 
+// test::torch_python imports torch to decide (seconds each time): ask once.
+const std::string& python(std::string* why) {
+  static std::string py, reason;
+  static bool asked = false;
+  if (!asked) {
+    asked = true;
+    py = test::torch_python(&reason);
+  }
+  if (why) *why = reason;
+  return py;
+}
+
 // The checkpoints are regenerated once per test process so stale cache files
 // from an older generator can never be what passes.
 const std::string& checkpoint_dir(std::string* skip) {
@@ -46,7 +58,7 @@ const std::string& checkpoint_dir(std::string* skip) {
   static bool done = false;
   if (!done) {
     done = true;
-    const std::string py = test::torch_python(&why);
+    const std::string py = python(&why);
     if (!py.empty()) {
       const std::string d = test::cache_dir() + "/convert_test";
       std::filesystem::remove_all(d);
@@ -69,7 +81,7 @@ struct RunResult {
 
 RunResult run_convert(const std::string& in, const std::string& out) {
   std::string why;
-  const std::string py = test::torch_python(&why);
+  const std::string py = python(&why);
   const std::string log = out + ".log";
   const std::string errf = out + ".err";
   RunResult r;
@@ -115,14 +127,20 @@ void expect_small_attrs(const WeightStore& ws) {
 
 }  // namespace
 
-TEST(ConvertPy, SmallInBothContainersWithAndWithoutModulePrefixEqualsTorch) {
+TEST(ConvertPy, SmallInBothContainersWithAndWithoutModulePrefixAndAsViewsEqualsTorch) {
   REQUIRE_CHECKPOINTS(dir);
   // The reference holds torch's own values under the authors' names, assigned
   // by position (not through convert.py's rules).
-  const WeightStore ref = WeightStore::load(dir + "/small_reference.h5");
-  ASSERT_EQ(ref.tensors().size(), 106u);
-  for (const char* name : {"small_zip", "small_legacy", "small_zip_module", "small_legacy_module"}) {
+  // The views files store the same kind of dict as strided / offset views and
+  // float64 / float16 storages; their reference is torch's float32 cast.
+  const WeightStore plain_ref = WeightStore::load(dir + "/small_reference.h5");
+  const WeightStore views_ref = WeightStore::load(dir + "/small_views_reference.h5");
+  ASSERT_EQ(plain_ref.tensors().size(), 106u);
+  ASSERT_EQ(views_ref.tensors().size(), 106u);
+  for (const char* name :
+       {"small_zip", "small_legacy", "small_zip_module", "small_legacy_module", "small_views_zip", "small_views_legacy"}) {
     SCOPED_TRACE(name);
+    const WeightStore& ref = std::string(name).find("views") != std::string::npos ? views_ref : plain_ref;
     const std::string in = dir + "/" + name + ".pth", out = dir + "/" + name + ".h5";
     const RunResult r = run_convert(in, out);
     ASSERT_EQ(r.status, 0) << r.err;
@@ -192,7 +210,7 @@ TEST(ConvertPy, LargeTorchvisionNamesMapOntoTheAuthorsNames) {
 
 TEST(ConvertPy, MappingAgreesWithTorchvisionsModuleTree) {
   std::string why;
-  const std::string py = test::torch_python(&why);
+  const std::string py = python(&why);
   if (py.empty()) GTEST_SKIP() << "needs Debian torch: " << why;
   std::string cmd = py + " " + shell_quote(tools() + "/check_mapping.py");
   const std::string official = test::shared_dir().empty() ? "" : test::shared_dir() + "/weights/raft-small.pth";
@@ -206,6 +224,8 @@ TEST(ConvertPy, BrokenInputsFailWithOneLineAndNoOutput) {
       {"not_a_checkpoint", "not a torch checkpoint"},
       {"truncated_legacy", "truncated"},
       {"truncated_zip", "truncated"},
+      {"truncated_legacy_pickle", "truncated checkpoint: file ends inside the state dict pickle"},
+      {"bfloat16", "unsupported storage type torch.BFloat16Storage"},
       {"nan", "NaN/Inf"},
       {"incomplete", "unknown key set for RAFT-small"},
       {"does_not_exist", "not found"},
@@ -230,7 +250,7 @@ TEST(ConvertPy, OfficialRaftSmallCheckpoint) {
   const std::string pth = shared + "/weights/raft-small.pth";
   if (shared.empty() || !test::file_exists(pth)) GTEST_SKIP() << "../shared/weights/raft-small.pth is absent";
   std::string why;
-  if (test::torch_python(&why).empty()) GTEST_SKIP() << "needs Debian python3 with numpy/h5py: " << why;
+  if (python(&why).empty()) GTEST_SKIP() << "needs Debian python3 with numpy/h5py: " << why;
   const std::string out = test::cache_dir() + "/convert_test_official_raft-small.h5";
   std::remove(out.c_str());
   const RunResult r = run_convert(pth, out);

@@ -11,9 +11,13 @@ make_test_checkpoints.py OUTDIR writes, from seeded random torchvision models:
                                     not through convert.py's name rules
   large_reference.h5                torch's values of the large dict under
                                     torchvision's names (the test maps a few by hand)
+  small_views_{zip,legacy}.pth      the small dict as strided/offset views, float64, float16
+  small_views_reference.h5          torch's float32 values of those, authors' names by position
+  bfloat16.pth                      small dict with one bfloat16 tensor (unsupported storage)
   nan.pth                           small dict with one NaN
   incomplete.pth                    small dict with one tensor dropped, one renamed
   truncated_legacy.pth, truncated_zip.pth   the first 60% of a valid file
+  truncated_legacy_pickle.pth       the first 0.1% (ends inside the pickle)
   not_a_checkpoint.pth              plain text
 The reference files are shutterscope weight files (model "reference") so the
 C++ test reads them with nn::WeightStore. Values are random normals, so no
@@ -86,6 +90,37 @@ def main():
                             collections.OrderedDict((k, v.numpy()) for k, v in large.items()
                                                     if v.dtype.is_floating_point))
 
+    # The same values stored the awkward ways torch allows: non-contiguous
+    # views, views at an offset into a larger storage, float64 and float16
+    # storages. The reference is torch's own float32 cast.
+    views = collections.OrderedDict()
+    for i, (k, v) in enumerate(small.items()):
+        if not v.dtype.is_floating_point:
+            views[k] = v
+            continue
+        mode = i % 5
+        if mode == 1 and v.dim() >= 2:
+            views[k] = v.transpose(0, 1).contiguous().transpose(0, 1)  # same values, strides permuted
+        elif mode == 2:
+            big = torch.randn(v.numel() + 13, generator=torch.Generator().manual_seed(i))
+            big[13:] = v.reshape(-1)
+            views[k] = big[13:].view(v.shape)  # storage offset 13
+        elif mode == 3:
+            views[k] = v.double()
+        elif mode == 4:
+            views[k] = v.half()
+        else:
+            views[k] = v
+    for zipped in (True, False):
+        torch.save(views, os.path.join(out, "small_views_%s.pth" % ("zip" if zipped else "legacy")),
+                   _use_new_zipfile_serialization=zipped)
+    vref = collections.OrderedDict((a, views[k].float().numpy()) for k, a in zip(tv_keys, authors))
+    h5_writer.write_weights(os.path.join(out, "small_views_reference.h5"), "reference", "small",
+                            {"converter_version": "test", "source_sha256": "none"}, vref)
+    odd = collections.OrderedDict(small)
+    odd["update_block.flow_head.conv2.bias"] = small["update_block.flow_head.conv2.bias"].bfloat16()
+    torch.save(odd, os.path.join(out, "bfloat16.pth"))
+
     bad = collections.OrderedDict(small)
     bad["update_block.flow_head.conv1.weight"] = bad["update_block.flow_head.conv1.weight"].clone()
     bad["update_block.flow_head.conv1.weight"][3, 2, 1, 0] = float("nan")
@@ -96,6 +131,7 @@ def main():
     torch.save(inc, os.path.join(out, "incomplete.pth"))
     truncate(os.path.join(out, "small_legacy.pth"), os.path.join(out, "truncated_legacy.pth"))
     truncate(os.path.join(out, "small_zip.pth"), os.path.join(out, "truncated_zip.pth"))
+    truncate(os.path.join(out, "small_legacy.pth"), os.path.join(out, "truncated_legacy_pickle.pth"), 0.001)
     with open(os.path.join(out, "not_a_checkpoint.pth"), "w") as f:
         f.write("this is a text file, not a torch checkpoint\n")
     print("make_test_checkpoints: wrote %s" % out)

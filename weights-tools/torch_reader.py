@@ -157,6 +157,8 @@ def _load_pickle(f, storages, what):
     except EOFError:
         raise CheckpointError("truncated checkpoint: file ends inside the %s" % what)
     except Exception as e:  # any malformed pickle
+        if "truncated" in str(e):
+            raise CheckpointError("truncated checkpoint: file ends inside the %s" % what)
         raise CheckpointError("cannot unpickle the %s: %s" % (what, str(e).splitlines()[0] if str(e) else type(e).__name__))
 
 
