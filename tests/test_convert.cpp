@@ -10,6 +10,7 @@
 
 #include <cstdio>
 #include <cstring>
+#include <functional>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -17,6 +18,8 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include <unistd.h>
 
 #include "nn/error.h"
 #include "nn/weights.h"
@@ -51,8 +54,10 @@ const std::string& python(std::string* why) {
   return py;
 }
 
-// The checkpoints are regenerated once per test process so stale cache files
-// from an older generator can never be what passes.
+// The checkpoints live in a cache folder named after a hash of the generator's
+// source, so a changed generator never reuses old files, while the separate
+// processes ctest starts per test case share one generation. Generated into a
+// private folder and renamed, so concurrent test processes cannot see half a set.
 const std::string& checkpoint_dir(std::string* skip) {
   static std::string dir, why;
   static bool done = false;
@@ -60,14 +65,23 @@ const std::string& checkpoint_dir(std::string* skip) {
     done = true;
     const std::string py = python(&why);
     if (!py.empty()) {
-      const std::string d = test::cache_dir() + "/convert_test";
-      std::filesystem::remove_all(d);
-      const int rc = test::run_command(py + " " + shell_quote(tools() + "/make_test_checkpoints.py") + " " +
-                                       shell_quote(d) + " >/dev/null");
-      if (rc == 0)
-        dir = d;
-      else
-        why = "make_test_checkpoints.py failed with status " + std::to_string(rc);
+      const std::string gen = tools() + "/make_test_checkpoints.py";
+      const std::string d =
+          test::cache_dir() + "/convert_test_" + std::to_string(std::hash<std::string>{}(slurp(gen)));
+      if (!test::file_exists(d + "/complete")) {
+        const std::string tmp = d + ".tmp" + std::to_string(::getpid());
+        std::filesystem::remove_all(tmp);
+        const int rc = test::run_command(py + " " + shell_quote(gen) + " " + shell_quote(tmp) + " >/dev/null");
+        if (rc == 0) {
+          std::ofstream(tmp + "/complete") << "ok\n";
+          std::error_code ec;
+          std::filesystem::rename(tmp, d, ec);  // fails harmlessly if another process won
+        } else {
+          why = "make_test_checkpoints.py failed with status " + std::to_string(rc);
+        }
+        std::filesystem::remove_all(tmp);
+      }
+      if (test::file_exists(d + "/complete")) dir = d;
     }
   }
   if (skip) *skip = why;
