@@ -31,12 +31,28 @@ void instance_norm_inplace(float* x, int C, int H, int W, bool relu, float eps) 
 #pragma omp parallel for schedule(static)
   for (int c = 0; c < C; ++c) {
     float* p = x + std::size_t(c) * n;
+    // Eight independent double lanes: the compiler may vectorise them (a
+    // single accumulator is a serial add chain), and double keeps the sum of
+    // ~1e5 terms exact to float precision.
+    constexpr int L = 8;
+    const std::size_t nb = n / L * L;
+    double acc[L] = {};
+    for (std::size_t i = 0; i < nb; i += L)
+      for (int j = 0; j < L; ++j) acc[j] += double(p[i + j]);
     double s = 0;
-    for (std::size_t i = 0; i < n; ++i) s += p[i];
+    for (int j = 0; j < L; ++j) s += acc[j];
+    for (std::size_t i = nb; i < n; ++i) s += p[i];
     const double mean = s / double(n);
+    double vacc[L] = {};
+    for (std::size_t i = 0; i < nb; i += L)
+      for (int j = 0; j < L; ++j) {
+        const double d = double(p[i + j]) - mean;
+        vacc[j] += d * d;
+      }
     double v = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-      const double d = p[i] - mean;
+    for (int j = 0; j < L; ++j) v += vacc[j];
+    for (std::size_t i = nb; i < n; ++i) {
+      const double d = double(p[i]) - mean;
       v += d * d;
     }
     const double var = v / double(n);  // biased, as torch's instance norm
