@@ -316,3 +316,25 @@ TEST(ConvertPy, OfficialRaftSmallCheckpoint) {
   EXPECT_EQ(params, 990162);
   EXPECT_GE(samples, 8u);
 }
+
+TEST(ConvertPy, DispatchesCaffeModelsToTheBlurConverterWithItsOptions) {
+  const std::string caffe = test::fixture_dir() + "/blurnet_random_v2.caffemodel";
+  const std::string ref_h5 = test::fixture_dir() + "/blurnet_random_weights.h5";
+  if (!test::file_exists(tools() + "/blurnet/convert_caffe.py") || !test::file_exists(caffe) ||
+      !test::file_exists(ref_h5))
+    GTEST_SKIP() << "the blur-net Caffe converter or its fixture is not in this checkout yet";
+  std::string why;
+  const std::string& py = python(&why);
+  if (py.empty()) GTEST_SKIP() << "needs Debian python3: " << why;
+  const WeightStore ref = WeightStore::load(ref_h5);
+  const std::string out = test::cache_dir() + "/convert_test_dispatch_blurnet.h5";
+  std::remove(out.c_str());
+  // --n-u belongs to convert_caffe.py: convert.py must pass it through untouched.
+  const std::string cmd = py + " " + shell_quote(tools() + "/convert.py") + " " + shell_quote(caffe) + " " +
+                          shell_quote(out) + " --n-u " + ref.attr("n_u");
+  ASSERT_EQ(test::run_command(cmd), 0);
+  const WeightStore ws = WeightStore::load(out);
+  EXPECT_EQ(ws.attr("model"), "blurnet");
+  EXPECT_EQ(ws.attr("n_u"), ref.attr("n_u"));
+  EXPECT_EQ(ws.attr("source_sha256"), sha256_of(caffe));
+}

@@ -38,6 +38,7 @@ RAFT_HPARAMS = {
 }
 
 BN_FIELDS = ("weight", "bias", "running_mean", "running_var")
+BLURNET_CONVERTERS = {"caffe": "convert_caffe.py", "blurnet": "convert_ckpt.py"}
 
 
 class ConvertError(Exception):
@@ -324,7 +325,7 @@ def convert_raft(in_path, out_path, compress=False, extra_attrs=None):
     return variant, naming, fmt, tensors
 
 
-def _dispatch_blurnet(script, in_path, out_path):
+def _load_blurnet(script, in_path):
     path = os.path.join(HERE, "blurnet", script)
     if not os.path.exists(path):
         raise ConvertError("%s needs weights-tools/blurnet/%s, which is not in this checkout" % (in_path, script))
@@ -332,15 +333,41 @@ def _dispatch_blurnet(script, in_path, out_path):
     mod = importlib.util.module_from_spec(spec)
     sys.path.insert(0, os.path.dirname(path))
     spec.loader.exec_module(mod)
-    if hasattr(mod, "convert"):
+    return path, mod
+
+
+def _dispatch_blurnet(script, in_path, out_path):
+    """Library use: convert(in, out) of the blur converter, its errors as ConvertError."""
+    path, mod = _load_blurnet(script, in_path)
+    if not hasattr(mod, "convert"):
+        raise ConvertError("weights-tools/blurnet/%s has no convert(in_path, out_path)" % script)
+    try:
         mod.convert(in_path, out_path)
-    else:
-        saved = sys.argv
-        sys.argv = [path, in_path, out_path]
-        try:
-            runpy.run_path(path, run_name="__main__")
-        finally:
-            sys.argv = saved
+    except Exception as e:  # the blur converters raise their own one-line error classes
+        raise ConvertError(str(e).splitlines()[0] if str(e) else type(e).__name__)
+
+
+def _run_blurnet_main(script, args):
+    """Command-line use: hand every argument (and the exit status) to the blur converter."""
+    path, mod = _load_blurnet(script, args[0])
+    if hasattr(mod, "main"):
+        return mod.main([path] + list(args)) or 0
+    saved = sys.argv
+    sys.argv = [path] + list(args)
+    try:
+        runpy.run_path(path, run_name="__main__")
+    finally:
+        sys.argv = saved
+    return 0
+
+
+def classify(in_path):
+    """'caffe' | 'blurnet' | 'raft' for an existing file, None if it is no checkpoint at all."""
+    if in_path.endswith(".caffemodel"):
+        return "caffe"
+    if torch_reader.detect_format(in_path) is None:
+        return None
+    return "raft" if _looks_like_raft(in_path) else "blurnet"
 
 
 def _looks_like_raft(in_path):
@@ -355,21 +382,29 @@ def convert(in_path, out_path, compress=False):
     """Converts any supported input; returns a one-line report."""
     if not os.path.isfile(in_path):
         raise ConvertError("input not found: %s" % in_path)
-    if in_path.endswith(".caffemodel"):
-        _dispatch_blurnet("convert_caffe.py", in_path, out_path)
-        return "converted %s (Caffe blur net) -> %s" % (in_path, out_path)
-    fmt = torch_reader.detect_format(in_path)
-    if fmt is None:
-        raise ConvertError("%s is not a torch checkpoint (neither zip nor legacy torch.save format) nor a .caffemodel" % in_path)
-    if not _looks_like_raft(in_path):
-        _dispatch_blurnet("convert_ckpt.py", in_path, out_path)
-        return "converted %s (blur-net checkpoint) -> %s" % (in_path, out_path)
+    kind = classify(in_path)
+    if kind is None:
+        raise ConvertError("%s is not a torch checkpoint (neither zip nor legacy torch.save format) nor a .caffemodel"
+                           % in_path)
+    if kind != "raft":
+        _dispatch_blurnet(BLURNET_CONVERTERS[kind], in_path, out_path)
+        return "converted %s (%s) -> %s" % (in_path, kind, out_path)
     variant, naming, fmt, tensors = convert_raft(in_path, out_path, compress=compress)
     return ("wrote %s: raft-%s from %s-named %s checkpoint, %d tensors, %d parameters"
             % (out_path, variant, naming, fmt, len(tensors), unique_param_count(tensors)))
 
 
 def main(argv):
+    # Blur-net inputs go to their converter with every argument (e.g. --n-u for Caffe).
+    first = next((a for a in argv[1:] if not a.startswith("--")), None)
+    if first is not None and os.path.isfile(first):
+        try:
+            kind = classify(first)
+            if kind in BLURNET_CONVERTERS:
+                return _run_blurnet_main(BLURNET_CONVERTERS[kind], argv[1:])
+        except ConvertError as e:
+            print("convert.py: error: %s" % e, file=sys.stderr)
+            return 1
     args = [a for a in argv[1:] if not a.startswith("--")]
     flags = [a for a in argv[1:] if a.startswith("--")]
     if len(args) != 2 or any(f not in ("--compress",) for f in flags):
