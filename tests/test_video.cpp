@@ -19,7 +19,7 @@ namespace fs = std::filesystem;
 namespace {
 
 std::string scratch(const std::string& name) {
-  const fs::path d = fs::path(test::cache_dir()) / ("video_test_" + std::to_string(getpid()));
+  const fs::path d = fs::path(test::cache_dir()) / "video_test";
   fs::create_directories(d);
   return (d / name).string();
 }

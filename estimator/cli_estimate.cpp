@@ -1,0 +1,401 @@
+// `shutterscope estimate INPUT`: the exposure fraction (shutter angle) of a
+// video or image sequence, by the method of Korcak & Matas (estimator/method.h).
+//
+// Progress: on stderr unless --quiet; redrawn in place on a terminal, one line
+// per 10% of the pairs otherwise (see est::Progress).
+// Outputs (--json, --csv, --viz) are written only after the estimate exists,
+// each file atomically; their directories are checked before any compute so a
+// bad path fails at once. A run without any estimate (static scene) exits with
+// ErrorKind::NoEstimate and writes nothing.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "estimator/blur_viz.h"
+#include "estimator/charts.h"
+#include "estimator/cli.h"
+#include "estimator/flow_viz.h"
+#include "estimator/io.h"
+#include "estimator/method.h"
+#include "estimator/pipeline.h"
+#include "estimator/weights_locator.h"
+#include "nn/error.h"
+#include "nn/profiler.h"
+#include "nn/weights.h"
+
+namespace ss::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+struct EstimateArgs {
+  std::string input, json_out, csv_out, viz_dir, raft = "small", weights, blur_weights, ratio = "mean";
+  double fps = 0;
+  est::MethodParams method;
+  int iters = 12;
+  est::PairSelection sel;
+  CommonOptions common;
+};
+
+void check_file_target(const std::string& path) {
+  const fs::path p(path);
+  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
+  if (access(dir.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + dir.string());
+  if (fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
+}
+
+void check_dir_target(const std::string& path) {
+  const fs::path p(path);
+  if (fs::exists(p)) {
+    if (!fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "--viz path exists and is not a directory: " + path);
+    if (access(p.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "--viz directory is not writable: " + path);
+    return;
+  }
+  const fs::path parent = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  if (!fs::is_directory(parent)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + parent.string());
+  if (access(parent.c_str(), W_OK) != 0)
+    throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + parent.string());
+}
+
+json weight_identity(const std::string& path, const std::string& role) {
+  json j;
+  j["role"] = role;
+  j["path"] = fs::absolute(path).string();
+  try {
+    const auto a = nn::WeightStore::read_attrs(path);
+    for (const char* k : {"model", "variant", "source_sha256", "converter_version"}) {
+      auto it = a.find(k);
+      j[k] = it == a.end() ? json() : json(it->second);
+    }
+  } catch (const Error&) {
+  }
+  return j;
+}
+
+std::string fmt(const char* f, double v) {
+  char b[64];
+  std::snprintf(b, sizeof b, f, v);
+  return b;
+}
+
+std::string exposure_str(double seconds) {
+  return "1/" + fmt("%.0f", 1 / seconds) + " s (" + fmt("%.2f", seconds * 1000) + " ms)";
+}
+
+// Text summary of why frames gave nothing.
+std::string skip_summary(const std::vector<est::FrameRecord>& recs) {
+  std::map<std::string, int> why;
+  std::vector<int64_t> totals(6, 0);
+  for (const auto& r : recs) {
+    if (r.alpha) continue;
+    for (size_t t = 1; t < r.test_counts.size(); ++t) totals[t] += r.test_counts[t];
+  }
+  std::ostringstream s;
+  int64_t all = 0;
+  for (size_t t = 1; t < 6; ++t) all += totals[t];
+  bool first = true;
+  for (size_t t = 1; t < 6; ++t)
+    if (totals[t]) {
+      s << (first ? "" : ", ") << fmt("%.0f", 100.0 * totals[t] / std::max<int64_t>(1, all)) << "% "
+        << est::pixel_test_name(est::PixelTest(t));
+      first = false;
+    }
+  return s.str();
+}
+
+models::RgbImage crop(const models::RgbImage& img, int x0, int y0, int w, int h) {
+  models::RgbImage c;
+  c.width = w;
+  c.height = h;
+  c.rgb.resize(size_t(w) * h * 3);
+  for (int y = 0; y < h; ++y)
+    std::copy_n(img.rgb.begin() + (size_t(y0 + y) * img.width + x0) * 3, size_t(w) * 3, c.rgb.begin() + size_t(y) * w * 3);
+  return c;
+}
+
+nn::Tensor crop(const nn::Tensor& t, int x0, int y0, int w, int h) {
+  nn::Tensor c = nn::Tensor::zeros({t.c(), h, w});  // (C,h,w)
+  for (int ch = 0; ch < t.c(); ++ch)
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) c.at(ch, y, x) = t.at(ch, y0 + y, x0 + x);
+  return c;
+}
+
+cv::Mat as_mat(const models::RgbImage& img) {
+  return cv::Mat(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data())).clone();
+}
+
+models::RgbImage from_mat(const cv::Mat& m) {
+  models::RgbImage img;
+  img.width = m.cols;
+  img.height = m.rows;
+  img.rgb.assign(m.data, m.data + size_t(m.cols) * m.rows * 3);
+  return img;
+}
+
+// One labelled panel, scaled by an integer factor (nearest: pixels stay visible).
+cv::Mat panel(const models::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
+             const std::vector<std::string>& caption = {}) {
+  cv::Mat m = as_mat(img), big;
+  cv::resize(m, big, {}, scale, scale, cv::INTER_NEAREST);
+  if (p)
+    cv::rectangle(big, {(p->x - ox) * scale, (p->y - oy) * scale},
+                  {(p->x - ox + p->size) * scale - 1, (p->y - oy + p->size) * scale - 1}, cv::Scalar(255, 255, 255), 2);
+  cv::Mat out(big.rows + 28 + 20 * int(caption.size()), big.cols, CV_8UC3, cv::Scalar(255, 255, 255));
+  big.copyTo(out(cv::Rect(0, 28, big.cols, big.rows)));
+  cv::putText(out, title, {4, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+  for (size_t i = 0; i < caption.size(); ++i)
+    cv::putText(out, caption[i], {4, 28 + big.rows + 16 + 20 * int(i)}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
+                cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+  return out;
+}
+
+cv::Mat hconcat_padded(const std::vector<cv::Mat>& parts) {
+  int h = 0, w = 0;
+  for (const auto& p : parts) h = std::max(h, p.rows), w += p.cols + 10;
+  cv::Mat out(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  int x = 0;
+  for (const auto& p : parts) {
+    p.copyTo(out(cv::Rect(x, 0, p.cols, p.rows)));
+    x += p.cols + 10;
+  }
+  return out;
+}
+
+void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs, const est::Aggregate& agg,
+               models::OpticalFlowModel& flow_model, models::BlurModel& blur_model) {
+  fs::create_directories(a.viz_dir);
+  const fs::path dir(a.viz_dir);
+  std::vector<double> vals;
+  std::vector<int64_t> frames;
+  std::vector<std::optional<double>> series;
+  for (const auto& r : recs) {
+    frames.push_back(r.frame);
+    series.push_back(r.alpha);
+    if (r.alpha) vals.push_back(*r.alpha);
+  }
+  io::save_rgb(viz::histogram_chart(vals, "alpha_patch over " + std::to_string(vals.size()) + " frame pairs",
+                                    "alpha_patch (exposure fraction)"),
+               (dir / "alpha_histogram.png").string());
+  io::save_rgb(viz::box_chart(vals, "alpha_patch: box plot", "alpha_patch (exposure fraction)"),
+               (dir / "alpha_boxplot.png").string());
+  io::save_rgb(viz::timeline_chart(frames, series, "alpha_patch per frame (x: no estimate; band: 95% interval)",
+                                   "alpha_patch", agg.alpha, std::make_pair(agg.interval.lo, agg.interval.hi)),
+               (dir / "alpha_timeline.png").string());
+  // The frame whose alpha_patch is nearest the median (earliest on ties):
+  // the most typical one to look at.
+  const est::FrameRecord* pick = nullptr;
+  for (const auto& r : recs)
+    if (r.alpha && (!pick || std::abs(*r.alpha - *agg.alpha) < std::abs(*pick->alpha - *agg.alpha))) pick = &r;
+  if (!pick) return;
+  est::InputInfo info;
+  auto src = est::open_input(a.input, &info, {});
+  est::PairReader reader(*src, {pick->frame, 1, 1});
+  models::RgbImage f0, f1;
+  int64_t j;
+  if (!reader.next(j, f0, f1)) return;
+  const nn::Tensor flow = flow_model.flow(f0, f1);  // (2,H,W)
+  const nn::Tensor blur = blur_model.blur(f0).blur;  // (2,H,W)
+  const est::Patch& p = pick->patches.front();
+  // Whole frame with the patch.
+  {
+    cv::Mat m = as_mat(f0);
+    for (const auto& q : pick->patches) {
+      cv::rectangle(m, {q.x - 2, q.y - 2}, {q.x + q.size + 1, q.y + q.size + 1}, cv::Scalar(0, 0, 0), 3);
+      cv::rectangle(m, {q.x - 1, q.y - 1}, {q.x + q.size, q.y + q.size}, cv::Scalar(255, 230, 0), 2);
+    }
+    const std::string label = "frame " + std::to_string(pick->frame) + ": alpha_patch " + fmt("%.3f", *pick->alpha) +
+                              ", " + std::to_string(pick->patch_valid) + " valid px in the " + std::to_string(p.size) +
+                              "x" + std::to_string(p.size) + " patch";
+    cv::rectangle(m, {0, 0}, {m.cols, 26}, cv::Scalar(0, 0, 0), cv::FILLED);
+    cv::putText(m, label, {6, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+    io::save_rgb(from_mat(m), (dir / "patch_on_frame.png").string());
+  }
+  // Full-frame flow and blur fields.
+  io::save_rgb(viz::flow_to_rgb(flow), (dir / "flow.png").string());
+  io::save_rgb(viz::blur_to_rgb(blur, 0, true), (dir / "blur.png").string());
+  // Close-up around the patch: frame, flow, blur, and which pixels passed.
+  const int side = std::min({std::max(3 * p.size, 96), f0.width, f0.height});
+  const int x0 = std::clamp(p.x + p.size / 2 - side / 2, 0, f0.width - side);
+  const int y0 = std::clamp(p.y + p.size / 2 - side / 2, 0, f0.height - side);
+  const int scale = std::max(1, 288 / side);
+  const nn::Tensor fc = crop(flow, x0, y0, side, side);  // (2,side,side)
+  const nn::Tensor bc = crop(blur, x0, y0, side, side);  // (2,side,side)
+  const auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg);
+  models::RgbImage mask = crop(f0, x0, y0, side, side);
+  static const uint8_t colors[6][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40}, {240, 170, 0}, {255, 0, 255}};
+  for (size_t i = 0; i < tests.size(); ++i)
+    for (int c = 0; c < 3; ++c)
+      mask.rgb[3 * i + c] = uint8_t((mask.rgb[3 * i + c] + 3 * colors[size_t(tests[i])][c]) / 4);
+  const std::vector<cv::Mat> parts = {
+      panel(crop(f0, x0, y0, side, side), scale, "frame " + std::to_string(pick->frame), &p, x0, y0),
+      panel(viz::flow_to_rgb(fc), scale, "flow (mean " + fmt("%.1f", pick->mean_flow_px) + " px)", &p, x0, y0),
+      panel(viz::blur_to_rgb(bc, 0, true, 12), scale, "blur (mean " + fmt("%.1f", pick->mean_blur_px) + " px)", &p, x0, y0),
+      panel(mask, scale, "pixel tests (phi = " + fmt("%.0f", a.method.max_angle_deg) + " deg)", &p, x0, y0,
+            {"green: valid", "dark/light grey: |f| <= 1 / |K| <= 1", "red: |K| > |f|", "orange: angle > phi"})};
+  io::save_rgb(from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
+}
+
+void run_estimate(EstimateArgs& a) {
+  apply_common_options(a.common);
+  if (a.method.patch < 1) throw Error(ErrorKind::Usage, "--patch must be >= 1");
+  if (!(a.method.max_angle_deg > 0 && a.method.max_angle_deg < 90))
+    throw Error(ErrorKind::Usage, "--max-angle must be in (0, 90) degrees");
+  if (a.iters < 1) throw Error(ErrorKind::Usage, "--iters must be >= 1");
+  if (a.fps < 0) throw Error(ErrorKind::Usage, "--fps must be > 0");
+  if (a.raft != "small" && a.raft != "large") throw Error(ErrorKind::Usage, "--raft must be small or large");
+  a.method.ratio = a.ratio == "median" ? est::PatchRatio::MedianRatios : est::PatchRatio::MeanVectors;
+  if (!a.json_out.empty()) check_file_target(a.json_out);
+  if (!a.csv_out.empty()) check_file_target(a.csv_out);
+  if (!a.viz_dir.empty()) check_dir_target(a.viz_dir);
+
+  est::InputInfo info;
+  auto src = est::open_input(a.input, &info, a.sel);
+  const std::string flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
+  const std::string blur_w = a.blur_weights.empty() ? io::find_default_weights("blurnet.h5") : a.blur_weights;
+  models::FlowOptions fo;
+  fo.iterations = a.iters;
+  auto flow_model = models::load_flow_model(flow_w, fo);
+  auto blur_model = models::load_blur_model(blur_w);
+
+  std::vector<est::FrameRecord> recs;
+  est::Progress progress(!a.common.quiet, info.expected_pairs, "estimate");
+  est::run_pairs(*src, a.sel, *flow_model, *blur_model, progress, [&](est::PairFields&& p) {
+    nn::ScopedStage st("estimator");
+    recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame)));
+  });
+  const est::Aggregate agg = est::aggregate(recs);
+  if (!agg.alpha)
+    throw Error(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
+                                           " frame pairs had a valid pixel (excluded: " + skip_summary(recs) +
+                                           "); is anything moving?");
+
+  std::optional<double> fps;
+  std::string fps_source;
+  if (a.fps > 0) {
+    fps = a.fps;
+    fps_source = "--fps";
+  } else if (info.fps) {
+    fps = info.fps;
+    fps_source = "container";
+  }
+  const double al = *agg.alpha;
+  std::cout << "alpha (exposure fraction)  " << fmt("%.4f", al) << "   95% interval " << fmt("%.4f", agg.interval.lo)
+            << " - " << fmt("%.4f", agg.interval.hi) << "\n";
+  std::cout << "shutter angle              " << fmt("%.1f", 360 * al) << " deg   (" << fmt("%.1f", 360 * agg.interval.lo)
+            << " - " << fmt("%.1f", 360 * agg.interval.hi) << ")\n";
+  if (fps)
+    std::cout << "exposure time              " << exposure_str(al / *fps) << " at " << fmt("%.3f", *fps) << " fps ("
+              << fps_source << ")\n";
+  else
+    std::cout << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
+  std::cout << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
+            << (agg.frames_skipped ? " (" + skip_summary(recs) + ")" : std::string()) << "\n";
+
+  if (!a.json_out.empty()) {
+    json j;
+    j["alpha"] = al;
+    j["shutter_angle_deg"] = 360 * al;
+    j["fps"] = fps ? json(*fps) : json();
+    j["fps_source"] = fps ? json(fps_source) : json();
+    j["exposure_s"] = fps ? json(al / *fps) : json();
+    j["interval"] = {{"level", 0.95},
+                     {"method", "percentile bootstrap of the median over frames, 2000 resamples, seed 12345"},
+                     {"alpha", {agg.interval.lo, agg.interval.hi}},
+                     {"shutter_angle_deg", {360 * agg.interval.lo, 360 * agg.interval.hi}},
+                     {"exposure_s", fps ? json{agg.interval.lo / *fps, agg.interval.hi / *fps} : json()}};
+    j["frames_used"] = agg.frames_used;
+    j["frames_skipped"] = agg.frames_skipped;
+    j["input"] = {{"path", a.input}, {"description", info.description}, {"width", info.width},
+                  {"height", info.height}, {"announced_frames", info.announced_frames}};
+    j["settings"] = {{"patch", a.method.patch},   {"max_angle_deg", a.method.max_angle_deg},
+                     {"patches", a.method.patches}, {"ratio", a.ratio},
+                     {"iters", a.iters},          {"raft", a.raft},
+                     {"start", a.sel.start},      {"stride", a.sel.stride},
+                     {"max_frames", a.sel.max_pairs}};
+    j["weights"] = {{"flow", weight_identity(flow_w, flow_model->name())},
+                    {"blur", weight_identity(blur_w, blur_model->name())}};
+    json fr = json::array();
+    for (const auto& r : recs) {
+      json e;
+      e["frame"] = r.frame;
+      e["alpha_patch"] = r.alpha ? json(*r.alpha) : json();
+      e["reason"] = r.alpha ? json() : json(r.reason);
+      e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}};
+      e["valid_in_patch"] = r.patch_valid;
+      e["valid_in_frame"] = r.valid_pixels;
+      e["mean_flow_px"] = r.mean_flow_px;
+      e["mean_blur_px"] = r.mean_blur_px;
+      fr.push_back(e);
+    }
+    j["frames"] = fr;
+    io::write_atomically(a.json_out, [&](const std::string& tmp) {
+      std::ofstream f(tmp);
+      f << j.dump(2) << "\n";
+      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
+    });
+  }
+  if (!a.csv_out.empty()) {
+    io::write_atomically(a.csv_out, [&](const std::string& tmp) {
+      std::ofstream f(tmp);
+      f << "frame,alpha_patch,shutter_angle_deg,patch_x,patch_y,patch_size,valid_in_patch,valid_in_frame,"
+           "mean_flow_px,mean_blur_px,reason\n";
+      for (const auto& r : recs) {
+        f << r.frame << ",";
+        if (r.alpha) f << fmt("%.6f", *r.alpha) << "," << fmt("%.3f", 360 * *r.alpha);
+        else f << ",";
+        if (!r.patches.empty()) f << "," << r.patches[0].x << "," << r.patches[0].y << "," << r.patches[0].size;
+        else f << ",,,";
+        f << "," << r.patch_valid << "," << r.valid_pixels << "," << fmt("%.4f", r.mean_flow_px) << ","
+          << fmt("%.4f", r.mean_blur_px) << ",\"" << r.reason << "\"\n";
+      }
+      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.csv_out);
+    });
+  }
+  if (!a.viz_dir.empty()) write_viz(a, recs, agg, *flow_model, *blur_model);
+  finish_common_options(a.common);
+}
+
+SubcommandRegistrar reg(30, [](CLI::App& app) {
+  auto a = std::make_shared<EstimateArgs>();
+  CLI::App* c = app.add_subcommand("estimate", "Measure the shutter angle (exposure fraction) of a video or image folder");
+  c->add_option("INPUT", a->input, "Video file, or a folder of frames (sorted by name)")->required();
+  c->add_option("--json", a->json_out, "Write the result and per-frame records as JSON");
+  c->add_option("--csv", a->csv_out, "Write the per-frame table as CSV");
+  c->add_option("--viz", a->viz_dir, "Write pictures (patch, fields, histogram, box plot, timeline) into DIR");
+  c->add_option("--fps", a->fps, "Frame rate (overrides the container's; needed for image folders)");
+  c->add_option("--patch", a->method.patch, "Patch side D, px")->capture_default_str();
+  c->add_option("--max-angle", a->method.max_angle_deg, "Largest angle between flow and blur, degrees (phi)")
+      ->capture_default_str();
+  c->add_option("--patches", a->method.patches, "Pool the best N non-overlapping patches (1: the paper)")
+      ->capture_default_str();
+  c->add_option("--ratio", a->ratio, "Patch ratio: mean (the paper: |mean K|/|mean f|) or median (of |K|/|f|)")
+      ->check(CLI::IsMember({"mean", "median"}))
+      ->capture_default_str();
+  c->add_option("--iters", a->iters, "RAFT update iterations")->capture_default_str();
+  c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
+  c->add_option("--weights", a->weights, "RAFT weight file (.h5); default: the search order in README.md");
+  c->add_option("--blur-weights", a->blur_weights, "Blur net weight file (.h5); default: weights/blurnet.h5");
+  c->add_option("--start", a->sel.start, "First frame")->check(CLI::NonNegativeNumber);
+  c->add_option("--stride", a->sel.stride, "Estimate every S-th pair (each pair is still two consecutive frames)")
+      ->check(CLI::PositiveNumber);
+  c->add_option("--max-frames", a->sel.max_pairs, "Estimate at most N frame pairs (0: all)")->check(CLI::NonNegativeNumber);
+  c->add_flag("--quiet", a->common.quiet, "No progress on stderr");
+  add_common_options(c, a->common);
+  c->callback([a]() { run_estimate(*a); });
+});
+
+}  // namespace
+}  // namespace ss::cli
