@@ -8,7 +8,7 @@
 # Fails only when raft-small.h5 (the default flow model) could not be obtained;
 # anything else it could not get (e.g. no internet) is listed and skipped.
 # Extra arguments go to weights-tools/fetch_weights.py (e.g. --offline,
-# --only raft-small.h5,raft-large.h5, --shared DIR).
+# --only raft-small.h5,raft-large.h5, --shared DIR, --dest DIR).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,12 +21,20 @@ if [ -z "$PY" ]; then
   exit 1
 fi
 
+DEST=weights
+prev=""
+for a in "$@"; do
+  case "$a" in --dest=*) DEST=${a#--dest=} ;; esac
+  [ "$prev" = "--dest" ] && DEST=$a
+  prev=$a
+done
+
 "$PY" weights-tools/fetch_weights.py "$@"
 rc=$?
 if [ "$rc" -eq 2 ]; then exit 2; fi
-if [ -f weights/raft-small.h5 ]; then
+if [ -f "$DEST/raft-small.h5" ]; then
   [ "$rc" -ne 0 ] && echo "get-weights: raft-small.h5 is ready; the targets listed above are missing and optional"
   exit 0
 fi
-echo "get-weights: error: weights/raft-small.h5 could not be obtained (see above)" >&2
+echo "get-weights: error: $DEST/raft-small.h5 could not be obtained (see above)" >&2
 exit 1

@@ -338,3 +338,49 @@ TEST(ConvertPy, DispatchesCaffeModelsToTheBlurConverterWithItsOptions) {
   EXPECT_EQ(ws.attr("n_u"), ref.attr("n_u"));
   EXPECT_EQ(ws.attr("source_sha256"), sha256_of(caffe));
 }
+
+// scripts/get-weights.sh: the local copy in ../shared comes first, is
+// sha256-checked, converted once, and a second run leaves the file alone.
+// --offline keeps the test off the network; a bad copy must never be converted.
+TEST(GetWeights, SharedRaftSmallFirstCheckedAndIdempotent) {
+  const std::string shared = test::shared_dir();
+  const std::string pth = shared + "/weights/raft-small.pth";
+  if (shared.empty() || !test::file_exists(pth)) GTEST_SKIP() << "../shared/weights/raft-small.pth is absent";
+  std::string why;
+  if (python(&why).empty()) GTEST_SKIP() << "needs Debian python3 with numpy/h5py: " << why;
+  const std::string script = test::source_dir() + "/scripts/get-weights.sh";
+  const std::string dest = test::cache_dir() + "/get_weights_test";
+  std::filesystem::remove_all(dest);
+  const std::string log = dest + ".log";
+  auto run = [&](const std::string& shared_arg, const std::string& to) {
+    return test::run_command("bash " + shell_quote(script) + " --offline --shared " + shell_quote(shared_arg) +
+                             " --dest " + shell_quote(to) + " >" + shell_quote(log) + " 2>&1");
+  };
+  ASSERT_EQ(run(shared, dest), 0) << slurp(log);
+  const std::string out = dest + "/raft-small.h5";
+  ASSERT_TRUE(test::file_exists(out)) << slurp(log);
+  {
+    const WeightStore ws = WeightStore::load(out);
+    EXPECT_EQ(ws.attr("source_sha256"), slurp(shared + "/weights/SHA256SUMS").substr(0, 64));
+    EXPECT_EQ(ws.tensors().size(), 106u);
+  }
+  const auto first_write = std::filesystem::last_write_time(out);
+  ASSERT_EQ(run(shared, dest), 0) << slurp(log);
+  EXPECT_NE(slurp(log).find("raft-small.h5 is up to date"), std::string::npos) << slurp(log);
+  EXPECT_EQ(std::filesystem::last_write_time(out), first_write) << "an up-to-date file was rewritten";
+
+  // A damaged copy next to the genuine SHA256SUMS: refused, nothing written, non-zero exit.
+  const std::string bad_shared = test::cache_dir() + "/get_weights_bad_shared";
+  std::filesystem::remove_all(bad_shared);
+  std::filesystem::create_directories(bad_shared + "/weights");
+  std::string bytes = slurp(pth);
+  bytes[bytes.size() / 2] ^= 0x01;
+  std::ofstream(bad_shared + "/weights/raft-small.pth", std::ios::binary) << bytes;
+  std::filesystem::copy_file(shared + "/weights/SHA256SUMS", bad_shared + "/weights/SHA256SUMS");
+  const std::string bad_dest = test::cache_dir() + "/get_weights_bad_dest";
+  std::filesystem::remove_all(bad_dest);
+  EXPECT_NE(run(bad_shared, bad_dest), 0) << slurp(log);
+  EXPECT_NE(slurp(log).find("does not match the published"), std::string::npos) << slurp(log);
+  EXPECT_FALSE(test::file_exists(bad_dest + "/raft-small.h5"));
+  std::filesystem::remove_all(bad_shared);
+}

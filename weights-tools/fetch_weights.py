@@ -225,7 +225,12 @@ def main(argv=None):
     offline = args.offline
     for t in targets:
         try:
-            msg = from_shared(t, args.shared, args.dest) if t.get("shared") else None
+            msg = None
+            if t.get("shared"):
+                try:
+                    msg = from_shared(t, args.shared, args.dest)
+                except FetchError as e:  # a damaged local copy: say so, then try the network
+                    print("fetch_weights: local copy refused: %s" % e, file=sys.stderr)
             if msg is None:
                 msg = from_network(t, args.dest, args.download_dir, offline)
             print("fetch_weights: " + msg)
