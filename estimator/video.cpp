@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <opencv2/core/utils/logger.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -237,6 +238,9 @@ std::unique_ptr<FrameSource> FrameSource::open(const std::string& path) {
   FILE* f = std::fopen(path.c_str(), "rb");
   if (!f) throw Error(ErrorKind::InputMissing, "cannot open " + path);
   std::fclose(f);
+  // FFmpeg's own log lines ("moov atom not found") would precede our one-line
+  // error; a user who wants them sets OPENCV_FFMPEG_LOGLEVEL, which wins.
+  setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0);
   return std::make_unique<VideoSource>(path);
 }
 

@@ -1,0 +1,245 @@
+// `shutterscope estimate` through the built executable: bad input gives one
+// clear line, a distinct exit code and no output files; with the real networks
+// a generated clip of known alpha is measured to within 0.03.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+#include <sstream>
+
+#include "nn/error.h"
+#include "tests/test_env.h"
+
+using namespace ss;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CliRun {
+  int rc = -1;
+  std::string out, err;
+};
+
+std::string slurp(const std::string& p) {
+  std::ifstream f(p);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+fs::path scratch() {
+  const fs::path d = fs::path(test::cache_dir()) / "cli_estimate_test";
+  fs::create_directories(d);
+  return d;
+}
+
+CliRun run_cli(const std::string& args) {
+  const fs::path d = scratch();
+  const std::string o = (d / "stdout.txt").string(), e = (d / "stderr.txt").string();
+  CliRun r;
+  r.rc = test::run_command(test::cli_path() + " " + args + " >" + o + " 2>" + e);
+  r.out = slurp(o);
+  r.err = slurp(e);
+  return r;
+}
+
+// Seeded random weights committed by the network engineers: they load and run,
+// which is all the bad-input paths need.
+std::string random_nets() {
+  return " --weights " + test::fixture_dir() + "/raft_small_random_weights.h5 --blur-weights " + test::fixture_dir() +
+         "/blurnet_random_weights.h5 ";
+}
+
+int lines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+// Each bad input: the given exit code, one stderr line containing `needle`,
+// and none of the requested outputs on disk.
+void expect_failure(const std::string& input_and_flags, ErrorKind kind, const std::string& needle) {
+  const fs::path d = scratch() / "out";
+  fs::remove_all(d);
+  fs::create_directories(d);
+  const CliRun r = run_cli("estimate " + input_and_flags + random_nets() + " --quiet --json " + (d / "r.json").string() +
+                        " --csv " + (d / "r.csv").string() + " --viz " + (d / "viz").string());
+  EXPECT_EQ(r.rc, exit_code(kind)) << input_and_flags << "\n" << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+  EXPECT_TRUE(fs::is_empty(d)) << "outputs left behind for " << input_and_flags;
+}
+
+void write_video(const std::string& path, int frames, int w, int h) {
+  cv::VideoWriter vw(path, cv::CAP_FFMPEG, cv::VideoWriter::fourcc('F', 'F', 'V', '1'), 15, cv::Size(w, h));
+  ASSERT_TRUE(vw.isOpened());
+  for (int i = 0; i < frames; ++i) {
+    cv::Mat m(h, w, CV_8UC3);
+    cv::randu(m, 0, 255);
+    vw.write(m);
+  }
+}
+
+// The official RAFT-small converted from ../shared into the cache, or "".
+std::string official_raft(std::string* why) {
+  const std::string h5 = test::cache_dir() + "/raft-small.h5";
+  if (test::file_exists(h5)) return h5;
+  const std::string shared = test::shared_dir();
+  const std::string pth = shared + "/weights/raft-small.pth";
+  if (shared.empty() || !test::file_exists(pth)) {
+    *why = "../shared/weights/raft-small.pth is absent";
+    return "";
+  }
+  if (test::run_command("/usr/bin/python3 " + test::source_dir() + "/weights-tools/convert.py " + pth + " " + h5 +
+                        " >/dev/null") != 0) {
+    *why = "weights-tools/convert.py could not convert " + pth;
+    return "";
+  }
+  return h5;
+}
+
+std::string blur_weights(std::string* why) {
+  const std::string p = test::source_dir() + "/weights/blurnet.h5";
+  if (!test::file_exists(p)) *why = "weights/blurnet.h5 (trained blur net) is not committed yet";
+  return test::file_exists(p) ? p : "";
+}
+
+}  // namespace
+
+TEST(CliEstimate, MissingInput) {
+  expect_failure((scratch() / "no_such.mp4").string(), ErrorKind::InputMissing, "no such file");
+}
+
+TEST(CliEstimate, FileThatIsNotAVideo) {
+  const std::string p = (scratch() / "notes.mp4").string();
+  std::ofstream(p) << "hello, I am text\n";
+  expect_failure(p, ErrorKind::BadInput, "video");
+}
+
+TEST(CliEstimate, VideoOfOneFrame) {
+  const std::string p = (scratch() / "one.avi").string();
+  write_video(p, 1, 64, 48);
+  expect_failure(p, ErrorKind::BadInput, "at least 2 frames");
+}
+
+TEST(CliEstimate, FolderWithFramesOfDifferentSizes) {
+  const fs::path d = scratch() / "mixed";
+  fs::remove_all(d);
+  fs::create_directories(d);
+  cv::Mat a(48, 64, CV_8UC3), b(50, 64, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  cv::imwrite((d / "f000.png").string(), a);
+  cv::imwrite((d / "f001.png").string(), a);
+  cv::imwrite((d / "f002.png").string(), b);
+  expect_failure(d.string(), ErrorKind::BadInput, "f002.png is 64x50");
+}
+
+TEST(CliEstimate, UnwritableOutputFailsBeforeCompute) {
+  const std::string v = (scratch() / "ok.avi").string();
+  write_video(v, 3, 64, 48);
+  // A parent that does not exist, and a parent that is a file.
+  CliRun r = run_cli("estimate " + v + random_nets() + "--quiet --json " + (scratch() / "nodir" / "r.json").string());
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::OutputFailed)) << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("output directory does not exist"), std::string::npos) << r.err;
+  std::ofstream(scratch() / "afile") << "x";
+  r = run_cli("estimate " + v + random_nets() + "--quiet --viz " + (scratch() / "afile" / "viz").string());
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::OutputFailed)) << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(scratch() / "nodir"));
+}
+
+TEST(CliEstimate, BadOptionsAreUsageErrors) {
+  const std::string v = (scratch() / "ok2.avi").string();
+  write_video(v, 3, 64, 48);
+  const CliRun r = run_cli("estimate " + v + random_nets() + "--quiet --max-angle 95");
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::Usage)) << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+}
+
+TEST(CliEstimate, StaticSceneGivesNoEstimate) {
+  std::string why;
+  const std::string raft = official_raft(&why);
+  if (raft.empty()) GTEST_SKIP() << why;
+  // The same textured frame four times: the real RAFT sees no motion.
+  const fs::path d = scratch() / "static";
+  fs::remove_all(d);
+  fs::create_directories(d);
+  cv::Mat m(96, 128, CV_8UC3);
+  cv::randu(m, 0, 255);
+  for (int i = 0; i < 4; ++i) cv::imwrite((d / ("f" + std::to_string(i) + ".png")).string(), m);
+  const fs::path o = scratch() / "static_out";
+  fs::remove_all(o);
+  fs::create_directories(o);
+  const CliRun r = run_cli("estimate " + d.string() + " --weights " + raft + " --blur-weights " + test::fixture_dir() +
+                        "/blurnet_random_weights.h5 --quiet --json " + (o / "r.json").string());
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::NoEstimate)) << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("no estimate"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("flow<=1px"), std::string::npos) << r.err;
+  EXPECT_TRUE(fs::is_empty(o));
+}
+
+TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
+  std::string why;
+  const std::string raft = official_raft(&why);
+  if (raft.empty()) GTEST_SKIP() << why;
+  const std::string blur = blur_weights(&why);
+  if (blur.empty()) GTEST_SKIP() << why;
+  const fs::path clip = scratch() / "clip024";
+  const CliRun s = run_cli("synth " + clip.string() + " --width 320 --height 240 --frames 7 --alpha 0.24 --pan-x 9 "
+                        "--pan-y 2 --objects 1 --seed 3 --quiet");
+  ASSERT_EQ(s.rc, 0) << s.err;
+  const fs::path j = scratch() / "clip024.json";
+  const CliRun r = run_cli("estimate " + clip.string() + " --weights " + raft + " --blur-weights " + blur +
+                        " --fps 15 --quiet --json " + j.string());
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const auto res = nlohmann::json::parse(slurp(j.string()));
+  const double alpha = res["alpha"];
+  EXPECT_NEAR(alpha, 0.24, 0.03) << r.out;
+  EXPECT_NEAR(double(res["shutter_angle_deg"]), 360 * alpha, 1e-9);
+  EXPECT_NEAR(double(res["exposure_s"]), alpha / 15, 1e-12);
+  EXPECT_EQ(res["frames"].size(), 6u);
+  EXPECT_EQ(res["weights"]["flow"]["variant"], "small");
+}
+
+TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
+  std::string why;
+  const std::string raft = official_raft(&why);
+  if (raft.empty()) GTEST_SKIP() << why;
+  const std::string blur = blur_weights(&why);
+  if (blur.empty()) GTEST_SKIP() << why;
+  const std::string dir = "/usr/share/doc/opencv-doc/examples/data";
+  int ran = 0;
+  for (const char* name : {"vtest.avi", "Megamind.avi"}) {
+    const std::string v = dir + "/" + name;
+    if (!test::file_exists(v)) continue;
+    const fs::path o = scratch() / (std::string(name) + "_out");
+    fs::remove_all(o);
+    fs::create_directories(o);
+    // A few pairs spread over the clip keep this inside a test's time.
+    const CliRun r = run_cli("estimate " + v + " --weights " + raft + " --blur-weights " + blur +
+                          " --stride 60 --max-frames 4 --quiet --json " + (o / "r.json").string() + " --viz " +
+                          (o / "viz").string());
+    ++ran;
+    if (r.rc == exit_code(ErrorKind::NoEstimate)) {
+      EXPECT_NE(r.err.find("no estimate"), std::string::npos) << r.err;
+      continue;
+    }
+    ASSERT_EQ(r.rc, 0) << name << ": " << r.err;
+    const auto res = nlohmann::json::parse(slurp((o / "r.json").string()));
+    const double a = res["alpha"];
+    EXPECT_GT(a, 0.0) << name;
+    EXPECT_LE(a, 1.0) << name;
+    EXPECT_TRUE(res["fps"].is_number()) << name << ": the container has a frame rate";
+    EXPECT_NE(r.out.find("exposure time"), std::string::npos);
+    for (const char* png : {"alpha_histogram.png", "alpha_boxplot.png", "alpha_timeline.png", "patch_on_frame.png",
+                            "patch_fields.png", "flow.png", "blur.png"})
+      EXPECT_TRUE(fs::exists(o / "viz" / png)) << name << " " << png;
+  }
+  if (!ran) GTEST_SKIP() << "opencv-doc sample videos are not installed in " << dir;
+}
