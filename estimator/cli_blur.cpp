@@ -1,0 +1,174 @@
+// `shutterscope blur IMG -o OUT.h5`: the per-pixel linear blur field of one
+// image (Gong et al. blur classifier), as HDF5 and optionally a colour PNG.
+//
+// OUT.h5: dataset `blur` (H, W, 2) float32 = (kx, ky) px, kx >= 0 (modulo pi),
+// dataset `confidence` (H, W) float32 in [0, 1], root attributes naming the
+// image, the weights (path, model name, variant, source_sha256,
+// converter_version), the decoder and the tile size.
+#include <hdf5.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <vector>
+
+#include "estimator/blur_viz.h"
+#include "estimator/cli.h"
+#include "estimator/io.h"
+#include "estimator/weights_locator.h"
+#include "models/interfaces.h"
+#include "nn/error.h"
+#include "nn/weights.h"
+
+namespace ss::cli {
+namespace {
+
+struct BlurArgs {
+  std::string img, out, png, weights, decode = "subpixel";
+  bool arrows = false;
+  int tile = 0;
+  CommonOptions common;
+};
+
+void check_output_path(const std::string& path) {
+  namespace fs = std::filesystem;
+  const fs::path p(path);
+  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
+  if (fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
+}
+
+void put_attr(hid_t loc, const std::string& key, const std::string& value) {
+  hid_t t = H5Tcopy(H5T_C_S1);
+  H5Tset_size(t, std::max<std::size_t>(1, value.size()));
+  H5Tset_strpad(t, H5T_STR_NULLTERM);
+  hid_t sp = H5Screate(H5S_SCALAR);
+  hid_t a = H5Acreate2(loc, key.c_str(), t, sp, H5P_DEFAULT, H5P_DEFAULT);
+  const herr_t rc = a < 0 ? -1 : H5Awrite(a, t, value.c_str());
+  if (a >= 0) H5Aclose(a);
+  H5Sclose(sp);
+  H5Tclose(t);
+  if (rc < 0) throw Error(ErrorKind::OutputFailed, "cannot write attribute " + key);
+}
+
+void put_dataset(hid_t f, const char* name, const std::vector<hsize_t>& dims, const float* data) {
+  hid_t sp = H5Screate_simple(int(dims.size()), dims.data(), nullptr);
+  hid_t d = H5Dcreate2(f, name, H5T_IEEE_F32LE, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  const herr_t rc = d < 0 ? -1 : H5Dwrite(d, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, data);
+  if (d >= 0) H5Dclose(d);
+  H5Sclose(sp);
+  if (rc < 0) throw Error(ErrorKind::OutputFailed, std::string("cannot write dataset ") + name);
+}
+
+void write_blur_h5(const std::string& path, const models::BlurField& f,
+                   const std::vector<std::pair<std::string, std::string>>& attrs) {
+  const int H = f.blur.h(), W = f.blur.w();
+  std::vector<float> hw2(std::size_t(H) * W * 2);  // (H, W, 2): the layout readers expect
+  for (std::size_t i = 0; i < f.blur.plane(); ++i) {
+    hw2[2 * i] = f.blur.data()[i];
+    hw2[2 * i + 1] = f.blur.data()[f.blur.plane() + i];
+  }
+  io::write_atomically(path, [&](const std::string& tmp) {
+    H5E_auto2_t func;
+    void* data;
+    H5Eget_auto2(H5E_DEFAULT, &func, &data);
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    hid_t file = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    if (file < 0) {
+      H5Eset_auto2(H5E_DEFAULT, func, data);
+      throw Error(ErrorKind::OutputFailed, "cannot create " + path);
+    }
+    try {
+      put_dataset(file, "blur", {hsize_t(H), hsize_t(W), 2}, hw2.data());
+      put_dataset(file, "confidence", {hsize_t(H), hsize_t(W)}, f.confidence.data());
+      for (const auto& kv : attrs) put_attr(file, kv.first, kv.second);
+    } catch (...) {
+      H5Fclose(file);
+      H5Eset_auto2(H5E_DEFAULT, func, data);
+      throw;
+    }
+    const herr_t rc = H5Fclose(file);
+    H5Eset_auto2(H5E_DEFAULT, func, data);
+    if (rc < 0) throw Error(ErrorKind::OutputFailed, "cannot write " + path);
+  });
+}
+
+void run_blur(BlurArgs& a) {
+  apply_common_options(a.common);
+  check_output_path(a.out);
+  if (!a.png.empty()) check_output_path(a.png);
+  if (a.tile < 0) throw Error(ErrorKind::Usage, "--tile must be >= 0");
+  const models::RgbImage img = io::load_rgb(a.img);
+  const std::string weights = a.weights.empty() ? io::find_default_weights("blurnet.h5") : a.weights;
+  models::BlurOptions opt;
+  opt.decode = a.decode == "argmax" ? models::BlurDecode::Argmax : models::BlurDecode::Subpixel;
+  opt.tile = a.tile;
+  auto model = models::load_blur_model(weights, opt);
+  // Identity of the weights for the output's provenance (the file was just validated).
+  const nn::WeightStore ws = nn::WeightStore::load(weights);
+
+  const auto t0 = std::chrono::steady_clock::now();
+  const models::BlurField f = model->blur(img);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  write_blur_h5(a.out, f,
+                {{"format", "shutterscope-blur"},
+                 {"format_version", "1"},
+                 {"image", a.img},
+                 {"weights", weights},
+                 {"weights_model", model->name()},
+                 {"weights_variant", ws.attr("variant")},
+                 {"weights_source_sha256", ws.attr("source_sha256")},
+                 {"weights_converter_version", ws.attr("converter_version")},
+                 {"decoder", a.decode},
+                 {"tile", std::to_string(a.tile)},
+                 {"units", "px; blur = (kx, ky) displacement during the exposure, kx >= 0 (modulo pi)"},
+                 {"shutterscope_version", SS_VERSION}});
+  if (!a.png.empty()) {
+    try {
+      io::save_rgb(viz::blur_to_rgb(f.blur, 0.f, a.arrows), a.png);
+    } catch (...) {
+      std::remove(a.out.c_str());  // all outputs or none
+      throw;
+    }
+  }
+  std::vector<float> len(f.blur.plane());
+  double conf = 0;
+  for (std::size_t i = 0; i < len.size(); ++i) {
+    len[i] = std::hypot(f.blur.data()[i], f.blur.data()[len.size() + i]);
+    conf += f.confidence.data()[i];
+  }
+  std::nth_element(len.begin(), len.begin() + len.size() / 2, len.end());
+  char line[512];
+  std::snprintf(line, sizeof line, "%s %dx%d, %s decoder, %.2f s, %d threads, median |K| %.2f px, mean confidence %.3f -> %s%s%s",
+                model->name().c_str(), img.width, img.height, a.decode.c_str(), secs, omp_get_max_threads(),
+                len[len.size() / 2], conf / double(len.size()), a.out.c_str(), a.png.empty() ? "" : ", ",
+                a.png.c_str());
+  std::cout << line << "\n";
+  finish_common_options(a.common);
+}
+
+SubcommandRegistrar reg(20, [](CLI::App& app) {
+  auto a = std::make_shared<BlurArgs>();
+  CLI::App* c = app.add_subcommand("blur", "Per-pixel linear motion blur (length and direction) of one image, as HDF5 and a colour PNG");
+  c->add_option("IMG", a->img, "Input image")->required();
+  c->add_option("-o,--output", a->out, "Output HDF5: blur (H,W,2) px and confidence (H,W)")->required();
+  c->add_option("--png", a->png, "Also write a colour map: hue = direction modulo 180 deg, brightness = length");
+  c->add_flag("--arrows", a->arrows, "Overlay the blur segments on the PNG");
+  c->add_option("--weights", a->weights, "Blur-net weight file (.h5); default blurnet.h5 from the weight search path");
+  c->add_option("--decode", a->decode, "argmax: class centres; subpixel: probability-weighted mean around the argmax")
+      ->check(CLI::IsMember({"argmax", "subpixel"}))
+      ->capture_default_str();
+  c->add_option("--tile", a->tile, "Tile side in px (>= 144; 0 = whole frame) to bound memory; output is identical")
+      ->check(CLI::NonNegativeNumber);
+  add_common_options(c, a->common);
+  c->callback([a] { run_blur(*a); });
+});
+
+}  // namespace
+}  // namespace ss::cli
