@@ -384,3 +384,17 @@ TEST(GetWeights, SharedRaftSmallFirstCheckedAndIdempotent) {
   EXPECT_FALSE(test::file_exists(bad_dest + "/raft-small.h5"));
   std::filesystem::remove_all(bad_shared);
 }
+
+// The committed RAFT fixtures are what weights-tools/make_raft_fixtures.py
+// makes (the generator itself asserts its step-by-step run equals torchvision's
+// forward). Skips when this torch is not the one the fixtures were made with.
+TEST(RaftFixtures, CommittedFilesAreWhatTheGeneratorMakes) {
+  std::string why;
+  const std::string& py = python(&why);
+  if (py.empty()) GTEST_SKIP() << "needs Debian torch: " << why;
+  const std::string log = test::cache_dir() + "/raft_fixtures_verify.log";
+  const int rc = test::run_command(py + " " + shell_quote(tools() + "/make_raft_fixtures.py") + " --verify --out-dir " +
+                                   shell_quote(test::fixture_dir()) + " >" + shell_quote(log) + " 2>&1");
+  if (rc == 4) GTEST_SKIP() << "fixtures were made with another torch/torchvision version";
+  EXPECT_EQ(rc, 0) << slurp(log);
+}

@@ -23,7 +23,7 @@ both the authors' sampler and torchvision's divide by zero (W-1 = 0) and the
 whole flow becomes NaN; torchvision's documented min_size (128, 128) is the
 same limit. 69x94 therefore cannot serve as a golden size.
 
-Usage: /usr/bin/python3 weights-tools/make_raft_fixtures.py [--out-dir tests/data] [--variants small,large]
+Usage: /usr/bin/python3 weights-tools/make_raft_fixtures.py [--out-dir tests/data] [--variants small,large] [--verify]
 """
 import argparse
 import collections
@@ -341,15 +341,79 @@ def check_weights_file(model, path, variant):
         raise SystemExit("make_raft_fixtures: %s has unexpected tensors %s" % (path, sorted(set(stored) - used)[:3]))
 
 
+VERIFY_SKIP = 4  # exit status of --verify when this torch is not the one the fixtures were made with
+
+
+def verify(committed_dir, variants, seed):
+    """Regenerates into a temporary folder and compares with the committed files.
+
+    With the same torch/torchvision, weights, images and attributes must be
+    identical and activations equal within 1e-4 of their scale (another CPU
+    may take other vector paths inside torch). With another torch version the
+    check is skipped (status VERIFY_SKIP).
+    """
+    import h5py
+    for v in variants:
+        g = os.path.join(committed_dir, "raft_%s_random_golden.h5" % v)
+        if not os.path.exists(g):
+            print("make_raft_fixtures: verify: %s is missing" % g)
+            return 1
+        with h5py.File(g, "r") as f:
+            made_with = (f.attrs.get("torch_version"), f.attrs.get("torchvision_version"))
+        if made_with != (str(torch.__version__), str(torchvision.__version__)):
+            print("make_raft_fixtures: verify skipped: fixtures made with torch %s / torchvision %s, this is %s / %s"
+                  % (made_with + (torch.__version__, torchvision.__version__)))
+            return VERIFY_SKIP
+    problems, inexact = [], []
+    with tempfile.TemporaryDirectory() as td:
+        for v in variants:
+            make_variant(v, td, seed)
+            for kind in ("weights", "golden"):
+                name = "raft_%s_random_%s.h5" % (v, kind)
+                with h5py.File(os.path.join(td, name), "r") as a, h5py.File(os.path.join(committed_dir, name), "r") as b:
+                    if sorted(a.keys()) != sorted(b.keys()):
+                        problems.append("%s: dataset names differ" % name)
+                    for k in a.keys():
+                        if k not in b:
+                            continue
+                        x, y = a[k][()], b[k][()]
+                        if np.array_equal(x, y):
+                            continue
+                        # Weights and images must match exactly; activations may move in the last
+                        # bits on another CPU (different vector paths inside torch).
+                        d = float(np.max(np.abs(x.astype(np.float64) - y))) if x.shape == y.shape else np.inf
+                        tol = 0.0 if (kind == "weights" or x.dtype == np.uint8) else 1e-4 * max(1.0, float(np.max(np.abs(y))))
+                        if d > tol:
+                            problems.append("%s: %s differs (max %g, allowed %g)" % (name, k, d, tol))
+                        else:
+                            inexact.append(k)
+                    for k in set(a.attrs) | set(b.attrs):
+                        if k not in a.attrs or k not in b.attrs or a.attrs[k] != b.attrs[k]:
+                            problems.append("%s: attribute %s differs" % (name, k))
+    if problems:
+        print("make_raft_fixtures: verify: the committed fixtures are not what the generator makes: "
+              + "; ".join(problems[:6]))
+        return 1
+    print("make_raft_fixtures: verify: committed fixtures regenerate %s (%s)" % (
+        "identically" if not inexact else "within 1e-4 relative (%d datasets not bit-identical)" % len(inexact),
+        ", ".join(variants)))
+    return 0
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out-dir", default=os.path.join(os.path.dirname(HERE), "tests", "data"))
     ap.add_argument("--variants", default="small,large")
     ap.add_argument("--seed", type=int, default=SEED)
+    ap.add_argument("--verify", action="store_true",
+                    help="regenerate into a temporary folder and compare with the files in --out-dir")
     args = ap.parse_args()
     torch.set_num_threads(2)
+    variants = args.variants.split(",")
+    if args.verify:
+        sys.exit(verify(args.out_dir, variants, args.seed))
     os.makedirs(args.out_dir, exist_ok=True)
-    for v in args.variants.split(","):
+    for v in variants:
         make_variant(v, args.out_dir, args.seed)
 
 
