@@ -53,7 +53,10 @@ inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
   }
   c.K = std::size_t(s.in_c) * s.kh * s.kw;
   c.P = std::size_t(c.ho) * c.wo;
-  c.kc = int(c.K < std::size_t(kConvKC) ? c.K : kConvKC);
+  // Equal K blocks (576 -> 3 x 192, not 256+256+64): a short last block would
+  // pay the tile's load/store of C for little work.
+  const std::size_t kblocks = (c.K + kConvKC - 1) / kConvKC;
+  c.kc = int((c.K + kblocks - 1) / kblocks);
   const std::size_t panels = (c.P + kConvNR - 1) / kConvNR;
   // Enough chunks that kConvMaxThreads threads all get work on small images.
   std::size_t per_chunk = (panels + kConvMaxThreads - 1) / kConvMaxThreads;

@@ -77,111 +77,115 @@ inline void fill_run(const float* row, long W, long ix0, int sw, float* d, int c
 #endif
 }
 
+// Output columns of one panel split into runs that each lie in one output row.
+struct PanelRuns {
+  int valid = 0, nseg = 0;
+  int n0[kConvNR + 1], oy[kConvNR], ox[kConvNR];
+};
+
+// Row kk (input channel ci, tap ky/kx) of one panel.
+inline void pack_panel_row(const Conv2dShape& s, const float* in, int H, int W, const PanelRuns& pr, int ci, int ky,
+                           int kx, float* d) {
+  if (pr.nseg == 1 && pr.valid == kConvNR) {
+    // Common case on wide images: the whole panel is one output-row run.
+    const int iy = pr.oy[0] * s.stride_h + ky - s.pad_h;
+    const int ix0 = pr.ox[0] * s.stride_w + kx - s.pad_w;
+    if (s.stride_w == 1 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + kConvNR <= W) {
+      std::memcpy(d, in + (std::size_t(ci) * H + iy) * W + ix0, kConvNR * sizeof(float));
+      return;
+    }
+#if defined(__AVX512F__)
+    if (s.stride_w == 2 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + 2 * kConvNR <= W) {
+      // Interior stride-2 row: even lanes of 64 consecutive inputs.
+      const float* src = in + (std::size_t(ci) * H + iy) * W + ix0;
+      const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+      _mm512_storeu_ps(d, _mm512_permutex2var_ps(_mm512_loadu_ps(src), even, _mm512_loadu_ps(src + 16)));
+      _mm512_storeu_ps(d + 16, _mm512_permutex2var_ps(_mm512_loadu_ps(src + 32), even, _mm512_loadu_ps(src + 48)));
+      return;
+    }
+    if (s.stride_w == 1 && ix0 > -kConvNR && ix0 < W) {
+      // Left/right border rows: lanes [lo, hi) read the image, the rest are padding.
+      if (iy < 0 || iy >= H) {
+        _mm512_storeu_ps(d, _mm512_setzero_ps());
+        _mm512_storeu_ps(d + 16, _mm512_setzero_ps());
+        return;
+      }
+      const int lo = std::max(0, -ix0), hi = std::min(kConvNR, W - ix0);
+      const uint64_t m = ((1ull << hi) - 1) & ~((1ull << lo) - 1);
+      const float* src = in + (std::size_t(ci) * H + iy) * W + ix0;  // lanes < lo never read
+      _mm512_storeu_ps(d, _mm512_maskz_loadu_ps(__mmask16(m & 0xFFFF), src));
+      _mm512_storeu_ps(d + 16, _mm512_maskz_loadu_ps(__mmask16(m >> 16), src + 16));
+      return;
+    }
+#endif
+  }
+  const float* plane = in + std::size_t(ci) * H * W;
+  for (int g = 0; g < pr.nseg; ++g) {
+    const int n0 = pr.n0[g], n1 = pr.n0[g + 1];
+    const int iy = pr.oy[g] * s.stride_h + ky - s.pad_h;
+    if (iy < 0 || iy >= H) {
+      for (int n = n0; n < n1; ++n) d[n] = 0.f;
+      continue;
+    }
+    const int ix0 = pr.ox[g] * s.stride_w + kx - s.pad_w;
+    fill_run(plane + std::size_t(iy) * W, W, ix0, s.stride_w, d + n0, n1 - n0);
+  }
+  for (int n = pr.valid; n < kConvNR; ++n) d[n] = 0.f;
+}
+
 // im2col of K rows [k0, k0+kc) for pixel columns [p0, p0+ncols) into
 // kConvNR-wide panels: dst[panel][kk][n]. Columns past P are zero so a
-// partial panel's lanes stay finite.
+// partial panel's lanes stay finite. K rows are the outer loop so the input
+// is read as a few long sequential runs (one per channel and tap row) that
+// the hardware prefetcher follows, not as panels x rows short streams.
 void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H, int W, std::size_t p0, int ncols,
                int k0, int kc, float* dst) {
   const int khw = s.kh * s.kw;
   const bool pointwise = khw == 1 && s.stride_h == 1 && s.stride_w == 1 && s.pad_h == 0 && s.pad_w == 0;
   const std::size_t HW = std::size_t(H) * W;
   const int panels = (ncols + kConvNR - 1) / kConvNR;
-  // Decode each K row into (channel, ky, kx) once per block, incrementally:
-  // integer division per row and panel cost more than the copy itself.
-  int row_ci[kConvKC], row_ky[kConvKC], row_kx[kConvKC];
-  if (!pointwise) {
-    int ci = k0 / khw, ky = (k0 % khw) / s.kw, kx = (k0 % khw) % s.kw;
+  const std::size_t pstride = std::size_t(kc) * kConvNR;  // floats per packed panel
+  if (pointwise) {
+    // Output pixel p reads input pixel p: each K row is one contiguous run.
     for (int kk = 0; kk < kc; ++kk) {
-      row_ci[kk] = ci, row_ky[kk] = ky, row_kx[kk] = kx;
-      if (++kx == s.kw) {
-        kx = 0;
-        if (++ky == s.kh) ky = 0, ++ci;
-      }
-    }
-  }
-  for (int j = 0; j < panels; ++j) {
-    const std::size_t ps = p0 + std::size_t(j) * kConvNR;
-    const int valid = int(std::min<std::size_t>(kConvNR, pl.P - ps));
-    float* pd = dst + std::size_t(j) * kc * kConvNR;
-    if (pointwise) {
-      // Output pixel p reads input pixel p: each K row is one contiguous run.
-      for (int kk = 0; kk < kc; ++kk) {
-        float* d = pd + kk * kConvNR;
+      const float* src = in + std::size_t(k0 + kk) * HW;
+      for (int j = 0; j < panels; ++j) {
+        const std::size_t ps = p0 + std::size_t(j) * kConvNR;
+        const int valid = int(std::min<std::size_t>(kConvNR, pl.P - ps));
+        float* d = dst + j * pstride + kk * kConvNR;
         if (valid == kConvNR) {
-          std::memcpy(d, in + std::size_t(k0 + kk) * HW + ps, kConvNR * sizeof(float));
+          std::memcpy(d, src + ps, kConvNR * sizeof(float));
           continue;
         }
-        fill_run(in + std::size_t(k0 + kk) * HW, long(HW), long(ps), 1, d, valid);
+        fill_run(src, long(HW), long(ps), 1, d, valid);
         for (int n = valid; n < kConvNR; ++n) d[n] = 0.f;
       }
-      continue;
     }
-    // Split the panel's columns into runs that lie in one output row.
-    int seg_n0[kConvNR + 1], seg_oy[kConvNR], seg_ox[kConvNR], nseg = 0;
-    for (int n = 0; n < valid;) {
+    return;
+  }
+  PanelRuns runs[kConvNC / kConvNR];
+  for (int j = 0; j < panels; ++j) {
+    PanelRuns& pr = runs[j];
+    const std::size_t ps = p0 + std::size_t(j) * kConvNR;
+    pr.valid = int(std::min<std::size_t>(kConvNR, pl.P - ps));
+    pr.nseg = 0;
+    for (int n = 0; n < pr.valid;) {
       const std::size_t q = ps + n;
       const int oy = int(q / pl.wo), ox = int(q % pl.wo);
-      seg_n0[nseg] = n;
-      seg_oy[nseg] = oy;
-      seg_ox[nseg] = ox;
-      ++nseg;
-      n += std::min(valid - n, pl.wo - ox);
+      pr.n0[pr.nseg] = n, pr.oy[pr.nseg] = oy, pr.ox[pr.nseg] = ox;
+      ++pr.nseg;
+      n += std::min(pr.valid - n, pl.wo - ox);
     }
-    seg_n0[nseg] = valid;
-    // Common case on wide images: the whole panel is one output-row run.
-    // Rows whose input run lies inside the image are a plain kConvNR-float
-    // copy; only border rows take the general path.
-    const bool one_run = nseg == 1 && valid == kConvNR;
-    for (int kk = 0; kk < kc; ++kk) {
-      if (one_run) {
-        const int iy = seg_oy[0] * s.stride_h + row_ky[kk] - s.pad_h;
-        const int ix0 = seg_ox[0] * s.stride_w + row_kx[kk] - s.pad_w;
-        if (s.stride_w == 1 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + kConvNR <= W) {
-          std::memcpy(pd + kk * kConvNR, in + (std::size_t(row_ci[kk]) * H + iy) * W + ix0, kConvNR * sizeof(float));
-          continue;
-        }
-#if defined(__AVX512F__)
-        if (s.stride_w == 2 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + 2 * kConvNR <= W) {
-          // Interior stride-2 row: even lanes of 64 consecutive inputs.
-          const float* src = in + (std::size_t(row_ci[kk]) * H + iy) * W + ix0;
-          const __m512i even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-          float* d = pd + kk * kConvNR;
-          _mm512_storeu_ps(d, _mm512_permutex2var_ps(_mm512_loadu_ps(src), even, _mm512_loadu_ps(src + 16)));
-          _mm512_storeu_ps(d + 16, _mm512_permutex2var_ps(_mm512_loadu_ps(src + 32), even, _mm512_loadu_ps(src + 48)));
-          continue;
-        }
-        if (s.stride_w == 1 && ix0 > -kConvNR && ix0 < W) {
-          // Left/right border rows: lanes [lo, hi) read the image, the rest are padding.
-          float* d = pd + kk * kConvNR;
-          if (iy < 0 || iy >= H) {
-            _mm512_storeu_ps(d, _mm512_setzero_ps());
-            _mm512_storeu_ps(d + 16, _mm512_setzero_ps());
-            continue;
-          }
-          const int lo = std::max(0, -ix0), hi = std::min(kConvNR, W - ix0);
-          const uint64_t m = ((hi >= 64 ? ~0ull : (1ull << hi) - 1)) & ~((1ull << lo) - 1);
-          const float* src = in + (std::size_t(row_ci[kk]) * H + iy) * W + ix0;  // lanes < lo never read
-          _mm512_storeu_ps(d, _mm512_maskz_loadu_ps(__mmask16(m & 0xFFFF), src));
-          _mm512_storeu_ps(d + 16, _mm512_maskz_loadu_ps(__mmask16(m >> 16), src + 16));
-          continue;
-        }
-#endif
-      }
-      const int ci = row_ci[kk], ky = row_ky[kk], kx = row_kx[kk];
-      const float* plane = in + std::size_t(ci) * HW;
-      float* d = pd + kk * kConvNR;
-      for (int g = 0; g < nseg; ++g) {
-        const int n0 = seg_n0[g], n1 = seg_n0[g + 1];
-        const int iy = seg_oy[g] * s.stride_h + ky - s.pad_h;
-        if (iy < 0 || iy >= H) {
-          for (int n = n0; n < n1; ++n) d[n] = 0.f;
-          continue;
-        }
-        const float* row = plane + std::size_t(iy) * W;
-        const int ix0 = seg_ox[g] * s.stride_w + kx - s.pad_w;
-        fill_run(row, W, ix0, s.stride_w, d + n0, n1 - n0);
-      }
-      for (int n = valid; n < kConvNR; ++n) d[n] = 0.f;
+    pr.n0[pr.nseg] = pr.valid;
+  }
+  // Decode K rows into (channel, ky, kx) incrementally: an integer division
+  // per row and panel cost more than the copy itself.
+  int ci = k0 / khw, ky = (k0 % khw) / s.kw, kx = (k0 % khw) % s.kw;
+  for (int kk = 0; kk < kc; ++kk) {
+    for (int j = 0; j < panels; ++j) pack_panel_row(s, in, H, W, runs[j], ci, ky, kx, dst + j * pstride + kk * kConvNR);
+    if (++kx == s.kw) {
+      kx = 0;
+      if (++ky == s.kh) ky = 0, ++ci;
     }
   }
 }
