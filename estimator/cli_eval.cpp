@@ -1,0 +1,234 @@
+// `shutterscope eval DIR`: the estimator over a dataset with known alpha, as the
+// paper's Table 2 (MAE per exposure subset x the (D, phi) grid). The networks
+// run once per frame pair; every grid cell reuses those fields (the method is
+// cheap next to them). --cache keeps each clip's per-frame results on disk so a
+// rerun (other table layout, interrupted run) skips the networks.
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "estimator/cli.h"
+#include "estimator/evaluation.h"
+#include "estimator/io.h"
+#include "estimator/pipeline.h"
+#include "estimator/weights_locator.h"
+#include "nn/error.h"
+#include "nn/weights.h"
+
+namespace ss::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+struct EvalArgs {
+  std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights;
+  std::vector<int> patches{10, 20, 30};
+  std::vector<double> angles{3, 5, 7};
+  bool variants = false;
+  int iters = 12;
+  est::PairSelection sel;
+  CommonOptions common;
+};
+
+// Improvements measured beside the paper's method, all at D=30, phi=5.
+std::vector<est::GridCell> variant_cells() {
+  std::vector<est::GridCell> v;
+  est::GridCell c;
+  c.label = "3 patches";
+  c.params.patches = 3;
+  v.push_back(c);
+  c = {};
+  c.label = "median ratio";
+  c.params.ratio = est::PatchRatio::MedianRatios;
+  v.push_back(c);
+  c = {};
+  c.label = "3p+median";
+  c.params.patches = 3;
+  c.params.ratio = est::PatchRatio::MedianRatios;
+  v.push_back(c);
+  return v;
+}
+
+std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::string& fw, const std::string& bw,
+                      const std::vector<est::GridCell>& cells) {
+  std::ostringstream s;
+  std::error_code ec;
+  s << fs::absolute(clip.path).string() << "|" << fs::last_write_time(clip.path, ec).time_since_epoch().count();
+  for (const auto& w : {fw, bw}) s << "|" << fs::absolute(w).string() << ":" << fs::file_size(w, ec);
+  s << "|" << a.iters << "|" << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
+  for (const auto& c : cells)
+    s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
+      << int(c.params.ratio);
+  char b[32];
+  std::snprintf(b, sizeof b, "%016zx", std::hash<std::string>{}(s.str()));
+  return b;
+}
+
+void run_eval(EvalArgs& a) {
+  apply_common_options(a.common);
+  if (a.patches.empty() || a.angles.empty()) throw Error(ErrorKind::Usage, "empty --patch-grid or --angle-grid");
+  for (int d : a.patches)
+    if (d < 1) throw Error(ErrorKind::Usage, "--patch-grid values must be >= 1");
+  for (double p : a.angles)
+    if (!(p > 0 && p < 90)) throw Error(ErrorKind::Usage, "--angle-grid values must be in (0, 90)");
+  for (const auto& o : {a.csv_out, a.json_out}) {
+    if (o.empty()) continue;
+    const fs::path p(o);
+    const fs::path d = p.has_parent_path() ? p.parent_path() : fs::path(".");
+    if (!fs::is_directory(d)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + d.string());
+  }
+  if (!a.cache_dir.empty()) {
+    std::error_code ec;
+    fs::create_directories(a.cache_dir, ec);
+    if (!fs::is_directory(a.cache_dir)) throw Error(ErrorKind::OutputFailed, "cannot create cache folder " + a.cache_dir);
+  }
+  const std::vector<est::ClipSpec> clips = est::discover_clips(a.dir);
+  std::vector<est::GridCell> cells = est::paper_grid(a.patches, a.angles);
+  const size_t n_grid = cells.size();
+  if (a.variants)
+    for (auto& v : variant_cells()) cells.push_back(v);
+
+  const std::string fw = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
+  const std::string bw = a.blur_weights.empty() ? io::find_default_weights("blurnet.h5") : a.blur_weights;
+  std::unique_ptr<models::OpticalFlowModel> flow;
+  std::unique_ptr<models::BlurModel> blur;
+  auto nets = [&]() {
+    if (!flow) {
+      models::FlowOptions fo;
+      fo.iterations = a.iters;
+      flow = models::load_flow_model(fw, fo);
+      blur = models::load_blur_model(bw);
+    }
+  };
+
+  std::vector<est::ClipResult> results;
+  json per_clip = json::array();
+  for (size_t k = 0; k < clips.size(); ++k) {
+    const est::ClipSpec& clip = clips[k];
+    est::ClipAccumulator acc(cells);
+    const std::string cpath =
+        a.cache_dir.empty() ? "" : (fs::path(a.cache_dir) / (cache_key(clip, a, fw, bw, cells) + ".json")).string();
+    bool cached = false;
+    if (!cpath.empty() && fs::exists(cpath)) {
+      try {
+        std::ifstream f(cpath);
+        json j;
+        f >> j;
+        acc.per_cell = j["per_cell"].get<std::vector<std::vector<double>>>();
+        cached = acc.per_cell.size() == cells.size();
+      } catch (const std::exception&) {
+        cached = false;
+      }
+      if (!cached) acc = est::ClipAccumulator(cells);
+    }
+    if (!cached) {
+      nets();
+      est::InputInfo info;
+      auto src = est::open_input(clip.path, &info, a.sel);
+      est::Progress progress(!a.common.quiet, info.expected_pairs,
+                             "clip " + std::to_string(k + 1) + "/" + std::to_string(clips.size()));
+      est::run_pairs(*src, a.sel, *flow, *blur, progress,
+                     [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame)); });
+      if (!cpath.empty())
+        io::write_atomically(cpath, [&](const std::string& tmp) {
+          std::ofstream f(tmp);
+          f << json{{"clip", clip.path}, {"per_cell", acc.per_cell}}.dump() << "\n";
+          if (!f) throw Error(ErrorKind::OutputFailed, "cannot write cache " + cpath);
+        });
+    }
+    est::ClipResult r = acc.finish(clip);
+    // The paper's default cell (D=30, phi=5) when the grid has it, else the first.
+    size_t def = 0;
+    for (size_t i = 0; i < n_grid; ++i)
+      if (cells[i].params.patch == 30 && cells[i].params.max_angle_deg == 5) def = i;
+    if (!a.common.quiet) {
+      char b[256];
+      std::snprintf(b, sizeof b, "%s: true %.4f, estimated %s (%s, %d frames)%s\n", clip.name.c_str(), clip.alpha,
+                    r.estimate[def] ? std::to_string(*r.estimate[def]).substr(0, 6).c_str() : "none",
+                    cells[def].label.c_str(), r.frames_used[def], cached ? " [cached]" : "");
+      std::cerr << b;
+    }
+    json e{{"clip", clip.name}, {"path", clip.path}, {"alpha", clip.alpha}, {"subset", clip.subset}};
+    json est_j = json::object();
+    for (size_t i = 0; i < cells.size(); ++i)
+      est_j[cells[i].label] = r.estimate[i] ? json(*r.estimate[i]) : json();
+    e["estimates"] = est_j;
+    per_clip.push_back(e);
+    results.push_back(std::move(r));
+  }
+
+  const std::vector<est::GridCell> grid(cells.begin(), cells.begin() + long(n_grid));
+  std::vector<est::ClipResult> grid_results = results;
+  for (auto& r : grid_results) {
+    r.estimate.resize(n_grid);
+    r.frames_used.resize(n_grid);
+  }
+  const est::Table t = est::make_table(grid, grid_results);
+  std::cout << est::table_text(t, "MAE of alpha per exposure subset (" + std::to_string(clips.size()) +
+                                      " clips; avg = mean over subsets)");
+  std::string csv = est::table_csv(t);
+  if (a.variants) {
+    std::vector<est::GridCell> vcells;
+    for (size_t i = 0; i < cells.size(); ++i)
+      if (i >= n_grid || (cells[i].params.patch == 30 && cells[i].params.max_angle_deg == 5)) vcells.push_back(cells[i]);
+    std::vector<est::ClipResult> vres = results;
+    for (auto& r : vres) {
+      std::vector<std::optional<double>> e;
+      std::vector<int> u;
+      for (size_t i = 0; i < cells.size(); ++i)
+        if (i >= n_grid || (cells[i].params.patch == 30 && cells[i].params.max_angle_deg == 5)) {
+          e.push_back(r.estimate[i]);
+          u.push_back(r.frames_used[i]);
+        }
+      r.estimate = e;
+      r.frames_used = u;
+    }
+    const est::Table vt = est::make_table(vcells, vres);
+    std::cout << "\n" << est::table_text(vt, "Variants (D=30, phi=5) beside the paper's method");
+    csv += est::table_csv(vt).substr(est::table_csv(vt).find('\n') + 1);
+  }
+  if (!a.csv_out.empty())
+    io::write_atomically(a.csv_out, [&](const std::string& tmp) {
+      std::ofstream f(tmp);
+      f << csv;
+      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.csv_out);
+    });
+  if (!a.json_out.empty())
+    io::write_atomically(a.json_out, [&](const std::string& tmp) {
+      std::ofstream f(tmp);
+      f << json{{"clips", per_clip}, {"weights", {{"flow", fw}, {"blur", bw}}}, {"iters", a.iters}}.dump(2) << "\n";
+      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
+    });
+  finish_common_options(a.common);
+}
+
+SubcommandRegistrar reg(50, [](CLI::App& app) {
+  auto a = std::make_shared<EvalArgs>();
+  CLI::App* c = app.add_subcommand("eval", "Run the estimator over a dataset with known alpha; print the MAE table (paper's Table 2)");
+  c->add_option("DIR", a->dir, "Dataset: synth clips (ground_truth.json) and/or the Beam-Splitter Dataset layout")
+      ->required();
+  c->add_option("--csv", a->csv_out, "Write the table as CSV");
+  c->add_option("--json", a->json_out, "Write every clip's estimates as JSON");
+  c->add_option("--cache", a->cache_dir, "Keep per-clip results here; a rerun skips clips already done");
+  c->add_option("--patch-grid", a->patches, "Patch sides D of the grid")->delimiter(',')->capture_default_str();
+  c->add_option("--angle-grid", a->angles, "Angles phi (deg) of the grid")->delimiter(',')->capture_default_str();
+  c->add_flag("--variants", a->variants, "Also measure the improvements (more patches, median ratio) at D=30, phi=5");
+  c->add_option("--iters", a->iters, "RAFT update iterations")->capture_default_str();
+  c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
+  c->add_option("--weights", a->weights, "RAFT weight file (.h5)");
+  c->add_option("--blur-weights", a->blur_weights, "Blur net weight file (.h5)");
+  c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);
+  c->add_option("--stride", a->sel.stride, "Every S-th pair of each clip")->check(CLI::PositiveNumber);
+  c->add_option("--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)")->check(CLI::NonNegativeNumber);
+  c->add_flag("--quiet", a->common.quiet, "No progress on stderr");
+  add_common_options(c, a->common);
+  c->callback([a]() { run_eval(*a); });
+});
+
+}  // namespace
+}  // namespace ss::cli
