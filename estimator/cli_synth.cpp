@@ -15,7 +15,7 @@ namespace ss::cli {
 namespace {
 
 struct SynthArgs {
-  std::string out, source;
+  std::string out, source, subset;
   est::SynthSpec spec;
   int objects = 2;
   double object_speed = 6;
@@ -55,6 +55,7 @@ void run_synth(SynthArgs& a) {
   est::SynthRenderer r(a.spec, src);
   nlohmann::json truth;
   const auto frames = r.render_clip(&truth);
+  if (!a.subset.empty()) truth["subset"] = a.subset;
   est::write_clip(frames, truth, a.spec.fps / a.spec.drop, a.out);
   if (!a.quiet)
     std::cout << "wrote " << frames.size() << " frames to " << a.out << " (alpha " << double(truth["alpha"])
@@ -88,6 +89,7 @@ SubcommandRegistrar reg(40, [](CLI::App& app) {
   c->add_option("--duplicate", s.duplicate, "Repeat every K-th frame (0: off)")->capture_default_str();
   c->add_option("--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")
       ->capture_default_str();
+  c->add_option("--subset", args->subset, "Column name for `eval` (default: the alpha)");
   c->add_flag("--quiet", args->quiet, "Print nothing on success");
   c->callback([args]() { run_synth(*args); });
 });
