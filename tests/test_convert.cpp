@@ -8,7 +8,10 @@
 // Needs Debian's python3 with torch; skips with the reason otherwise.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
+#include <iostream>
 #include <cstring>
 #include <functional>
 #include <filesystem>
@@ -21,8 +24,10 @@
 
 #include <unistd.h>
 
+#include "estimator/io.h"
 #include "nn/error.h"
 #include "nn/weights.h"
+#include "tests/golden.h"
 #include "tests/test_env.h"
 
 using namespace ss;
@@ -397,4 +402,43 @@ TEST(RaftFixtures, CommittedFilesAreWhatTheGeneratorMakes) {
                                    shell_quote(test::fixture_dir()) + " >" + shell_quote(log) + " 2>&1");
   if (rc == 4) GTEST_SKIP() << "fixtures were made with another torch/torchvision version";
   EXPECT_EQ(rc, 0) << slurp(log);
+}
+
+// weights-tools/raft_reference.py on the committed fixtures, repackaged as the
+// official files are (legacy torch.save, authors' names, "module."), must give
+// the golden flow: this covers its padding/unpadding and, for RAFT-large, the
+// name-mapping load path that the official raft-small never takes.
+TEST(RaftReferencePy, ReproducesTheGoldenFlowFromAnAuthorsStyleCheckpoint) {
+  std::string why;
+  const std::string& py = python(&why);
+  if (py.empty()) GTEST_SKIP() << "needs Debian torch: " << why;
+  for (const std::string v : {"small", "large"}) {
+    SCOPED_TRACE(v);
+    const std::string d = test::cache_dir() + "/reference_on_fixture_" + v;
+    std::filesystem::remove_all(d);
+    ASSERT_EQ(test::run_command(py + " " + shell_quote(tools() + "/fixture_to_checkpoint.py") + " " + v + " " +
+                                shell_quote(d)),
+              0);
+    const std::string flo = d + "/flow.flo";
+    ASSERT_EQ(test::run_command(py + " " + shell_quote(tools() + "/raft_reference.py") + " --checkpoint " +
+                                shell_quote(d + "/raft_" + v + ".pth") + " --img1 " + shell_quote(d + "/image1.png") +
+                                " --img2 " + shell_quote(d + "/image2.png") + " --iters 4 --out " + shell_quote(flo) +
+                                " >/dev/null"),
+              0);
+    const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_" + v + "_random_golden.h5");
+    ASSERT_EQ(g.attr_int("iters"), 4);
+    const nn::Tensor want = g.get("flow").tensor();  // (2, H, W)
+    const nn::Tensor got = io::read_flo(flo);         // (2, H, W)
+    ASSERT_EQ(got.c(), 2);
+    ASSERT_EQ(got.h(), want.h());
+    ASSERT_EQ(got.w(), want.w());
+    double max_d = 0;
+    for (int c = 0; c < 2; ++c)
+      for (int y = 0; y < want.h(); ++y)
+        for (int x = 0; x < want.w(); ++x) max_d = std::max(max_d, double(std::fabs(got.at(c, y, x) - want.at(c, y, x))));
+    // Bit-identical on the machine that made the fixtures (same torch, same ops);
+    // the margin is for other CPUs' vector paths inside torch.
+    std::cout << "[raft_reference " << v << " on fixture] max |flow - golden| " << max_d << " px\n";
+    EXPECT_LE(max_d, 1e-4);
+  }
 }
