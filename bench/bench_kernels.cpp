@@ -176,6 +176,33 @@ void ConvShapes(benchmark::internal::Benchmark* b) {
   b->Args({384, 128, 1, 5, 1, 0, 2, 55, 128, 1, 1});
   b->ArgNames({"ic", "oc", "kh", "kw", "s", "ph", "pw", "H", "W", "thr", "cold"});
 }
+// RAFT-small's fused GRU gate convolutions at 1/8 resolution, with their
+// real activations (the epilogue's vector sigmoid/tanh): convz|convr -> Sigmoid
+// and convq -> Tanh. args: out_c, activation (2 Sigmoid, 3 Tanh), threads.
+void BM_Kernels_ConvGate(benchmark::State& st) {
+  Conv2dShape s;
+  s.in_c = 242;
+  s.out_c = int(st.range(0));
+  s.kh = s.kw = 3;
+  s.pad_h = s.pad_w = 1;
+  const Activation act = st.range(1) == 2 ? Activation::Sigmoid : Activation::Tanh;
+  omp_set_num_threads(int(st.range(2)));
+  const int H = 55, W = 128;
+  auto in = rnd(std::size_t(s.in_c) * H * W, 1);
+  auto w = rnd(std::size_t(s.out_c) * s.in_c * 9, 2, -0.1f, 0.1f);
+  PackedConv2d p = conv2d_pack(s, w.data(), nullptr);
+  std::vector<float> out(std::size_t(s.out_c) * H * W + 16), scratch(conv2d_scratch_floats(p, H, W) + 16);
+  for (auto _ : st) {
+    conv2d_f32(p, in.data(), H, W, act, out.data(), scratch.data());
+    benchmark::ClobberMemory();
+  }
+  const double flops = 2.0 * s.macs(H, W);
+  st.counters["GFLOPs"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["pct_peak"] = benchmark::Counter(flops * 100.0 / fma_peak(), benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_ConvGate)->Args({192, 2, 1})->Args({96, 3, 1})->ArgNames({"oc", "act", "thr"})
+    ->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond);
+
 BENCHMARK(BM_Kernels_Conv)->Apply(ConvShapes)->MeasureProcessCPUTime()->Unit(benchmark::kMillisecond)->MinTime(0.2);
 
 }  // namespace

@@ -2,6 +2,7 @@
 #include "kernels/gemm.h"
 
 #include "kernels/conv2d_internal.h"
+#include "kernels/simd_math.h"
 
 #if defined(__AVX512F__) || defined(__AVX2__)
 #include <immintrin.h>
@@ -70,20 +71,27 @@ void f32_gemm_12x32_avx512(int kc, const float* A, const float* B, float* C, con
       c[r][1] = _mm512_fmadd_ps(av, b1, c[r][1]);
     }
   }
-  const bool relu = t.last && t.act == Activation::ReLU;
+  // Fused activation in registers: the GRU's sigmoid/tanh convolutions would
+  // otherwise spend as long in scalar exp/tanh as in the GEMM.
+  const Activation act = t.last ? t.act : Activation::None;
   const __m512 z = _mm512_setzero_ps();
 #pragma GCC unroll 12
   for (int r = 0; r < 12; ++r) {
     if (r >= t.mr) break;
     __m512 v0 = c[r][0], v1 = c[r][1];
-    if (relu) {
+    if (act == Activation::ReLU) {
       v0 = _mm512_max_ps(v0, z);
       v1 = _mm512_max_ps(v1, z);
+    } else if (act == Activation::Sigmoid) {
+      v0 = f32_sigmoid_avx512(v0);
+      v1 = f32_sigmoid_avx512(v1);
+    } else if (act == Activation::Tanh) {
+      v0 = f32_tanh_avx512(v0);
+      v1 = f32_tanh_avx512(v1);
     }
     _mm512_mask_storeu_ps(C + r * t.ldc, m0, v0);
     _mm512_mask_storeu_ps(C + r * t.ldc + 16, m1, v1);
   }
-  finish_tile_scalar_act(C, t);
 }
 }  // namespace
 void f32_gemm_tile(int kc, const float* A, const float* B, float* C, const GemmTile& t) {

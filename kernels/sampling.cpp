@@ -13,6 +13,7 @@
 #include <cstdint>
 
 #include "kernels/kernel_path.h"
+#include "kernels/simd_math.h"
 
 #if defined(__AVX512F__)
 #include <immintrin.h>
@@ -22,28 +23,6 @@ namespace ss::kernels {
 
 namespace {
 
-#if defined(__AVX512F__)
-// exp for the softmax (arguments <= 0 after the max subtraction), valid on
-// [-inf, 88]: e^x = 2^n e^r, n = round(x log2 e), |r| <= ln2/2, degree-6
-// Taylor/minimax polynomial (Cephes expf coefficients), about 2 ulp.
-inline __m512 f32_exp_avx512(__m512 x) {
-  x = _mm512_max_ps(x, _mm512_set1_ps(-104.f));
-  x = _mm512_min_ps(x, _mm512_set1_ps(88.f));
-  const __m512 n = _mm512_roundscale_ps(_mm512_mul_ps(x, _mm512_set1_ps(1.44269504088896341f)),
-                                        _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  __m512 r = _mm512_fnmadd_ps(n, _mm512_set1_ps(0.693359375f), x);
-  r = _mm512_fnmadd_ps(n, _mm512_set1_ps(-2.12194440e-4f), r);
-  __m512 p = _mm512_set1_ps(1.9875691500e-4f);
-  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.3981999507e-3f));
-  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(8.3334519073e-3f));
-  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(4.1665795894e-2f));
-  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(1.6666665459e-1f));
-  p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(5.0000001201e-1f));
-  const __m512 r2 = _mm512_mul_ps(r, r);
-  p = _mm512_fmadd_ps(p, r2, _mm512_add_ps(r, _mm512_set1_ps(1.f)));
-  return _mm512_scalef_ps(p, n);
-}
-#endif
 
 }  // namespace
 

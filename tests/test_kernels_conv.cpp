@@ -3,6 +3,7 @@
 // shapes (1-pixel images, channel counts off the SIMD width, K > one block).
 #include <gtest/gtest.h>
 
+#include <cfloat>
 #include <cmath>
 #include <string>
 
@@ -155,6 +156,39 @@ INSTANTIATE_TEST_SUITE_P(
         ConvCase{"gru1x5_wide", 40, 13, 1, 5, 1, 1, 0, 2, 3, 130},
         ConvCase{"c3x3_wide", 10, 14, 3, 3, 1, 1, 1, 1, 4, 97}, ConvCase{"pw_wide", 20, 14, 1, 1, 1, 1, 0, 0, 3, 100}),
     [](const auto& info) { return std::string(info.param.name); });
+
+// The fused activations on their own: a 1x1 identity convolution over values
+// spanning every branch of the vector sigmoid/tanh (tiny, the |x| = 0.25
+// switch, saturation, overflow range, infinities, NaN) against std::.
+TEST(KernelsConv, FusedActivationsMatchStdFunctions) {
+  std::vector<float> x = {0.f, -0.f, 1e-30f, -1e-8f, 1e-4f, 0.1f, -0.2499f, 0.25f, 0.2501f, -0.5f, 1.f, -3.f, 8.f,
+                          -15.f, 20.f, 40.f, -60.f, 88.f, -90.f, 100.f, -200.f, INFINITY, -INFINITY};
+  for (float v = -12.f; v <= 12.f; v += 0.0137f) x.push_back(v);
+  const int N = int(x.size());
+  x.resize(N + 16);
+  const float one = 1.f;
+  PackedConv2d pk = conv2d_pack(shape(1, 1, 1, 1, 1, 1, 0, 0), &one, nullptr);
+  std::vector<float> scratch(conv2d_scratch_floats(pk, 1, N) + 16), out(N + 16);
+  for (Activation act : {Activation::Sigmoid, Activation::Tanh, Activation::ReLU}) {
+    conv2d_f32(pk, x.data(), 1, N, act, out.data(), scratch.data());
+    for (int i = 0; i < N; ++i) {
+      const double want = act == Activation::Sigmoid ? 1.0 / (1.0 + std::exp(-double(x[i])))
+                          : act == Activation::Tanh  ? std::tanh(double(x[i]))
+                                                     : std::max(0.0, double(x[i]));
+      if (std::isinf(want))
+        EXPECT_EQ(out[i], want) << "act " << int(act) << " x=" << x[i];
+      else
+        EXPECT_NEAR(out[i], want, 4 * FLT_EPSILON * std::fabs(want) + 1.5e-7) << "act " << int(act) << " x=" << x[i];
+    }
+  }
+  // NaN stays NaN through sigmoid and tanh, as in std::.
+  std::vector<float> nan_in(16 + 16, NAN), nan_out(32);
+  std::vector<float> s2(conv2d_scratch_floats(pk, 1, 16) + 16);
+  for (Activation act : {Activation::Sigmoid, Activation::Tanh}) {
+    conv2d_f32(pk, nan_in.data(), 1, 16, act, nan_out.data(), s2.data());
+    for (int i = 0; i < 16; ++i) EXPECT_TRUE(std::isnan(nan_out[i])) << int(act);
+  }
+}
 
 TEST(KernelsConv, ReferenceModeRunsTheReferenceAndBadSizesThrow) {
   const Conv2dShape s = shape(3, 5, 3, 3, 1, 1, 1, 1);

@@ -23,10 +23,11 @@ inline std::vector<float> random_buffer(std::size_t n, unsigned seed, float lo =
 // Bound on |fast - reference| for a sum of K products whose magnitudes add up
 // to abs_sum: each ordering of a float sum (blocked, FMA, pairwise) errs by at
 // most ~K*eps*abs_sum in the worst case and ~sqrt(K)*eps*abs_sum typically; we
-// use 4*sqrt(K)*eps*abs_sum plus a few ulps of the output for the final
-// activation's own rounding.
+// use 4*sqrt(K)*eps*abs_sum, plus 8 ulps of the output and 1e-7 absolute for
+// the fused activation's own error (vector exp-based sigmoid/tanh are within
+// a few ulps; tanh near 0 within ~1e-7 absolute).
 inline float reduction_tol(std::size_t K, float abs_sum, float ref) {
-  return 4.f * FLT_EPSILON * std::sqrt(float(K)) * abs_sum + 4.f * FLT_EPSILON * std::fabs(ref) + 1e-30f;
+  return 4.f * FLT_EPSILON * std::sqrt(float(K)) * abs_sum + 8.f * FLT_EPSILON * std::fabs(ref) + 1e-7f;
 }
 
 class ScopedThreads {
