@@ -182,12 +182,16 @@ def from_network(t, dest_dir, dl_dir, offline):
             raise
         return convert_into(src, t, dest_dir, {"source_url": url})
     archive = download(url, os.path.join(dl_dir, "models.zip"))
-    member = os.path.join(dl_dir, t["member"])
     try:
         with zipfile.ZipFile(archive) as z:
-            if t["member"] not in z.namelist():
+            # Expected at models/<file>; accept the file under any folder of the archive.
+            base = os.path.basename(t["member"])
+            found = [n for n in z.namelist() if n == t["member"]] or \
+                    [n for n in z.namelist() if os.path.basename(n) == base]
+            if not found:
                 raise FetchError("%s has no %s" % (archive, t["member"]))
-            z.extract(t["member"], dl_dir)
+            z.extract(found[0], dl_dir)
+            member = os.path.join(dl_dir, found[0])
     except zipfile.BadZipFile:
         os.unlink(archive)  # a captive portal or an HTML error page: try again next time
         raise FetchError("%s is not a zip archive (download replaced by an error page?)" % url)

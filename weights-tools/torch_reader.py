@@ -282,12 +282,16 @@ def _materialise(t, name):
 def detect_format(path):
     """'zip', 'legacy' or None (not a torch checkpoint), from the first bytes."""
     with open(path, "rb") as f:
-        head = f.read(16)
+        head = f.read(256)
     if head[:4] == b"PK\x03\x04":
         return "zip"
-    # A legacy file starts with the magic number pickled with protocol 2: \x80\x02\x8a\x0a + 10 bytes.
-    if head[:4] == b"\x80\x02\x8a\x0a" and int.from_bytes(head[4:14], "little") == LEGACY_MAGIC:
-        return "legacy"
+    # A legacy file starts with the magic number pickled on its own (torch uses
+    # protocol 2, \x80\x02\x8a\x0a + 10 bytes, but any protocol is accepted).
+    if head[:1] == b"\x80":
+        try:
+            return "legacy" if _plain_load(io.BytesIO(head), "magic number") == LEGACY_MAGIC else None
+        except CheckpointError:
+            return None
     return None
 
 
