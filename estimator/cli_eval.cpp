@@ -14,6 +14,7 @@
 #include "estimator/cli.h"
 #include "estimator/evaluation.h"
 #include "estimator/io.h"
+#include "estimator/oracle.h"
 #include "estimator/pipeline.h"
 #include "estimator/weights_locator.h"
 #include "nn/error.h"
@@ -30,6 +31,7 @@ struct EvalArgs {
   std::vector<int> patches{10, 20, 30};
   std::vector<double> angles{3, 5, 7};
   bool variants = false;
+  bool blur_oracle = false;
   int iters = 12;
   est::PairSelection sel;
   CommonOptions common;
@@ -59,8 +61,8 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   std::ostringstream s;
   std::error_code ec;
   s << fs::absolute(clip.path).string() << "|" << fs::last_write_time(clip.path, ec).time_since_epoch().count();
-  for (const auto& w : {fw, bw}) s << "|" << fs::absolute(w).string() << ":" << fs::file_size(w, ec);
-  s << "|" << a.iters << "|" << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
+  for (const auto& w : {fw, bw}) s << "|" << w << ":" << fs::file_size(w, ec);
+  s << "|" << a.iters << "|" << a.blur_oracle << "|" << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
   for (const auto& c : cells)
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
       << int(c.params.ratio);
@@ -94,7 +96,9 @@ void run_eval(EvalArgs& a) {
     for (auto& v : variant_cells()) cells.push_back(v);
 
   const std::string fw = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
-  const std::string bw = a.blur_weights.empty() ? io::find_default_weights("blurnet.h5") : a.blur_weights;
+  const std::string bw = a.blur_oracle ? std::string("synth-truth")
+                         : a.blur_weights.empty() ? io::find_default_weights("blurnet.h5")
+                                                  : a.blur_weights;
   std::unique_ptr<models::OpticalFlowModel> flow;
   std::unique_ptr<models::BlurModel> blur;
   auto nets = [&]() {
@@ -102,7 +106,7 @@ void run_eval(EvalArgs& a) {
       models::FlowOptions fo;
       fo.iterations = a.iters;
       flow = models::load_flow_model(fw, fo);
-      blur = models::load_blur_model(bw);
+      if (!a.blur_oracle) blur = models::load_blur_model(bw);
     }
   };
 
@@ -132,7 +136,16 @@ void run_eval(EvalArgs& a) {
       auto src = est::open_input(clip.path, &info, a.sel);
       est::Progress progress(!a.common.quiet, info.expected_pairs,
                              "clip " + std::to_string(k + 1) + "/" + std::to_string(clips.size()));
-      est::run_pairs(*src, a.sel, *flow, *blur, progress,
+      std::unique_ptr<models::BlurModel> oracle;
+      if (a.blur_oracle) {
+        if (clip.truth_path.empty())
+          throw Error(ErrorKind::BadInput, "--blur-oracle needs synth ground truth; " + clip.name + " has none");
+        std::ifstream tf(clip.truth_path);
+        json truth;
+        tf >> truth;
+        oracle = std::make_unique<est::TruthBlurModel>(truth, a.sel);
+      }
+      est::run_pairs(*src, a.sel, *flow, oracle ? *oracle : *blur, progress,
                      [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame)); });
       if (!cpath.empty())
         io::write_atomically(cpath, [&](const std::string& tmp) {
@@ -218,6 +231,8 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--patch-grid", a->patches, "Patch sides D of the grid")->delimiter(',')->capture_default_str();
   c->add_option("--angle-grid", a->angles, "Angles phi (deg) of the grid")->delimiter(',')->capture_default_str();
   c->add_flag("--variants", a->variants, "Also measure the improvements (more patches, median ratio) at D=30, phi=5");
+  c->add_flag("--blur-oracle", a->blur_oracle,
+              "Synth clips only: exact blur vectors from the ground truth instead of the blur net (isolates RAFT + method)");
   c->add_option("--iters", a->iters, "RAFT update iterations")->capture_default_str();
   c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
   c->add_option("--weights", a->weights, "RAFT weight file (.h5)");

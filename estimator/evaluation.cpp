@@ -41,6 +41,7 @@ std::optional<ClipSpec> from_truth(const fs::path& json_path, const fs::path& cl
   if (!j.contains("alpha") || !j["alpha"].is_number()) return std::nullopt;
   ClipSpec c;
   c.path = clip.string();
+  c.truth_path = json_path.string();
   c.alpha = j["alpha"];
   if (j.contains("fps") && j["fps"].is_number()) c.fps = double(j["fps"]);
   c.subset = j.contains("subset") && j["subset"].is_string() ? std::string(j["subset"]) : alpha_label(c.alpha);

@@ -26,6 +26,7 @@ struct ClipSpec {
   std::optional<double> fps;
   std::string subset;  // column of the table, e.g. "8ms" (BSD) or "a=0.240" (synth)
   double subset_key = 0;  // sort order of the columns (alpha)
+  std::string truth_path;  // synth ground_truth JSON ("" for BSD)
 };
 
 // Every clip under root, sorted by name. Throws Error(InputMissing) when root

@@ -166,6 +166,84 @@ void SynthRenderer::scene_at(double t, nn::Tensor& out) const {
   }
 }
 
+nn::Tensor SynthRenderer::true_motion(double t, double dt) const {
+  const int W = spec_.width, H = spec_.height;
+  nn::Tensor out = nn::Tensor::zeros({2, H, W});  // (2,H,W)
+  const double cx = 0.5 * (W - 1), cy = 0.5 * (H - 1);
+  auto cam = [&](double tt, double* dx, double* dy, double* m, double* th) {
+    const double s = tt + 0.5 * spec_.accel * tt * tt;
+    *dx = spec_.pan_x * s;
+    *dy = spec_.pan_y * s;
+    *m = std::exp(spec_.zoom * tt);
+    *th = spec_.rotation_deg * M_PI / 180 * tt;
+  };
+  double dx0, dy0, m0, th0, dx1, dy1, m1, th1;
+  cam(t, &dx0, &dy0, &m0, &th0);
+  cam(t + dt, &dx1, &dy1, &m1, &th1);
+  auto obj_pos = [&](const SynthObject& o, double tt, double* x, double* y) {
+    *x = o.x0 + o.vx * tt + 0.5 * o.ax * tt * tt;
+    *y = o.y0 + o.vy * tt + 0.5 * o.ay * tt * tt;
+  };
+#pragma omp parallel for schedule(static)
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      // Background: back to the camera-frame coordinate u, then forward to t + dt.
+      const double px = x - cx - dx0, py = y - cy - dy0;
+      const double ux = (std::cos(th0) * px + std::sin(th0) * py) / m0;
+      const double uy = (-std::sin(th0) * px + std::cos(th0) * py) / m0;
+      double X = cx + dx1 + m1 * (std::cos(th1) * ux - std::sin(th1) * uy);
+      double Y = cy + dy1 + m1 * (std::sin(th1) * ux + std::cos(th1) * uy);
+      // The last object drawn over this pixel (more than half covering) owns it.
+      for (const auto& o : spec_.objects) {
+        double ox, oy;
+        obj_pos(o, t, &ox, &oy);
+        if (o.radius - std::hypot(x - ox, y - oy) + 0.5 <= 0.5) continue;
+        double ox1, oy1;
+        obj_pos(o, t + dt, &ox1, &oy1);
+        X = x + ox1 - ox;
+        Y = y + oy1 - oy;
+      }
+      out.at(0, y, x) = float(X - x);
+      out.at(1, y, x) = float(Y - y);
+    }
+  return out;
+}
+
+SynthSpec spec_from_truth(const nlohmann::json& j) {
+  SynthSpec s;
+  try {
+    s.width = j.at("width");
+    s.height = j.at("height");
+    s.alpha = j.at("alpha_rendered");
+    s.fps = j.at("fps_rendered");
+    const auto& c = j.at("camera");
+    s.pan_x = c.at("pan_x");
+    s.pan_y = c.at("pan_y");
+    s.accel = c.at("accel");
+    s.zoom = c.at("zoom");
+    s.rotation_deg = c.at("rotation_deg");
+    for (const auto& o : j.at("objects")) {
+      SynthObject b;
+      b.x0 = o.at("x0");
+      b.y0 = o.at("y0");
+      b.vx = o.at("vx");
+      b.vy = o.at("vy");
+      b.ax = o.at("ax");
+      b.ay = o.at("ay");
+      b.radius = o.at("radius");
+      s.objects.push_back(b);
+    }
+    const auto& t = j.at("tampering");
+    s.drop = t.at("drop");
+    s.duplicate = t.at("duplicate");
+    s.insert_blended = t.at("insert_blended");
+    s.frames = int(j.at("frames").size());
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(ErrorKind::BadInput, std::string("ground truth lacks a field: ") + e.what());
+  }
+  return s;
+}
+
 nn::Tensor SynthRenderer::render_sharp(double t) const {
   nn::Tensor out = nn::Tensor::zeros({3, spec_.height, spec_.width});  // (3,H,W)
   scene_at(t, out);

@@ -87,6 +87,12 @@ class SynthRenderer {
 
   const SynthSpec& spec() const { return spec_; }
 
+  // Ground-truth motion of whatever is visible at each output pixel at time t
+  // (the topmost object, else the background) from t to t + dt: (2,H,W) px.
+  // dt = 1 frame of the rendered clip gives the true flow to the next frame,
+  // dt = alpha the true blur vector of the frame opening at t.
+  nn::Tensor true_motion(double t, double dt) const;
+
  private:
   void scene_at(double t, nn::Tensor& out) const;
   SynthSpec spec_;
@@ -95,6 +101,10 @@ class SynthRenderer {
   double max_speed_ = 0;   // px / frame, the largest in the clip
   int subframes_ = 1;
 };
+
+// The spec a ground-truth JSON describes (motion, timing, objects; not the
+// photo). Throws Error(BadInput) when fields are missing.
+SynthSpec spec_from_truth(const nlohmann::json& truth);
 
 // Writes the clip: a folder (PNG frames frame_00000.png... and
 // ground_truth.json inside) when `out` has no video extension, else a video

@@ -9,7 +9,8 @@
 #   bash scripts/make_bsd_like.sh [OUT_DIR]      (default: build/cache/bsd_like)
 # Environment: CLIPS (per alpha, default 10), FRAMES (per clip, default 6),
 #   SHARED (default ../shared), BUILD_DIR (default build), EVAL=0 to only generate,
-#   EVAL_ARGS (extra arguments for eval, e.g. "--blur-weights FILE --max-frames 3").
+#   EVAL_ARGS (extra arguments for eval, e.g. "--blur-weights FILE --max-frames 3", or
+#   "--blur-oracle": exact blur from the ground truth, to measure RAFT + method alone).
 # The clips are derived from ../shared's photos: they live in the cache, never in git.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -35,10 +36,10 @@ for s in $SUBSETS; do
     clip="$OUT/$label/clip_$(printf %02d "$i")"
     [ -f "$clip/ground_truth.json" ] && continue
     seed=$((1000 * ${label%ms} + i))
-    # Seeded motion: pan 4..16 px/frame in a random direction, 0-2 objects, mild
+    # Seeded motion: pan 6..30 px/frame in a random direction, 0-2 objects, mild
     # zoom/rotation on every third clip; kodak and BSDS photos alternate.
     read -r px py nobj zoom rot src < <(awk -v s="$seed" -v sh="$PHOTOS" 'BEGIN {
-      srand(s); sp = 4 + 12 * rand(); a = 6.2831853 * rand();
+      srand(s); sp = 6 + 24 * rand(); a = 6.2831853 * rand();
       z = (s % 3 == 0) ? 0.004 : 0; r = (s % 3 == 0) ? 0.3 : 0;
       d = (s % 2 == 0) ? sh "/kodak24" : sh "/bsds500-test";
       printf "%.2f %.2f %d %g %g %s\n", sp * cos(a), sp * sin(a), int(3 * rand()), z, r, d }')

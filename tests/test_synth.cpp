@@ -184,3 +184,83 @@ TEST(Synth, TamperingChangesTheClaimedAlphaAndFrames) {
   for (size_t i = 0; i < fb[2].rgb.size(); ++i)
     ASSERT_EQ(int(fb[2].rgb[i]), (int(fb[1].rgb[i]) + fb[3].rgb[i] + 1) / 2);
 }
+
+TEST(Synth, TrueMotionMatchesTheRenderedImages) {
+  SynthSpec s = still_spec(160, 120);
+  s.pan_x = 3.5;
+  s.pan_y = -1.25;
+  s.zoom = 0.01;
+  s.rotation_deg = 0.8;
+  SynthObject o;
+  o.x0 = 60;
+  o.y0 = 60;
+  o.vx = -4;
+  o.vy = 2.5;
+  o.radius = 25;
+  o.tex_x = 40;
+  o.tex_y = 30;
+  s.objects.push_back(o);
+  const SynthRenderer r(s, procedural_texture(240, 180, 11));
+  const nn::Tensor flow = r.true_motion(0, 1);  // (2,120,160)
+  // Background pixel: the camera model; object pixel: the object's velocity.
+  double X, Y;
+  r.background_position(130, 20, 1, &X, &Y);
+  EXPECT_NEAR(flow.at(0, 20, 130), X - 130, 1e-4);
+  EXPECT_NEAR(flow.at(1, 20, 130), Y - 20, 1e-4);
+  EXPECT_NEAR(flow.at(0, 60, 60), -4, 1e-5);
+  EXPECT_NEAR(flow.at(1, 60, 60), 2.5, 1e-5);
+  // Blur over a fraction of the interval of a constant-velocity object is that fraction of its flow.
+  const nn::Tensor blur = r.true_motion(0, 0.3);  // (2,120,160)
+  EXPECT_NEAR(blur.at(0, 60, 60), -1.2, 1e-5);
+  // The images agree: what is at p at t = 0 is at p + flow at t = 1 (away from the object's rim).
+  const nn::Tensor a = r.render_sharp(0), b = r.render_sharp(1);  // (3,120,160) each
+  double err = 0, err_zero = 0;
+  int n = 0;
+  for (int y = 10; y < 110; y += 2)
+    for (int x = 10; x < 150; x += 2) {
+      const double d = std::hypot(x - 60.0, y - 60.0);
+      if (std::abs(d - 25) < 3 || std::hypot(x - 56.0, y - 62.5) < 28) continue;  // rim, or uncovered at t = 1
+      const double fx = x + flow.at(0, y, x), fy = y + flow.at(1, y, x);
+      if (fx < 1 || fy < 1 || fx > 158 || fy > 118) continue;
+      for (int c = 0; c < 3; ++c) {
+        err += std::abs(a.at(c, y, x) - bilerp(b, c, fx, fy));
+        err_zero += std::abs(a.at(c, y, x) - b.at(c, y, x));
+      }
+      ++n;
+    }
+  ASSERT_GT(n, 500);
+  EXPECT_LT(err / (3 * n), 0.02);
+  EXPECT_GT(err_zero, 5 * err);
+  // Object interior alone.
+  double eo = 0;
+  int no = 0;
+  for (int y = 50; y < 70; ++y)
+    for (int x = 50; x < 70; ++x) {
+      for (int c = 0; c < 3; ++c) eo += std::abs(a.at(c, y, x) - bilerp(b, c, x + flow.at(0, y, x), y + flow.at(1, y, x)));
+      ++no;
+    }
+  EXPECT_LT(eo / (3 * no), 0.02);
+}
+
+TEST(Synth, SpecRoundTripsThroughTheGroundTruth) {
+  SynthSpec s = still_spec(48, 32);
+  s.pan_x = 2;
+  s.zoom = 0.01;
+  s.frames = 3;
+  s.alpha = 0.4;
+  SynthObject o;
+  o.vx = 1.5;
+  s.objects.push_back(o);
+  const SynthRenderer r(s, procedural_texture(64, 48, 1));
+  nlohmann::json t;
+  r.render_clip(&t);
+  const SynthSpec back = spec_from_truth(t);
+  EXPECT_EQ(back.width, 48);
+  EXPECT_DOUBLE_EQ(back.alpha, 0.4);
+  EXPECT_DOUBLE_EQ(back.zoom, 0.01);
+  ASSERT_EQ(back.objects.size(), 1u);
+  EXPECT_DOUBLE_EQ(back.objects[0].vx, 1.5);
+  const SynthRenderer r2(back, procedural_texture(8, 8, 1));
+  const nn::Tensor m1 = r.true_motion(1, 0.4), m2 = r2.true_motion(1, 0.4);  // (2,32,48) each
+  for (size_t i = 0; i < m1.numel(); ++i) ASSERT_FLOAT_EQ(m1.data()[i], m2.data()[i]);
+}

@@ -1,0 +1,32 @@
+// A stand-in for the blur net that returns the exact blur vectors of a
+// `shutterscope synth` clip, computed from its ground truth. With it, `eval
+// --blur-oracle` measures the method and RAFT apart from the blur classifier:
+// what the estimator would reach with a perfect blur net.
+#pragma once
+#include <nlohmann/json.hpp>
+
+#include "estimator/synth.h"
+#include "estimator/video.h"
+#include "models/interfaces.h"
+
+namespace ss::est {
+
+class TruthBlurModel : public models::BlurModel {
+ public:
+  // truth: the clip's ground truth; sel: the pair selection the caller runs,
+  // so the k-th blur() call is frame start + k*stride. Throws Error(BadInput)
+  // for a tampered clip (its frames are not all single exposures).
+  TruthBlurModel(const nlohmann::json& truth, const PairSelection& sel);
+  std::string name() const override { return "synth-truth-blur"; }
+  models::BlurField blur(const models::RgbImage& img) override;
+  models::BlurOptions& options() override { return opt_; }
+
+ private:
+  nlohmann::json truth_;
+  PairSelection sel_;
+  int64_t calls_ = 0;
+  SynthRenderer renderer_;
+  models::BlurOptions opt_;
+};
+
+}  // namespace ss::est

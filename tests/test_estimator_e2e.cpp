@@ -1,0 +1,94 @@
+// The estimator end to end with the official RAFT-small and exact blur vectors
+// (TruthBlurModel): a rendered clip of known alpha is measured to within 0.03.
+// This isolates flow + method from the blur classifier, whose weights are
+// trained separately (tests/test_cli_estimate.cpp runs the real blur net).
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "estimator/method.h"
+#include "estimator/oracle.h"
+#include "estimator/synth.h"
+#include "models/interfaces.h"
+#include "nn/error.h"
+#include "tests/test_env.h"
+
+using namespace ss;
+using namespace ss::est;
+
+namespace {
+
+std::string official_raft(std::string* why) {
+  const std::string h5 = test::cache_dir() + "/raft-small.h5";
+  if (test::file_exists(h5)) return h5;
+  const std::string shared = test::shared_dir();
+  const std::string pth = shared + "/weights/raft-small.pth";
+  if (shared.empty() || !test::file_exists(pth)) {
+    *why = "../shared/weights/raft-small.pth is absent";
+    return "";
+  }
+  if (test::run_command("/usr/bin/python3 " + test::source_dir() + "/weights-tools/convert.py " + pth + " " + h5 +
+                        " >/dev/null") != 0) {
+    *why = "weights-tools/convert.py could not convert " + pth;
+    return "";
+  }
+  return h5;
+}
+
+}  // namespace
+
+TEST(EstimatorEndToEnd, RaftSmallWithExactBlurMeasuresKnownAlpha) {
+  std::string why;
+  const std::string raft = official_raft(&why);
+  if (raft.empty()) GTEST_SKIP() << why;
+  auto flow_model = models::load_flow_model(raft);
+  for (double alpha : {0.12, 0.24}) {
+    SynthSpec s;
+    s.width = 256;
+    s.height = 192;
+    s.frames = 5;
+    s.alpha = alpha;
+    // |K| must exceed 1 px: at alpha = 0.12 that needs more than 8.3 px of motion.
+    s.pan_x = 13;
+    s.pan_y = 4;
+    s.seed = 21;
+    SynthObject o;
+    o.x0 = 80;
+    o.y0 = 90;
+    o.vx = -11;
+    o.vy = 3;
+    o.radius = 30;
+    o.tex_x = 60;
+    o.tex_y = 40;
+    s.objects.push_back(o);
+    const SynthRenderer r(s, procedural_texture(320, 240, 21));
+    nlohmann::json truth;
+    const auto frames = r.render_clip(&truth);
+    TruthBlurModel blur(truth, PairSelection{});
+    std::vector<FrameRecord> recs;
+    for (size_t i = 0; i + 1 < frames.size(); ++i) {
+      const nn::Tensor f = flow_model->flow(frames[i], frames[i + 1]);  // (2,H,W)
+      const nn::Tensor k = blur.blur(frames[i]).blur;                    // (2,H,W)
+      recs.push_back(estimate_frame(f, k, MethodParams{}, int(i)));
+    }
+    const Aggregate a = aggregate(recs);
+    ASSERT_TRUE(a.alpha.has_value());
+    EXPECT_EQ(a.frames_used, 4);
+    EXPECT_NEAR(*a.alpha, alpha, 0.01) << "alpha " << alpha;  // measured: within 0.001
+    EXPECT_LE(a.interval.lo, *a.alpha);
+    EXPECT_GE(a.interval.hi, *a.alpha);
+    std::printf("alpha %.3f: estimated %.4f (interval %.4f-%.4f)\n", alpha, *a.alpha, a.interval.lo, a.interval.hi);
+  }
+}
+
+TEST(EstimatorEndToEnd, TruthBlurRefusesTamperedClips) {
+  SynthSpec s;
+  s.width = 32;
+  s.height = 24;
+  s.frames = 2;
+  s.drop = 2;
+  const SynthRenderer r(s, procedural_texture(32, 24, 1));
+  nlohmann::json truth;
+  r.render_clip(&truth);
+  EXPECT_THROW(TruthBlurModel(truth, PairSelection{}), Error);
+}
