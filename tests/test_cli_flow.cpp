@@ -137,6 +137,21 @@ TEST_F(CliFlow, GoodRunWritesFloAndPngMatchingTorch) {
   EXPECT_EQ(listing(), (std::set<std::string>{"a.png", "b.png", "out.flo", "out.png"}));
 }
 
+// The audit switches reach the model: scalar reference kernels with the
+// alternate correlation give the same golden flow, and --profile adds the
+// per-stage table on stderr without touching stdout's one line.
+TEST_F(CliFlow, ReferenceAlternateAndProfileGiveTheSameFlow) {
+  const CliRun r = run(img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ +
+                       " --iters 4 --corr alternate --reference --profile --threads 1");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1) << r.out;
+  for (const char* stage : {"encoders", "corr build", "lookups", "update", "upsample"})
+    EXPECT_NE(r.err.find(stage), std::string::npos) << "profile table lacks " << stage << ":\n" << r.err;
+  const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
+  const test::Diff d = test::compare(io::read_flo(out_), g.get("flow").tensor());
+  EXPECT_LE(d.max_abs, 1e-4) << "mean " << d.mean_abs;
+}
+
 TEST_F(CliFlow, MissingWeightFile) {
   expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --png " + png_ + " --weights " + (dir_ / "nope.h5").string(),
                  ErrorKind::InputMissing, "nope.h5");
