@@ -442,3 +442,18 @@ TEST(RaftReferencePy, ReproducesTheGoldenFlowFromAnAuthorsStyleCheckpoint) {
     EXPECT_LE(max_d, 1e-4);
   }
 }
+
+// The download path of fetch_weights.py against a local HTTP server (no
+// internet needed): models.zip extraction and conversion, idempotence, sha256
+// prefix and HTML-page refusals, and the one-line "no internet" report.
+TEST(GetWeights, DownloadPathAgainstALocalServer) {
+  std::string why;
+  const std::string& py = python(&why);
+  if (py.empty()) GTEST_SKIP() << "needs Debian torch: " << why;
+  const std::string log = test::cache_dir() + "/check_fetch.log";
+  const std::string shared = test::shared_dir();
+  const int rc = test::run_command(py + " " + shell_quote(tools() + "/check_fetch.py") +
+                                   (shared.empty() ? "" : " " + shell_quote(shared)) + " >" + shell_quote(log) +
+                                   " 2>&1");
+  EXPECT_EQ(rc, 0) << slurp(log);
+}
