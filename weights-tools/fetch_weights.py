@@ -24,7 +24,6 @@ could not be obtained (each is listed on one line with the reason), 2 on usage
 errors. Without internet it says so plainly once.
 """
 import argparse
-import hashlib
 import os
 import socket
 import sys

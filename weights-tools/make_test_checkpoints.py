@@ -27,7 +27,6 @@ import collections
 import os
 import sys
 
-import numpy as np
 import torch
 from torchvision.models.optical_flow import raft_large, raft_small
 

@@ -130,7 +130,7 @@ class _RestrictedUnpickler(pickle.Unpickler):
     def persistent_load(self, pid):
         if not isinstance(pid, tuple) or len(pid) < 5 or pid[0] != "storage":
             raise CheckpointError("unknown persistent id in checkpoint pickle: %r" % (pid[:1] if isinstance(pid, tuple) else type(pid).__name__))
-        stype, key, _location, numel = pid[1], str(pid[2]), pid[3], pid[4]
+        stype, key, numel = pid[1], str(pid[2]), pid[4]  # pid[3] is the device location: irrelevant here
         if not isinstance(stype, _StorageType):
             raise CheckpointError("storage %s has no storage type" % key)
         if stype.name not in SUPPORTED_STORAGES:
