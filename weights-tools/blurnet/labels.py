@@ -49,6 +49,34 @@ def soft_targets(K, u_cls, v_cls):
     return tu, tv
 
 
+def _two_hot_index(x, classes):
+    c0, step, n = float(classes[0]), float(classes[1] - classes[0]), len(classes)
+    f = ((x - c0) / step).clamp(0, n - 1)
+    i0 = f.floor().long().clamp(max=n - 2)
+    return i0, f - i0.float()
+
+
+def soft_ce_gather(logits, K, u_cls, v_cls):
+    """The same loss as soft_ce(u) + soft_ce(v) with soft_targets(), computed by
+    gathering the (at most four) log-probabilities the two-hot targets touch
+    instead of building dense (N,H,W,n) targets. logits (N, nu+nv, h, w), K (N,2,h,w)."""
+    nu = len(u_cls)
+    kx, ky = K[:, 0], K[:, 1]
+    lpu = torch.log_softmax(logits[:, :nu], 1)
+    lpv = torch.log_softmax(logits[:, nu:], 1)
+
+    def nll2(lp, x, cls):
+        i0, w1 = _two_hot_index(x, cls)
+        g0 = torch.gather(lp, 1, i0.unsqueeze(1))[:, 0]
+        g1 = torch.gather(lp, 1, (i0 + 1).unsqueeze(1))[:, 0]
+        return -((1 - w1) * g0 + w1 * g1)
+
+    a = 0.5 * (1 - kx).clamp(0, 1)
+    lu = nll2(lpu, kx, u_cls)
+    lv = (1 - a) * nll2(lpv, ky, v_cls) + a * nll2(lpv, -ky, v_cls)
+    return (lu + lv).mean()
+
+
 def soft_ce(logits, target):
     """logits (N,n,H,W), target (N,H,W,n): mean over pixels of -sum t log p."""
     lp = torch.log_softmax(logits, 1).permute(0, 2, 3, 1)

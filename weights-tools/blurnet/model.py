@@ -154,6 +154,47 @@ class BlurNet(nn.Module):
     def _deconv(self, m, x, s):
         return deconv_k2s(x, m.weight, s) if self.fast_deconv else m(x)
 
+    def forward_phases(self, x, phases):
+        """Training forward that evaluates upscore_pool2 only at output pixels
+        (y, x) with (y % 4, x % 4) in `phases`: for each phase (py, px) a tensor
+        (N, n, ceil((H-py)/4), ceil((W-px)/4)) equal to forward(x)[..., py::4, px::4].
+
+        The last deconvolution is 8x8 stride 4, so each output phase is one
+        2x2 convolution of its input (deconv_k2s); computing a few phases
+        instead of the full, cropped map is what makes CPU training affordable
+        (the full-resolution 80-channel tensors dominate the step otherwise)."""
+        H, W = x.shape[2], x.shape[3]
+        fuse = self._trunk(x)
+        w = self.upscore_pool2.weight
+        cin, cout, k, _ = w.shape
+        s = 4
+        w6 = w.view(cin, cout, 2, s, 2, s).flip(2, 4)                   # (cin, cout, a, ry, b, rx)
+        xp = F.pad(fuse, (1, 1, 1, 1))
+        out = []
+        for py, px in phases:
+            # Output row y = 4j + py is upscore_pool2 row o = y + 9 = 4q + r.
+            ry, rx = (py + 9) % 4, (px + 9) % 4
+            qy, qx = (py + 9 - ry) // 4, (px + 9 - rx) // 4
+            jy, jx = (H - py + 3) // 4, (W - px + 3) // 4
+            w2 = w6[:, :, :, ry, :, rx].permute(1, 0, 2, 3)            # (cout, cin, 2, 2)
+            xs = xp[:, :, qy:qy + jy + 1, qx:qx + jx + 1]
+            out.append(F.conv2d(xs, w2))                                  # (N, cout, jy, jx)
+        return out
+
+    def _trunk(self, x):
+        """Everything before upscore_pool2: returns fuse_pool2."""
+        c1 = F.max_pool2d(F.relu(self.conv1(x)), 2, 2, ceil_mode=True)
+        p2 = F.max_pool2d(F.relu(self.conv2(c1)), 2, 2, ceil_mode=True)
+        p3 = F.max_pool2d(F.relu(self.conv3(p2)), 2, 2, ceil_mode=True)
+        p4 = F.max_pool2d(F.relu(self.conv4(p3)), 2, 2, ceil_mode=True)
+        sf = self.score_fr(F.relu(self.conv5(p4)))
+        up2 = self._deconv(self.upscore2, sf, 2)
+        s3 = SKIP_SCALE_POOL3 if not self.fold else 1.0
+        s2 = SKIP_SCALE_POOL2 if not self.fold else 1.0
+        f3 = up2 + crop(self.score_pool3(p3 * s3), up2.shape[2:], 2)
+        up3 = self._deconv(self.upscore_pool3, f3, 2)
+        return up3 + crop(self.score_pool2(p2 * s2), up3.shape[2:], 4)
+
     def forward(self, x, return_blobs=False):
         """x: (N,3,H,W) BGR 0-255 minus mean. Returns logits (N, n_u+n_v, H, W)."""
         H, W = x.shape[2], x.shape[3]
@@ -234,3 +275,12 @@ if __name__ == "__main__":
         b = net(x)
         assert (a - b).abs().max().item() < 1e-9
         print("deconv_k2s == ConvTranspose2d ok")
+        net.fast_deconv = True
+        for h, w in [(45, 61), (32, 35)]:
+            x = torch.randn(2, 3, h, w, dtype=torch.float64) * 50
+            full = net(x)
+            ph = [(py, px) for py in range(4) for px in range(4)]
+            for (py, px), t in zip(ph, net.forward_phases(x, ph)):
+                d = (full[..., py::4, px::4] - t).abs().max().item()
+                assert d < 1e-9, (py, px, d)
+        print("forward_phases == forward at every phase ok")

@@ -101,6 +101,8 @@ def main():
     ap.add_argument("--val-every", type=int, default=400)
     ap.add_argument("--val-size", type=int, default=48)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--phases", type=int, default=4,
+                    help="output phases (of 16) supervised per step; 16 = every pixel")
     args = ap.parse_args()
 
     torch.set_num_threads(args.threads)
@@ -158,9 +160,14 @@ def main():
         for g in opt.param_groups:
             g["lr"] = lr
         x, K = make_batch(rng, imgs, args.batch, args.patch, device)
-        tu, tv = labels.soft_targets(K, u_cls, v_cls)
-        lg = net(x)
-        loss = labels.soft_ce(lg[:, :len(u_cls)], tu) + labels.soft_ce(lg[:, len(u_cls):], tv)
+        # A random subset of the 16 stride-4 output phases each step: the
+        # loss sees 1/4 of the pixels (neighbours carry nearly the same label)
+        # at 1/4 of the cost of the last, full-resolution layer.
+        sel = rng.choice(16, size=min(16, args.phases), replace=False)
+        phases = [(int(p) // 4, int(p) % 4) for p in sel]
+        outs = net.forward_phases(x, phases)
+        loss = sum(labels.soft_ce_gather(o, K[:, :, py::4, px::4], u_cls, v_cls) for o, (py, px) in zip(outs, phases))
+        loss = loss / len(phases)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
