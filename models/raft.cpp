@@ -219,7 +219,7 @@ void Raft::layout(Alloc&& alloc, int hp, int wp, CorrMode mode) {
   b.coords1 = alloc(Shape{2, h, w});
   b.flow_init = alloc(Shape{2, h, w});
   b.corr = alloc(Shape{c.corr_planes(), h, w});
-  b.c1 = alloc(Shape{c.small ? 96 : 256, h, w});
+  b.c1 = c.small ? Tensor() : alloc(Shape{256, h, w});  // small writes convc1 straight into cor_flo
   b.f1 = alloc(Shape{c.small ? 64 : 128, h, w});
   b.cor_flo = alloc(Shape{c.small ? 128 : 256, h, w});
   b.zr = alloc(Shape{2 * hd, h, w});

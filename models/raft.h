@@ -124,7 +124,7 @@ class Raft : public OpticalFlowModel {
     nn::Tensor coords0, coords1;  // (2, h, w) absolute level-0 pixel coords
     nn::Tensor flow_init;         // (2, h, w)
     nn::Tensor corr;              // (levels*(2r+1)^2, h, w) lookup output
-    nn::Tensor c1;                // (256 | 96, h, w) convc1 output (large only stored here)
+    nn::Tensor c1;                // (256, h, w) convc1 output, large only
     nn::Tensor f1;                // (128 | 64, h, w) convf1 output
     nn::Tensor cor_flo;           // (256 | 128, h, w) [convc2|convc1 out | convf2 out]
     nn::Tensor zr;                // (2*hidden, h, w) [z | r]
