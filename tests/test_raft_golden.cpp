@@ -5,10 +5,11 @@
 //
 // Errors reached (this machine, AVX-512 build, 2 threads, 125x131 fixture,
 // 4 iterations), max |ours - torch| / max(1, max |torch|), worst tensor over
-// all names, identical in both kernel paths and both corr modes:
-//   small: 4.2e-6 (net0); final flow max 5.0e-5 px, mean 7.1e-6 px
-//   large: 1.05e-5 (net0); final flow max 1.7e-5 px, mean 3.4e-6 px
-//   warm start (2 iters): small max 2.8e-5 px, large 9.5e-6 px
+// all names, over both kernel paths and both corr modes:
+//   small: 4.2e-6 (net0); final flow max 3.9e-5..5.0e-5 px, mean 7.0e-6..7.5e-6 px
+//   large: 1.05e-5 (net0); final flow max 1.6e-5..1.7e-5 px, mean 3.4e-6..3.5e-6 px
+//   warm start (2 iters): small max 3.0e-5 px, large 1.3e-5 px
+//   alternate vs all-pairs flow: small mean 4.6e-6 / max 2.7e-5 px, large 1.9e-6 / 1.0e-5 px
 // The bounds below sit just above these (per variant).
 #include <gtest/gtest.h>
 
