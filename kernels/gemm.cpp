@@ -137,18 +137,23 @@ void f32_gemm_6x16_avx2(int kc, const float* A, const float* B, float* C, const 
       c[r][1] = _mm256_fmadd_ps(av, b1, c[r][1]);
     }
   }
-  const bool relu = t.last && t.act == Activation::ReLU;
+  const Activation act = t.last ? t.act : Activation::None;
   const __m256 z = _mm256_setzero_ps();
   for (int r = 0; r < t.mr; ++r) {
     __m256 v0 = c[r][0], v1 = c[r][1];
-    if (relu) {
+    if (act == Activation::ReLU) {
       v0 = _mm256_max_ps(v0, z);
       v1 = _mm256_max_ps(v1, z);
+    } else if (act == Activation::Sigmoid) {
+      v0 = f32_sigmoid_avx2(v0);
+      v1 = f32_sigmoid_avx2(v1);
+    } else if (act == Activation::Tanh) {
+      v0 = f32_tanh_avx2(v0);
+      v1 = f32_tanh_avx2(v1);
     }
     _mm256_maskstore_ps(C + r * t.ldc, m0, v0);
     _mm256_maskstore_ps(C + r * t.ldc + 8, m1, v1);
   }
-  finish_tile_scalar_act(C, t);
 }
 }  // namespace
 void f32_gemm_tile(int kc, const float* A, const float* B, float* C, const GemmTile& t) {
