@@ -257,6 +257,7 @@ void corr_lookup_f32(const CorrPyramid& pyr, int H1, int W1, const float* coords
     return;
   }
   check_radius(radius);
+  if (pyr.levels < 0 || pyr.levels > 8) throw Error(ErrorKind::Internal, "corr_lookup_f32: levels must be in [0, 8]");
   const std::size_t HW1 = std::size_t(H1) * W1;
   const int d = 2 * radius + 1, n = d + 1, nch = pyr.levels * d * d;
   const long blocks = long((HW1 + kPB - 1) / kPB);
@@ -301,6 +302,7 @@ void corr_lookup_alt_f32(const float* f1, int C, int H1, int W1, const FeaturePy
   check_radius(radius);
   const std::size_t HW1 = std::size_t(H1) * W1;
   if (HW1 == 0 || f2.levels <= 0) return;
+  if (C <= 0) throw Error(ErrorKind::Internal, "corr_lookup_alt_f32: no feature channels");
   const std::size_t Cp = padded_channels(C);
   std::size_t f2_pixels = 0;
   for (int l = 0; l < f2.levels; ++l) f2_pixels += std::size_t(f2.h[l]) * f2.w[l];
