@@ -12,6 +12,7 @@
 //   alternate vs all-pairs flow: small mean 4.6e-6 / max 2.7e-5 px, large 1.9e-6 / 1.0e-5 px
 // The bounds below sit just above these (per variant).
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <cmath>
 #include <iostream>
@@ -313,4 +314,23 @@ TEST(RaftModel, SmallestInputsGiveFiniteEqualFlowInBothCorrModes) {
       EXPECT_LE(test::compare(alt, all).max_abs, 1e-4) << variant << " " << cw << "x" << ch;
     }
   }
+}
+
+// The thread count changes only how work is split, not the result (within
+// float reassociation; bit-identical with the kernels of 2026-12-12), so
+// --threads never changes a measurement.
+TEST(RaftModel, OneAndTwoThreadsAgree) {
+  Fixture f = load_fixture("large");
+  Raft m(f.ws);
+  m.options().iterations = 4;
+  const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+  const int saved = omp_get_max_threads();
+  omp_set_num_threads(1);
+  const nn::Tensor one = m.flow(a, b);  // (2, H, W)
+  omp_set_num_threads(2);
+  const nn::Tensor two = m.flow(a, b);  // (2, H, W)
+  omp_set_num_threads(saved);
+  const test::Diff d = test::compare(two, one);
+  std::cout << "[raft-large] 1 vs 2 threads: max |d| " << d.max_abs << " px\n";
+  EXPECT_LE(d.max_abs, 1e-5);
 }
