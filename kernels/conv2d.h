@@ -39,7 +39,9 @@ struct PackedConv2d {
 PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias /* nullable */);
 
 // Floats of scratch the optimized kernel needs for an (H,W) input; the caller
-// provides it (from the arena) so the kernel never allocates.
+// provides it (from the arena) so the kernel never allocates. It does not
+// depend on the OpenMP thread count (it covers up to 8 threads; a call uses at
+// most 8) and stays at most ~2 MiB whatever the image size.
 std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W);
 
 // Dispatches on kernel_path(): reference or optimized. `out` may be a channel

@@ -37,6 +37,9 @@ void corr_lookup_alt_f32_ref(const float* f1, int C, int H1, int W1, const Featu
                              int radius, float* out);
 void corr_lookup_alt_f32(const float* f1, int C, int H1, int W1, const FeaturePyramid& f2, const float* coords,
                          int radius, float* out, float* scratch);
+// Scratch holds channels-last copies of f1 and of the f2 pyramid; it covers
+// any pyramid no larger than H1 x W1 floor-pooled (up to 8 levels), which is
+// what RAFT builds. A larger f2 pyramid, or null scratch, throws.
 std::size_t corr_lookup_alt_scratch_floats(int C, int H1, int W1, int radius);
 
 }  // namespace ss::kernels
