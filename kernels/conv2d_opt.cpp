@@ -20,15 +20,15 @@
 #include <immintrin.h>
 #endif
 
-
 namespace ss::kernels {
 
 namespace {
 
 // d[n] = row[ix0 + n*sw] for n < cnt where that index lies in [0, W), else 0.
 // One im2col run of a panel row; cnt <= kConvNR. The AVX-512 version reads
-// with masked loads (stride 1) or masked gathers (stride > 1) and masked
-// stores, so it never touches memory outside the row or the panel row.
+// with masked loads (stride 1), masked loads + permute (stride 2) or masked
+// gathers (other strides, border runs) and masked stores, so it never touches
+// memory outside the row or the panel row.
 inline void fill_run(const float* row, long W, long ix0, int sw, float* d, int cnt) {
 #if defined(__AVX512F__)
   const __m512i step = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
@@ -197,12 +197,11 @@ void conv2d_f32_packed(const PackedConv2d& p, const ConvPlan& pl, const float* i
   const Conv2dShape& s = p.shape;
   const int nob = (s.out_c + kConvMR - 1) / kConvMR;
   const float* A = p.packed.get();
-  // Bias padded to whole MR blocks so the kernel reads kConvMR values.
   const int nt = std::max(1, std::min({omp_get_max_threads(), kConvMaxThreads, pl.chunks}));
 #pragma omp parallel num_threads(nt)
   {
     float* bs = scratch + std::size_t(omp_get_thread_num()) * pl.per_thread;
-    float bias_blk[kConvMR];
+    float bias_blk[kConvMR];  // bias padded to a whole MR block: the kernel reads kConvMR values
 #pragma omp for schedule(static)
     for (int ch = 0; ch < pl.chunks; ++ch) {
       const std::size_t p0 = std::size_t(ch) * pl.nc;
