@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""evaluate.py CKPT.pt|WEIGHTS.h5 [--images N] [--patch P] [--json OUT]
+
+Accuracy of the blur classifier on UNIFORM linear blur rendered by synth.py
+from held-out photos (bsds500-test): lengths d in {1, 2, 4, 8, 12, 16} px,
+directions 0, 22.5, ..., 157.5 deg, with sensor noise and 8-bit
+quantisation but no compression. For each d and each decoder: the median
+and mean absolute error of the decoded |K| (px) and the median and mean
+direction error (deg, modulo 180), over all pixels at least 16 px inside
+each patch. Prints a markdown table (the training card's) and writes JSON.
+
+Loads a train.py checkpoint, or an HDF5 weight file (the Caffe form the
+C++ net reads, via load_state_dict_caffe).
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import labels  # noqa: E402
+import model as M  # noqa: E402
+import synth  # noqa: E402
+
+DISPS = [1, 2, 4, 8, 12, 16]
+ANGLES = [i * 22.5 for i in range(8)]
+
+
+def load(path):
+    if path.endswith(".h5"):
+        import h5py
+        with h5py.File(path, "r") as f:
+            widths = tuple(int(x) for x in str(f.attrs["widths"]).split(","))
+            u, v = f["classes.u"][()], f["classes.v"][()]
+            sd = {k: torch.from_numpy(f[k][()]) for k in f.keys() if not k.startswith("classes.")}
+        net = M.BlurNet(widths, len(u), len(v))
+        net.load_state_dict_caffe(sd)
+        return net, u, v, {"source": path}
+    ck = torch.load(path, map_location="cpu")
+    c = ck["config"]
+    net = M.BlurNet(c["widths"], len(c["u_classes"]), len(c["v_classes"]))
+    net.load_state_dict(ck["model"])
+    return net, np.array(c["u_classes"], np.float32), np.array(c["v_classes"], np.float32), \
+        {"source": path, "step": ck.get("step")}
+
+
+def evaluate(net, u, v, n_images, P, seed=7):
+    net.eval()
+    imgs = synth.load_images("val")
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(imgs), size=min(n_images, len(imgs)), replace=False)
+    m = 16
+    res = {}
+    for d in DISPS:
+        acc = {mode: {"mag": [], "ang": []} for mode in ["argmax", "subpixel"]}
+        for a in ANGLES:
+            xs = []
+            for i in pick:
+                rgb, _ = synth.render(rng, [imgs[i]], P, disp=float(d), angle=np.deg2rad(a), compress=False)
+                xs.append(rgb)
+            with torch.no_grad():
+                lg = net(M.rgb_to_input(np.stack(xs)))
+            K = torch.tensor([d * np.cos(np.deg2rad(a)), d * np.sin(np.deg2rad(a))], dtype=torch.float32)
+            K = K.view(1, 2, 1, 1).expand(len(xs), 2, P, P)
+            for mode in acc:
+                Kh, _ = labels.decode(lg, u, v, mode)
+                _, mag, ang = labels.errors(Kh, K)
+                acc[mode]["mag"].append(mag[:, m:-m, m:-m].abs().flatten())
+                acc[mode]["ang"].append(ang[:, m:-m, m:-m].flatten())
+        for mode in acc:
+            mg, an = torch.cat(acc[mode]["mag"]), torch.cat(acc[mode]["ang"])
+            res.setdefault(mode, {})[d] = {"mag_median": float(mg.median()), "mag_mean": float(mg.mean()),
+                                           "ang_median": float(an.median()), "ang_mean": float(an.mean())}
+    return res
+
+
+def table(res):
+    lines = ["| d (px) | decoder | median abs err \\|K\\| (px) | mean abs err \\|K\\| (px) | median dir err (deg) | mean dir err (deg) |",
+             "|---|---|---|---|---|---|"]
+    for d in DISPS:
+        for mode in ["argmax", "subpixel"]:
+            r = res[mode][d]
+            lines.append("| %d | %s | %.2f | %.2f | %.1f | %.1f |" % (d, mode, r["mag_median"], r["mag_mean"],
+                                                                     r["ang_median"], r["ang_mean"]))
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("weights")
+    ap.add_argument("--images", type=int, default=24)
+    ap.add_argument("--patch", type=int, default=128)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--json")
+    a = ap.parse_args()
+    torch.set_num_threads(a.threads)
+    net, u, v, meta = load(a.weights)
+    res = evaluate(net, u, v, a.images, a.patch)
+    print(table(res))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump({"meta": meta, "images": a.images, "patch": a.patch, "results": res}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
