@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Peer benchmark: shutterscope's RAFT against PyTorch (as installed, and with
+# OpenBLAS) and ONNX Runtime, on the same inputs, in one invocation. Prints a
+# table of median time, peak RSS (os.wait4 of each child process) and the
+# ratios to shutterscope for RAFT-small and RAFT-large.
+#
+# Benchmark tooling only: nothing in shutterscope links any peer, and this is
+# not part of the test suite.
+#
+# Setup (once):
+#   cmake -S . -B build-peer -DCMAKE_BUILD_TYPE=Release && cmake --build build-peer -j2
+#   apt-get install libopenblas0-pthread      # then restore the reference BLAS as the
+#       # system default, since this package's postinst makes itself the alternative:
+#       # update-alternatives --set libblas.so.3-x86_64-linux-gnu /usr/lib/x86_64-linux-gnu/blas/libblas.so.3
+#       # update-alternatives --set liblapack.so.3-x86_64-linux-gnu /usr/lib/x86_64-linux-gnu/lapack/liblapack.so.3
+#       # (the OpenBLAS peer selects it per process with LD_LIBRARY_PATH)
+#   (cd bench/peers && ONNXRUNTIME_NODE_INSTALL=skip npm install --no-save --no-package-lock onnxruntime-node)
+#
+# Run (full protocol: 440x1024, 12 iterations, 2 threads, median of 3 after a warm-up):
+#   bench/peers/run_peers.sh
+# Smoke test:
+#   bench/peers/run_peers.sh --height 128 --width 256 --reps 1 --models small
+# Other options: --engines shutterscope,pytorch,pytorch+openblas,onnxruntime
+#   --threads N --iters N --json-out FILE --timeout S. Environment: SS_BUILD (build dir with the
+#   static libraries, default build-peer), PEERS_CACHE (where the driver and the exported .onnx
+#   files go, default $SS_BUILD/cache/peers; never committed).
+#
+# Inputs: shutterscope runs the committed random-weight fixtures
+# (tests/data/raft_*_random_weights.h5, real architecture); PyTorch and the
+# ONNX export use torchvision's default init at seed 0. Speed does not depend
+# on the weight values. The ONNX export (slow under netlib BLAS) is done once
+# per size and cached; it is not timed.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+root="$(cd "$here/../.." && pwd)"
+build="${SS_BUILD:-$root/build-peer}"
+cache="${PEERS_CACHE:-$build/cache/peers}"
+mkdir -p "$cache"
+
+for lib in libss_models.a libss_nn.a libss_kernels.a; do
+  [[ -f "$build/$lib" ]] || { echo "run_peers: $build/$lib missing; build first (see the top of $0)" >&2; exit 1; }
+done
+
+# The driver is compiled with the same flags as the build (Release, -march=native).
+driver="$cache/ss_raft_time"
+if [[ ! -x "$driver" || "$here/ss_raft_time.cpp" -nt "$driver" || "$build/libss_models.a" -nt "$driver" ||
+      "$build/libss_kernels.a" -nt "$driver" || "$build/libss_nn.a" -nt "$driver" ]]; then
+  echo "# compiling $driver" >&2
+  c++ -std=gnu++17 -O3 -DNDEBUG -march=native -fopenmp -fno-math-errno \
+    -I"$root" -I/usr/include/hdf5/serial -isystem /usr/include/eigen3 \
+    "$here/ss_raft_time.cpp" -o "$driver.tmp" \
+    "$build/libss_models.a" "$build/libss_nn.a" "$build/libss_kernels.a" \
+    -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5
+  mv "$driver.tmp" "$driver"
+fi
+
+exec /usr/bin/python3 "$here/run_peers.py" --ss-bin "$driver" --cache "$cache" "$@"

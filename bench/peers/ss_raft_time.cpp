@@ -1,0 +1,87 @@
+// shutterscope's side of the peer benchmark: one process per measurement, so
+// the parent's wait4() peak RSS is this engine's alone. Same protocol as the
+// peers: one warm-up frame pair (plans the arena), then `reps` timed ones,
+// median printed as one JSON line. Weights come from an HDF5 file with the real
+// manifest (the committed random fixtures will do: speed does not depend on
+// the values). Built by run_peers.sh against a build dir's static libraries;
+// not part of the product or the test suite.
+//
+//   ss_raft_time WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate]
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+#include <vector>
+
+#include "models/raft.h"
+#include "nn/error.h"
+
+using namespace ss;
+
+namespace {
+
+// A textured frame; the second frame is the same texture shifted by (3, 2) px,
+// like the peers' inputs (torch.roll of the first).
+models::RgbImage frame(int w, int h, int dx, int dy) {
+  models::RgbImage im;
+  im.width = w;
+  im.height = h;
+  im.rgb.resize(std::size_t(w) * h * 3);  // (h, w, 3)
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c) {
+        const double X = x - dx, Y = y - dy;
+        const double v = 128 + 60 * std::sin(0.07 * X + 0.5 * c) * std::cos(0.05 * Y) + 40 * std::sin(0.013 * X * Y / 50);
+        im.rgb[(std::size_t(y) * w + x) * 3 + c] = uint8_t(std::clamp(v, 0.0, 255.0));
+      }
+  return im;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 7) {
+    std::fprintf(stderr, "usage: %s WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate]\n", argv[0]);
+    return 2;
+  }
+  try {
+    const std::string weights = argv[1];
+    const int H = std::atoi(argv[2]), W = std::atoi(argv[3]), iters = std::atoi(argv[4]);
+    const int threads = std::atoi(argv[5]), reps = std::atoi(argv[6]);
+    const std::string corr = argc > 7 ? argv[7] : "auto";
+    if (H <= 0 || W <= 0 || iters <= 0 || threads <= 0 || reps <= 0) {
+      std::fprintf(stderr, "all sizes and counts must be positive\n");
+      return 2;
+    }
+    omp_set_num_threads(threads);
+    models::Raft model(nn::WeightStore::load(weights));
+    model.options().iterations = iters;
+    model.options().corr = corr == "allpairs"    ? models::CorrMode::AllPairs
+                           : corr == "alternate" ? models::CorrMode::Alternate
+                                                 : models::CorrMode::Auto;
+    const models::RgbImage a = frame(W, H, 0, 0), b = frame(W, H, 3, 2);
+    nn::Tensor flow = model.flow(a, b);  // warm-up; (2, H, W)
+    std::vector<double> times;
+    for (int r = 0; r < reps; ++r) {
+      const auto t0 = std::chrono::steady_clock::now();
+      flow = model.flow(a, b);  // (2, H, W)
+      times.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    std::vector<double> sorted = times;
+    std::sort(sorted.begin(), sorted.end());
+    const double median = reps % 2 ? sorted[reps / 2] : 0.5 * (sorted[reps / 2 - 1] + sorted[reps / 2]);
+    std::printf("{\"engine\": \"shutterscope\", \"model\": \"%s\", \"median_s\": %.4f, \"runs_s\": [", model.name().c_str(),
+                median);
+    for (int r = 0; r < reps; ++r) std::printf("%s%.4f", r ? ", " : "", times[r]);
+    std::printf("], \"arena_mib\": %.1f, \"corr\": \"%s\", \"flow_u00\": %.6g}\n", double(model.arena_bytes()) / (1 << 20),
+                model.corr_mode_for(H, W) == models::CorrMode::AllPairs ? "allpairs" : "alternate", flow.at(0, 0, 0));
+    return 0;
+  } catch (const Error& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 1;
+  }
+}
