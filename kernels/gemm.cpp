@@ -99,47 +99,61 @@ void f32_gemm_tile(int kc, const float* A, const float* B, float* C, const GemmT
 }
 #elif defined(__AVX2__) && defined(__FMA__)
 namespace {
-// 6 x 16: 12 ymm accumulators, 2 B loads + 6 A broadcasts per 12 FMAs.
+// 6 x 16: 12 ymm accumulators, 2 B loads + 6 A broadcasts per 12 FMAs. AVX2
+// has only 16 ymm registers, so the lane masks of a partial tile are rebuilt
+// where needed instead of being held across the k loop (that spilled the
+// accumulators and halved the speed).
+inline __m256i lane_mask_avx2(int nr, int first_lane) {
+  return _mm256_cmpgt_epi32(_mm256_set1_epi32(nr - first_lane), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+}
+
 void f32_gemm_6x16_avx2(int kc, const float* A, const float* B, float* C, const GemmTile& t) {
   static_assert(kGemmMR == 6 && kGemmNR == 16, "tile mismatch");
-  alignas(32) static const int kLane[16] = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15};
-  const __m256i n = _mm256_set1_epi32(t.nr);
-  const __m256i m0 = _mm256_cmpgt_epi32(n, _mm256_load_si256((const __m256i*)kLane));
-  const __m256i m1 = _mm256_cmpgt_epi32(n, _mm256_load_si256((const __m256i*)(kLane + 8)));
-  const bool full = t.nr == 16;
   __m256 c[6][2];
 #pragma GCC unroll 6
   for (int r = 0; r < 6; ++r) {
     if (t.first) {
       c[r][0] = c[r][1] = _mm256_set1_ps(bias_of(t, r));
     } else if (r < t.mr) {
-      c[r][0] = _mm256_maskload_ps(C + r * t.ldc, m0);
-      c[r][1] = _mm256_maskload_ps(C + r * t.ldc + 8, m1);
+      c[r][0] = _mm256_maskload_ps(C + r * t.ldc, lane_mask_avx2(t.nr, 0));
+      c[r][1] = _mm256_maskload_ps(C + r * t.ldc + 8, lane_mask_avx2(t.nr, 8));
     } else {
       c[r][0] = c[r][1] = _mm256_setzero_ps();
     }
   }
   const std::size_t ldb = t.ldb;
-  for (int k = 0; k < kc; ++k) {
-    __m256 b0, b1;
-    if (full) {
-      b0 = _mm256_loadu_ps(B + k * ldb);
-      b1 = _mm256_loadu_ps(B + k * ldb + 8);
-    } else {
-      b0 = _mm256_maskload_ps(B + k * ldb, m0);
-      b1 = _mm256_maskload_ps(B + k * ldb + 8, m1);
-    }
-    const float* a = A + k * 6;
+  if (t.nr == 16) {
+    for (int k = 0; k < kc; ++k) {
+      const __m256 b0 = _mm256_loadu_ps(B + k * ldb), b1 = _mm256_loadu_ps(B + k * ldb + 8);
+      const float* a = A + k * 6;
 #pragma GCC unroll 6
-    for (int r = 0; r < 6; ++r) {
-      const __m256 av = _mm256_broadcast_ss(a + r);
-      c[r][0] = _mm256_fmadd_ps(av, b0, c[r][0]);
-      c[r][1] = _mm256_fmadd_ps(av, b1, c[r][1]);
+      for (int r = 0; r < 6; ++r) {
+        const __m256 av = _mm256_broadcast_ss(a + r);
+        c[r][0] = _mm256_fmadd_ps(av, b0, c[r][0]);
+        c[r][1] = _mm256_fmadd_ps(av, b1, c[r][1]);
+      }
+    }
+  } else {
+    for (int k = 0; k < kc; ++k) {
+      const __m256 b0 = _mm256_maskload_ps(B + k * ldb, lane_mask_avx2(t.nr, 0));
+      const __m256 b1 = _mm256_maskload_ps(B + k * ldb + 8, lane_mask_avx2(t.nr, 8));
+      const float* a = A + k * 6;
+#pragma GCC unroll 6
+      for (int r = 0; r < 6; ++r) {
+        const __m256 av = _mm256_broadcast_ss(a + r);
+        c[r][0] = _mm256_fmadd_ps(av, b0, c[r][0]);
+        c[r][1] = _mm256_fmadd_ps(av, b1, c[r][1]);
+      }
     }
   }
   const Activation act = t.last ? t.act : Activation::None;
+  const __m256i m0 = lane_mask_avx2(t.nr, 0), m1 = lane_mask_avx2(t.nr, 8);
   const __m256 z = _mm256_setzero_ps();
-  for (int r = 0; r < t.mr; ++r) {
+  // Constant trip count with an exit: a runtime-bounded index into c[][]
+  // would force the accumulators into memory for the whole k loop.
+#pragma GCC unroll 6
+  for (int r = 0; r < 6; ++r) {
+    if (r >= t.mr) break;
     __m256 v0 = c[r][0], v1 = c[r][1];
     if (act == Activation::ReLU) {
       v0 = _mm256_max_ps(v0, z);
