@@ -126,6 +126,9 @@ TEST(BlurNet, LogitsAndArgmaxMatchTorchOnOddSizes) {
     const ss::nn::Tensor ref = fx().g.get(std::string(k) + ".logits").tensor();
     const ss::nn::Tensor lg = net.logits(fx().g.get(std::string(k) + ".rgb").rgb());
     expect_close(lg, ref, 1e-3, std::string("logits ") + k);
+    const ss::test::Diff d = ss::test::compare(lg, ref);
+    std::printf("logits %s %s: max |C++ - torch| %.3g, mean %.3g, max |logit| %.3g\n", k, lg.shape().str().c_str(),
+                d.max_abs, d.mean_abs, d.ref_max);
     int ties = 0;
     EXPECT_EQ(count_argmax_mismatches(lg, ref, 0, nu, &ties), 0) << k << " u";
     EXPECT_EQ(count_argmax_mismatches(lg, ref, nu, nv, &ties), 0) << k << " v";
