@@ -289,4 +289,18 @@ TEST(BlurNet, ConvertedCaffemodelsGiveTheFixtureLogits) {
   EXPECT_FALSE(ss::test::file_exists(out));
 }
 
+TEST(BlurNet, TrainCheckpointConvertsToTheSameNet) {
+  // train.py keeps the skip scales folded into score_pool3/2; convert_ckpt.py
+  // must unfold them so the Caffe-form C++ net computes what torch computed.
+  std::string why;
+  const std::string py = ss::test::torch_python(&why);
+  if (py.empty()) GTEST_SKIP() << why;
+  const std::string dir = ss::test::cache_dir() + "/blurnet_ckpt_roundtrip";
+  const std::string cmd = py + " " + ss::test::source_dir() + "/weights-tools/blurnet/ckpt_roundtrip.py " + dir + " > /dev/null";
+  ASSERT_EQ(ss::test::run_command(cmd), 0) << cmd;
+  const GoldenFile g = GoldenFile::load(dir + "/ckpt_roundtrip_golden.h5");
+  BlurNet net(ss::nn::WeightStore::load(dir + "/ckpt_roundtrip.h5"), {});
+  expect_close(net.logits(g.get("rgb").rgb()), g.get("logits").tensor(), 1e-3, "converted checkpoint");
+}
+
 }  // namespace
