@@ -210,3 +210,26 @@ TEST(KernelsConv, ReferenceModeRunsTheReferenceAndBadSizesThrow) {
   EXPECT_THROW(conv2d_f32(pk, in.data(), 6, 7, Activation::None, a.data(), nullptr), Error);
   EXPECT_THROW(conv2d_pack(shape(0, 5, 3, 3, 1, 1, 1, 1), w.data(), nullptr), Error);
 }
+
+// Every output is computed by one thread with the same blocking whatever the
+// thread count, so results are bit-identical on 1 and 2 threads (runs are
+// reproducible across OMP settings).
+TEST(KernelsConv, ResultsDoNotDependOnTheThreadCount) {
+  const Conv2dShape s = shape(37, 29, 3, 3, 1, 1, 1, 1);
+  const int H = 23, W = 71;
+  auto in = test::random_buffer(37 * H * W, 31);
+  auto w = test::random_buffer(29 * 37 * 9, 32);
+  auto b = test::random_buffer(29, 33);
+  PackedConv2d pk = conv2d_pack(s, w.data(), b.data());
+  std::vector<float> scratch(conv2d_scratch_floats(pk, H, W) + 16);
+  std::vector<float> o1(29 * H * W), o2(29 * H * W);  // (29,23,71) each
+  {
+    test::ScopedThreads th(1);
+    conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o1.data(), scratch.data());
+  }
+  {
+    test::ScopedThreads th(2);
+    conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o2.data(), scratch.data());
+  }
+  EXPECT_EQ(o1, o2);
+}
