@@ -244,10 +244,10 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
     mem.release(m);
     return pooled;
   };
-  nn::Tensor pool1 = conv_pool(0, x, h, w, sh.conv1, sw.conv1, sh.pool1, sw.pool1, "conv1", "pool1");
-  nn::Tensor pool2 = conv_pool(1, pool1, sh.pool1, sw.pool1, sh.conv2, sw.conv2, sh.pool2, sw.pool2, "conv2", "pool2");
-  nn::Tensor pool3 = conv_pool(2, pool2, sh.pool2, sw.pool2, sh.conv3, sw.conv3, sh.pool3, sw.pool3, "conv3", "pool3");
-  nn::Tensor pool4 = conv_pool(3, pool3, sh.pool3, sw.pool3, sh.conv4, sw.conv4, sh.pool4, sw.pool4, "conv4", "pool4");
+  nn::Tensor pool1 = conv_pool(0, x, h, w, sh.conv1, sw.conv1, sh.pool1, sw.pool1, "conv1", "pool1");  // (c1, pool1 h, w)
+  nn::Tensor pool2 = conv_pool(1, pool1, sh.pool1, sw.pool1, sh.conv2, sw.conv2, sh.pool2, sw.pool2, "conv2", "pool2");  // (c2, pool2 h, w)
+  nn::Tensor pool3 = conv_pool(2, pool2, sh.pool2, sw.pool2, sh.conv3, sw.conv3, sh.pool3, sw.pool3, "conv3", "pool3");  // (c3, pool3 h, w)
+  nn::Tensor pool4 = conv_pool(3, pool3, sh.pool3, sw.pool3, sh.conv4, sw.conv4, sh.pool4, sw.pool4, "conv4", "pool4");  // (c4, pool4 h, w)
 
   nn::Tensor score_fr = mem.tensor({n, sh.conv5, sw.conv5});  // (n, h5, w5)
   {
@@ -305,9 +305,9 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
     mem.release(m);
   };
 
-  nn::Tensor up2 = deconv(upscore2_, score_fr, sh.conv5, sw.conv5, sh.up2, sw.up2, "upscore2");
+  nn::Tensor up2 = deconv(upscore2_, score_fr, sh.conv5, sw.conv5, sh.up2, sw.up2, "upscore2");  // (n, up2 h, w)
   skip(score_pool3_, pool3, sh.pool3, sw.pool3, up2, kCropPool3, "score_pool3", "score_pool3c", "fuse_pool3");
-  nn::Tensor up3 = deconv(upscore_pool3_, up2, sh.up2, sw.up2, sh.up3, sw.up3, "upscore_pool3");
+  nn::Tensor up3 = deconv(upscore_pool3_, up2, sh.up2, sw.up2, sh.up3, sw.up3, "upscore_pool3");  // (n, up3 h, w)
   skip(score_pool2_, pool2, sh.pool2, sw.pool2, up3, kCropPool2, "score_pool2", "score_pool2c", "fuse_pool2");
   return deconv(upscore_pool2_, up3, sh.up3, sw.up3, sh.up4, sw.up4, "upscore_pool2");
 }

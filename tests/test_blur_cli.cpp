@@ -51,7 +51,7 @@ TEST(BlurCli, WritesTheModelsFieldAndAttributes) {
   // Same numbers as the torch-checked decoder (fixture b.blur_argmax is (2,H,W)).
   const ss::nn::Tensor ref = ss::test::GoldenFile::load(ss::test::fixture_dir() + "/blurnet_golden.h5")
                                  .get("b.blur_argmax")
-                                 .tensor();
+                                 .tensor();  // (2, 70, 53)
   double worst = 0;
   for (int y = 0; y < 70; ++y)
     for (int x = 0; x < 53; ++x)

@@ -55,9 +55,9 @@ TEST(BlurNet, SizesAndMinimumSide) {
 TEST(BlurNet, CeilModePoolingOnGoldenBlobs) {
   // Caffe ceil mode on the torch conv outputs (odd sides: 45+54 = 99 rows).
   for (const char* l : {"1", "2", "3", "4"}) {
-    const ss::nn::Tensor conv = fx().g.get(std::string("a.conv") + l).tensor();
-    const ss::nn::Tensor pool = fx().g.get(std::string("a.pool") + l).tensor();
-    ss::nn::Tensor got = ss::nn::Tensor::zeros(pool.shape());
+    const ss::nn::Tensor conv = fx().g.get(std::string("a.conv") + l).tensor();  // (c, h, w) torch conv output
+    const ss::nn::Tensor pool = fx().g.get(std::string("a.pool") + l).tensor();  // (c, ceil(h/2), ceil(w/2))
+    ss::nn::Tensor got = ss::nn::Tensor::zeros(pool.shape());  // (c, ceil(h/2), ceil(w/2))
     ASSERT_EQ(pool.h(), (conv.h() + 1) / 2);
     ss::kernels::max_pool2x2_ceil_f32(conv.data(), conv.c(), conv.h(), conv.w(), got.data());
     expect_close(got, pool, 1e-6, std::string("pool") + l);
@@ -72,10 +72,10 @@ TEST(BlurNet, DeconvolutionsOnGoldenBlobs) {
   };
   for (L l : {L{"upscore2", "a.score_fr", "a.upscore2", 4, 2}, L{"upscore_pool3", "a.fuse_pool3", "a.upscore_pool3", 4, 2},
               L{"upscore_pool2", "a.fuse_pool2", "a.upscore_pool2", 8, 4}}) {
-    const ss::nn::Tensor in = fx().g.get(l.in).tensor(), ref = fx().g.get(l.out).tensor();
+    const ss::nn::Tensor in = fx().g.get(l.in).tensor(), ref = fx().g.get(l.out).tensor();  // (n, h, w) in, (n, (h-1)s+k, (w-1)s+k) ref
     ss::kernels::Deconv2dShape s{in.c(), ref.c(), l.k, l.s};
     const auto p = ss::kernels::deconv2d_pack(s, fx().ws.get(std::string(l.name) + ".weight").data.data());
-    ss::nn::Tensor got = ss::nn::Tensor::zeros(ref.shape());
+    ss::nn::Tensor got = ss::nn::Tensor::zeros(ref.shape());  // (n, (h-1)s+k, (w-1)s+k)
     const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, in.h(), in.w());
     std::vector<float> scratch(sf);
     ss::kernels::deconv2d_f32(p, in.data(), in.h(), in.w(), got.data(), scratch.data(), sf);
@@ -86,12 +86,12 @@ TEST(BlurNet, DeconvolutionsOnGoldenBlobs) {
 TEST(BlurNet, EveryBlobMatchesTorch) {
   BlurNet net(fx().ws, {});
   std::map<std::string, ss::nn::Tensor> blobs;
-  const ss::nn::Tensor lg = net.logits(fx().g.get("a.rgb").rgb(), &blobs);
+  const ss::nn::Tensor lg = net.logits(fx().g.get("a.rgb").rgb(), &blobs);  // (12, 45, 61)
   for (const char* b : {"conv1", "pool1", "conv2", "pool2", "conv3", "pool3", "conv4", "pool4", "conv5", "score_fr",
                         "upscore2", "score_pool3", "score_pool3c", "fuse_pool3", "upscore_pool3", "score_pool2",
                         "score_pool2c", "fuse_pool2", "upscore_pool2"}) {
     ASSERT_TRUE(blobs.count(b)) << b;
-    const ss::nn::Tensor ref = fx().g.get(std::string("a.") + b).tensor();
+    const ss::nn::Tensor ref = fx().g.get(std::string("a.") + b).tensor();  // (C, h, w) of blob b
     // Relative to the blob's scale: conv1 values are O(100) (0-255 input).
     const ss::test::Diff d = ss::test::compare(blobs[b], ref);
     EXPECT_LT(d.max_abs, 1e-5 * (1 + d.ref_max)) << b << " max |diff| " << d.max_abs << " ref max " << d.ref_max;
@@ -123,8 +123,8 @@ TEST(BlurNet, LogitsAndArgmaxMatchTorchOnOddSizes) {
   BlurNet net(fx().ws, {});
   const int nu = int(net.config().u_classes.size()), nv = int(net.config().v_classes.size());
   for (const char* k : {"a", "b"}) {
-    const ss::nn::Tensor ref = fx().g.get(std::string(k) + ".logits").tensor();
-    const ss::nn::Tensor lg = net.logits(fx().g.get(std::string(k) + ".rgb").rgb());
+    const ss::nn::Tensor ref = fx().g.get(std::string(k) + ".logits").tensor();  // (12, H, W)
+    const ss::nn::Tensor lg = net.logits(fx().g.get(std::string(k) + ".rgb").rgb());  // (12, H, W)
     expect_close(lg, ref, 1e-3, std::string("logits ") + k);
     const ss::test::Diff d = ss::test::compare(lg, ref);
     std::printf("logits %s %s: max |C++ - torch| %.3g, mean %.3g, max |logit| %.3g\n", k, lg.shape().str().c_str(),
@@ -138,7 +138,7 @@ TEST(BlurNet, LogitsAndArgmaxMatchTorchOnOddSizes) {
 TEST(BlurNet, ReferenceKernelPathGivesTheSameLogits) {
   BlurNet net(fx().ws, {});
   const auto img = fx().g.get("b.rgb").rgb();
-  const ss::nn::Tensor opt = net.logits(img);
+  const ss::nn::Tensor opt = net.logits(img);  // (12, 70, 53)
   ss::kernels::ScopedKernelPath rp(ss::kernels::KernelPath::Reference);
   expect_close(net.logits(img), opt, 1e-3, "reference vs optimized");
 }
@@ -260,7 +260,7 @@ TEST(BlurNet, BadWeightFilesAreRefused) {
 TEST(BlurNet, ConvertedCaffemodelsGiveTheFixtureLogits) {
   std::string why;
   if (ss::test::torch_python(&why).empty()) GTEST_SKIP() << "convert_caffe.py needs numpy + h5py: " << why;
-  const ss::nn::Tensor ref = fx().g.get("a.logits").tensor();
+  const ss::nn::Tensor ref = fx().g.get("a.logits").tensor();  // (12, 45, 61)
   for (const char* v : {"v2", "v1"}) {
     const std::string out = ss::test::cache_dir() + "/blurnet_from_" + v + ".h5";
     std::remove(out.c_str());
