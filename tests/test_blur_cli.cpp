@@ -63,6 +63,18 @@ TEST(BlurCli, WritesTheModelsFieldAndAttributes) {
   EXPECT_EQ(vis.width, 53 + 120);
 }
 
+TEST(BlurCli, FindsTheCommittedWeightsByDefault) {
+  if (!ss::test::file_exists(ss::test::source_dir() + "/weights/blurnet.h5")) GTEST_SKIP() << "weights/blurnet.h5 absent";
+  const std::string out = ss::test::cache_dir() + "/blur_cli_default.h5";
+  std::remove(out.c_str());
+  // An empty search path except the source tree's weights/ (step 4 of the order).
+  const std::string env = "SHUTTERSCOPE_WEIGHTS_DIR=/nonexistent XDG_CACHE_HOME=/nonexistent ";
+  ASSERT_EQ(ss::test::run_command(env + ss::test::cli_path() + " blur " + input_png() + " -o " + out + " --tile 144 > /dev/null"), 0);
+  const ss::test::GoldenFile g = ss::test::GoldenFile::load(out);
+  EXPECT_EQ(g.attr("weights_variant"), "project-slim");
+  EXPECT_EQ(g.attr("tile"), "144");
+}
+
 TEST(BlurCli, ColourKeyIsModuloPi) {
   const float L = 10;
   for (float deg = 0; deg < 360; deg += 7.5f) {
