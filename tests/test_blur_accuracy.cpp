@@ -106,7 +106,8 @@ TEST(BlurAccuracy, UniformBlurTable) {
   std::vector<RgbImage> photos;
   for (std::size_t i = 0; i < 3; ++i) photos.push_back(ss::io::load_rgb(paths[i * paths.size() / 3]));
 
-  std::printf("| d | decoder | median |K| err | mean |K| err | median dir err | mean dir err |\n");
+  std::printf("| d (px) | decoder | median abs length err (px) | mean abs length err (px) | median dir err (deg) | mean dir err (deg) |\n");
+  std::printf("|---|---|---|---|---|---|\n");
   for (auto mode : {ss::models::BlurDecode::Argmax, ss::models::BlurDecode::Subpixel}) {
     auto model = ss::models::load_blur_model(weights, {mode, 0});
     for (float d : {1.f, 2.f, 4.f, 8.f, 12.f, 16.f}) {
