@@ -402,7 +402,11 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
     const float* fi = b.flow_init.data();
     for (std::size_t i = 0; i < b.coords1.numel(); ++i) c1[i] = c1[i] + fi[i];
   }
-  for (int k = 0; k < iters; ++k) update_step(k, /*last=*/k == iters - 1);
+  for (int k = 0; k < iters; ++k) {
+    if (iter_hook_) iter_hook_(k);
+    update_step(k, /*last=*/k == iters - 1);
+  }
+  if (iter_hook_) iter_hook_(iters);
 
   // --- Unpad -----------------------------------------------------------------
   Tensor out = Tensor::zeros({2, H, W});  // (2, H, W)

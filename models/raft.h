@@ -78,6 +78,12 @@ class Raft : public OpticalFlowModel {
   using TraceFn = std::function<void(const std::string& name, const nn::Tensor& t)>;
   void set_trace(TraceFn f) { trace_ = std::move(f); }
 
+  // Called with k = 0..iters-1 right before update iteration k and with
+  // k = iters right after the last one, so a caller can bracket the update
+  // loop (the zero-allocation test counts heap calls between the two).
+  using IterationFn = std::function<void(int k)>;
+  void set_iteration_hook(IterationFn f) { iter_hook_ = std::move(f); }
+
   // What CorrMode::Auto resolves to for an (h, w) input, and the pyramid size
   // it compares with the budget.
   CorrMode corr_mode_for(int h, int w) const;
@@ -103,6 +109,7 @@ class Raft : public OpticalFlowModel {
   RaftConfig cfg_;
   FlowOptions opt_;
   TraceFn trace_;
+  IterationFn iter_hook_;
 
   // Layers (names are the authors' module paths).
   nn::Encoder fnet_, cnet_;
