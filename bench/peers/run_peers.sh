@@ -37,21 +37,6 @@ build="${SS_BUILD:-$root/build-peer}"
 cache="${PEERS_CACHE:-$build/cache/peers}"
 mkdir -p "$cache"
 
-for lib in libss_models.a libss_nn.a libss_kernels.a; do
-  [[ -f "$build/$lib" ]] || { echo "run_peers: $build/$lib missing; build first (see the top of $0)" >&2; exit 1; }
-done
-
-# The driver is compiled with the same flags as the build (Release, -march=native).
-driver="$cache/ss_raft_time"
-if [[ ! -x "$driver" || "$here/ss_raft_time.cpp" -nt "$driver" || "$build/libss_models.a" -nt "$driver" ||
-      "$build/libss_kernels.a" -nt "$driver" || "$build/libss_nn.a" -nt "$driver" ]]; then
-  echo "# compiling $driver" >&2
-  c++ -std=gnu++17 -O3 -DNDEBUG -march=native -fopenmp -fno-math-errno \
-    -I"$root" -I/usr/include/hdf5/serial -isystem /usr/include/eigen3 \
-    "$here/ss_raft_time.cpp" -o "$driver.tmp" \
-    "$build/libss_models.a" "$build/libss_nn.a" "$build/libss_kernels.a" \
-    -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5
-  mv "$driver.tmp" "$driver"
-fi
+driver="$("$here/build_driver.sh" "$build" "$cache")"
 
 exec /usr/bin/python3 "$here/run_peers.py" --ss-bin "$driver" --cache "$cache" "$@"

@@ -53,8 +53,9 @@ int main(int argc, char** argv) {
     const int H = std::atoi(argv[2]), W = std::atoi(argv[3]), iters = std::atoi(argv[4]);
     const int threads = std::atoi(argv[5]), reps = std::atoi(argv[6]);
     const std::string corr = argc > 7 ? argv[7] : "auto";
-    if (H <= 0 || W <= 0 || iters <= 0 || threads <= 0 || reps <= 0) {
-      std::fprintf(stderr, "all sizes and counts must be positive\n");
+    // reps = 0: only the first call, to report the arena size (memory.sh).
+    if (H <= 0 || W <= 0 || iters <= 0 || threads <= 0 || reps < 0) {
+      std::fprintf(stderr, "sizes, iterations and threads must be positive, reps >= 0\n");
       return 2;
     }
     omp_set_num_threads(threads);
@@ -73,7 +74,7 @@ int main(int argc, char** argv) {
     }
     std::vector<double> sorted = times;
     std::sort(sorted.begin(), sorted.end());
-    const double median = reps % 2 ? sorted[reps / 2] : 0.5 * (sorted[reps / 2 - 1] + sorted[reps / 2]);
+    const double median = reps == 0 ? 0.0 : reps % 2 ? sorted[reps / 2] : 0.5 * (sorted[reps / 2 - 1] + sorted[reps / 2]);
     std::printf("{\"engine\": \"shutterscope\", \"model\": \"%s\", \"median_s\": %.4f, \"runs_s\": [", model.name().c_str(),
                 median);
     for (int r = 0; r < reps; ++r) std::printf("%s%.4f", r ? ", " : "", times[r]);
