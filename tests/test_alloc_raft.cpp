@@ -7,8 +7,14 @@
 // iteration hook's k = 0 and k = iters, i.e. from the first iteration's start
 // to the last one's end.
 //
-// Counting is off outside an explicit CountScope, so the rest of ss_tests (one
-// process) is unaffected except for one relaxed atomic load per allocation.
+// Counting is off outside count_start()/count_stop(), so the rest of ss_tests
+// (one process) is unaffected except for one relaxed atomic load per call.
+//
+// Result (GCC 12 libgomp, 125x131 fixture, 12 iterations): no heap call at
+// all with 2 threads; with 1 thread none from our code, but libgomp memaligns
+// and frees its team struct once per parallel region (133 pairs for
+// RAFT-small, 194 for RAFT-large, 1568 bytes each), which the test reports
+// and tolerates as balanced pairs (see the note in the loop test).
 // Interposing malloc works because the executable's definitions take
 // precedence over libc's for every shared library in the process; the
 // __libc_* entry points are glibc's real allocator, so memory from either side
@@ -449,8 +455,15 @@ TEST(AllocRaft, NoHeapCallsInUpdateLoopWithProfiler) {
 // allocations: the string object and its 101-byte buffer) and attributed
 // outside libgomp, so the zero counts above are not vacuous.
 TEST(AllocRaft, AllocationInsideTheLoopIsCounted) {
+  // Kept across two hook calls through a global, so the compiler cannot elide
+  // the new/delete pair.
+  static std::string* sink = nullptr;
   const Counts c = update_loop_heap_calls("small", CorrMode::AllPairs, 2, false, [](int k) {
-    if (k == 5) delete new std::string(100, 'x');
+    if (k == 5) sink = new std::string(100, 'x');
+    if (k == 6) {
+      delete sink;
+      sink = nullptr;
+    }
   });
   EXPECT_EQ(c.other_allocs(), 2) << c.sites;
   EXPECT_EQ(c.other_frees(), 2) << c.sites;

@@ -10,6 +10,7 @@
 #   bench/peers/memory.sh [SIZES] [CONFIGS]
 #     SIZES   default "640x480 1280x720 1920x1080" (WxH)
 #     CONFIGS default "small:all-pairs small:alternate large:all-pairs large:alternate"
+#             (corr is all-pairs, alternate or auto, as for `shutterscope flow --corr`)
 #   Environment: SS_BUILD (default build-peer; needs its shutterscope binary and
 #   static libraries), PEERS_CACHE (default $SS_BUILD/cache/peers), OMP_NUM_THREADS
 #   (default 2).
@@ -67,10 +68,11 @@ EOF
     fi
     rss_kib="$(awk -F': ' '/Maximum resident set size/ {print $2}' "$log")"
     wall="$(awk -F': ' '/Elapsed \(wall clock\)/ {print $2}' "$log")"
-    dcorr="$([[ "$corr" == all-pairs ]] && echo allpairs || echo alternate)"
-    arena="$("$driver" "$weights" "$H" "$W" 12 "$OMP_NUM_THREADS" 0 "$dcorr" |
-             /usr/bin/python3 -c 'import json,sys; print(json.loads(sys.stdin.read())["arena_mib"])')"
-    /usr/bin/python3 -c "import sys; r=int(sys.argv[1])/1024; a=float(sys.argv[2]); print('| raft-%s | %s | %s | %.0f | %.0f | %.0f | %s |' % (sys.argv[3], sys.argv[4], sys.argv[5], r, a, r-a, sys.argv[6]))" \
-      "$rss_kib" "$arena" "$variant" "$corr" "$size" "$wall"
+    case "$corr" in all-pairs) dcorr=allpairs ;; alternate) dcorr=alternate ;; *) dcorr=auto ;; esac
+    # The driver reports the arena and what Auto resolved to.
+    info="$("$driver" "$weights" "$H" "$W" 12 "$OMP_NUM_THREADS" 0 "$dcorr" |
+            /usr/bin/python3 -c 'import json,sys; d=json.loads(sys.stdin.read()); print(d["arena_mib"], d["corr"])')"
+    /usr/bin/python3 -c "import sys; r=int(sys.argv[1])/1024; a=float(sys.argv[2]); c=sys.argv[4] if sys.argv[4] != 'auto' else 'auto (%s)' % sys.argv[7]; print('| raft-%s | %s | %s | %.0f | %.0f | %.0f | %s |' % (sys.argv[3], c, sys.argv[5], r, a, r-a, sys.argv[6]))" \
+      "$rss_kib" ${info% *} "$variant" "$corr" "$size" "$wall" ${info#* }
   done
 done
