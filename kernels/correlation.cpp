@@ -77,27 +77,6 @@ inline void interpolate_window(const float* D, int radius, float fx, float fy, f
     for (int j = 0; j < d; ++j) res[(i * d + j) * kPB] = gy * hx[j][i] + fy * hx[j + 1][i];
 }
 
-constexpr std::size_t kPrefetch = 2;
-
-// Touches (prefetches) the first and last float of each in-plane window row
-// of pixel p at every level.
-inline void prefetch_windows(const CorrPyramid& pyr, const float* coords, std::size_t HW1, std::size_t p, int radius) {
-  const int n = 2 * radius + 2;
-  for (int l = 0; l < pyr.levels; ++l) {
-    const int h = pyr.h[l], w = pyr.w[l];
-    const float s = 1.f / float(1 << l);
-    Window win;
-    if (!place_window(coords[p] * s, coords[HW1 + p] * s, radius, h, w, &win)) continue;
-    const float* plane = pyr.data[l] + p * std::size_t(h) * w;
-    const long x0 = std::max<long>(0, win.xs), x1 = std::min<long>(w - 1, win.xs + n - 1);
-    const long y0 = std::max<long>(0, win.ys), y1 = std::min<long>(h - 1, win.ys + n - 1);
-    for (long y = y0; y <= y1; ++y) {
-      __builtin_prefetch(plane + y * w + x0);
-      __builtin_prefetch(plane + y * w + x1);
-    }
-  }
-}
-
 // Writes a block's lookup results res[ch][kPB] to out[ch][p0 .. p0+np).
 inline void store_block(const float* res, int nch, int np, std::size_t HW1, std::size_t p0, float* out) {
   if (np == kPB) {  // fixed-size copies the compiler turns into vector moves
@@ -278,10 +257,6 @@ void corr_lookup_f32(const CorrPyramid& pyr, int H1, int W1, const float* coords
       const int np = int(std::min<std::size_t>(kPB, HW1 - p0));
       for (int k = 0; k < np; ++k) {
         const std::size_t p = p0 + k;
-        // Every pixel reads its own plane of a volume far bigger than cache,
-        // so each window is a set of cold misses: prefetch the windows of the
-        // pixel kPrefetch ahead while this one is interpolated.
-        if (p + kPrefetch < HW1) prefetch_windows(pyr, coords, HW1, p + kPrefetch, radius);
         for (int l = 0; l < pyr.levels; ++l) {
           const int h = pyr.h[l], w = pyr.w[l];
           const float s = 1.f / float(1 << l);
