@@ -7,6 +7,7 @@
 #include <fstream>
 #include <functional>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -32,6 +33,7 @@ struct EvalArgs {
   std::vector<double> angles{3, 5, 7};
   bool variants = false;
   bool blur_oracle = false;
+  int per_subset = 0;
   int iters = 12;
   est::PairSelection sel;
   CommonOptions common;
@@ -89,7 +91,15 @@ void run_eval(EvalArgs& a) {
     fs::create_directories(a.cache_dir, ec);
     if (!fs::is_directory(a.cache_dir)) throw Error(ErrorKind::OutputFailed, "cannot create cache folder " + a.cache_dir);
   }
-  const std::vector<est::ClipSpec> clips = est::discover_clips(a.dir);
+  std::vector<est::ClipSpec> clips = est::discover_clips(a.dir);
+  if (a.per_subset > 0) {
+    // The first N clips (by name) of each subset: a quicker table, same layout.
+    std::map<std::string, int> seen;
+    std::vector<est::ClipSpec> kept;
+    for (const auto& c : clips)
+      if (seen[c.subset]++ < a.per_subset) kept.push_back(c);
+    clips = kept;
+  }
   std::vector<est::GridCell> cells = est::paper_grid(a.patches, a.angles);
   const size_t n_grid = cells.size();
   if (a.variants)
@@ -230,6 +240,8 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--cache", a->cache_dir, "Keep per-clip results here; a rerun skips clips already done");
   c->add_option("--patch-grid", a->patches, "Patch sides D of the grid")->delimiter(',')->capture_default_str();
   c->add_option("--angle-grid", a->angles, "Angles phi (deg) of the grid")->delimiter(',')->capture_default_str();
+  c->add_option("--clips-per-subset", a->per_subset, "Only the first N clips of each subset (0: all)")
+      ->check(CLI::NonNegativeNumber);
   c->add_flag("--variants", a->variants, "Also measure the improvements (more patches, median ratio) at D=30, phi=5");
   c->add_flag("--blur-oracle", a->blur_oracle,
               "Synth clips only: exact blur vectors from the ground truth instead of the blur net (isolates RAFT + method)");
