@@ -63,7 +63,9 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   std::ostringstream s;
   std::error_code ec;
   s << fs::absolute(clip.path).string() << "|" << fs::last_write_time(clip.path, ec).time_since_epoch().count();
-  for (const auto& w : {fw, bw}) s << "|" << w << ":" << fs::file_size(w, ec);
+  // Size and mtime: a retrained checkpoint has the same size, never the same time.
+  for (const auto& w : {fw, bw})
+    s << "|" << w << ":" << fs::file_size(w, ec) << ":" << fs::last_write_time(w, ec).time_since_epoch().count();
   s << "|" << a.iters << "|" << a.blur_oracle << "|" << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
   for (const auto& c : cells)
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
