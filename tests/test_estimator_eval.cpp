@@ -75,7 +75,7 @@ TEST(EstimatorEval, TableIsTheMaePerSubsetAndGridCell) {
   const double hat[] = {0.14, 0.11, 0.30};
   for (int c = 0; c < 3; ++c) {
     ClipAccumulator acc(cells);
-    nn::Tensor f, k;
+    nn::Tensor f, k;  // (2,40,40) each, filled by fields()
     fields(hat[c], &f, &k);
     acc.add(f, k, cells, 0);
     acc.add(f, k, cells, 1);
