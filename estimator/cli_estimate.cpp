@@ -277,10 +277,19 @@ void run_estimate(EstimateArgs& a) {
     recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame)));
   });
   const est::Aggregate agg = est::aggregate(recs);
-  if (!agg.alpha)
+  if (!agg.alpha) {
+    // The hint follows the test that excluded most pixels.
+    int64_t flow_small = 0, total = 0;
+    for (const auto& r : recs) {
+      flow_small += r.test_counts[size_t(est::PixelTest::FlowTooSmall)];
+      for (size_t t = 1; t < r.test_counts.size(); ++t) total += r.test_counts[t];
+    }
+    const std::string hint = 2 * flow_small > total ? "is anything moving?"
+                                                     : "blur and flow disagree; try a larger --max-angle to diagnose";
     throw Error(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
-                                           " frame pairs had a valid pixel (excluded: " + skip_summary(recs) +
-                                           "); is anything moving?");
+                                           " frame pairs had a valid pixel (excluded: " + skip_summary(recs) + "); " +
+                                           hint);
+  }
 
   std::optional<double> fps;
   std::string fps_source;

@@ -34,12 +34,20 @@ echo "== 3/4 synthetic clip with alpha = $ALPHA"
   --pan-x 9 --pan-y 2 --objects 1 --object-speed 6 --seed 3
 echo "== 4/4 estimate"
 start=$(date +%s)
+rc=0
 "$SS" estimate "$OUT/clip" --fps 15 --threads "$THREADS" "${BLUR_ARGS[@]}" \
-  --json "$OUT/result.json" --csv "$OUT/frames.csv" --viz "$OUT/viz"
+  --json "$OUT/result.json" --csv "$OUT/frames.csv" --viz "$OUT/viz" || rc=$?
 end=$(date +%s)
 
 first_alpha() { sed -n 's/^  "alpha": \([0-9.eE+-]*\),\{0,1\}$/\1/p' "$1" | head -1; }
 true_alpha=$(first_alpha "$OUT/clip/ground_truth.json")
+if [ "$rc" -ne 0 ]; then
+  # Exit 6 is "no estimate": the networks found no pixel that passes the method's tests.
+  echo
+  echo "true      alpha $true_alpha"
+  echo "estimated: none (shutterscope estimate exited with $rc, see its message above)"
+  exit "$rc"
+fi
 est_alpha=$(first_alpha "$OUT/result.json")
 echo
 awk -v t="$true_alpha" -v e="$est_alpha" -v s="$((end - start))" 'BEGIN {
