@@ -4,8 +4,11 @@
 // pairs; median as one JSON line. Inputs match torch_time.py's: uniform
 // [-1, 1) image and the same image rolled by (2, 3) px.
 //
-//   node bench/peers/ort_time.js MODEL.onnx HEIGHT WIDTH THREADS REPS
+//   node bench/peers/ort_time.js MODEL.onnx HEIGHT WIDTH THREADS REPS [PAIR.u8]
+// PAIR.u8: raw uint8 (2, HEIGHT, WIDTH, 3) frames, normalised 2 * (x / 255) - 1
+// like the other engines; without it, pseudo-random frames are made here.
 'use strict';
+const fs = require('fs');
 const path = require('path');
 const ort = require(path.join(__dirname, 'node_modules', 'onnxruntime-node'));
 
@@ -16,7 +19,7 @@ function median(xs) {
 }
 
 async function main() {
-  const [modelPath, hs, ws, ts, rs] = process.argv.slice(2);
+  const [modelPath, hs, ws, ts, rs, pairPath] = process.argv.slice(2);
   if (!rs) {
     console.error('usage: node ort_time.js MODEL.onnx HEIGHT WIDTH THREADS REPS');
     process.exit(2);
@@ -28,16 +31,26 @@ async function main() {
     interOpNumThreads: 1,
     graphOptimizationLevel: 'all',
   });
-  // Deterministic LCG so every run sees the same inputs.
-  let seed = 12345;
-  const rnd = () => ((seed = (seed * 1103515245 + 12345) >>> 0) / 4294967296) * 2 - 1;
   const a = new Float32Array(3 * H * W);  // (1, 3, H, W)
-  for (let i = 0; i < a.length; ++i) a[i] = rnd();
-  const b = new Float32Array(3 * H * W);  // (1, 3, H, W): a rolled by (2, 3)
-  for (let c = 0; c < 3; ++c)
-    for (let y = 0; y < H; ++y)
-      for (let x = 0; x < W; ++x)
-        b[(c * H + y) * W + x] = a[(c * H + (y - 2 + H) % H) * W + (x - 3 + W) % W];
+  const b = new Float32Array(3 * H * W);  // (1, 3, H, W)
+  if (pairPath) {
+    const u8 = fs.readFileSync(pairPath);  // (2, H, W, 3)
+    if (u8.length !== 2 * H * W * 3) throw new Error(pairPath + ' is not a (2, ' + H + ', ' + W + ', 3) uint8 file');
+    for (const [k, dst] of [[0, a], [1, b]])
+      for (let y = 0; y < H; ++y)
+        for (let x = 0; x < W; ++x)
+          for (let c = 0; c < 3; ++c)
+            dst[(c * H + y) * W + x] = (u8[((k * H + y) * W + x) * 3 + c] / 255) * 2 - 1;
+  } else {
+    // Deterministic LCG so every run sees the same inputs; b is a rolled by (2, 3).
+    let seed = 12345;
+    const rnd = () => ((seed = (seed * 1103515245 + 12345) >>> 0) / 4294967296) * 2 - 1;
+    for (let i = 0; i < a.length; ++i) a[i] = rnd();
+    for (let c = 0; c < 3; ++c)
+      for (let y = 0; y < H; ++y)
+        for (let x = 0; x < W; ++x)
+          b[(c * H + y) * W + x] = a[(c * H + (y - 2 + H) % H) * W + (x - 3 + W) % W];
+  }
   const feeds = {
     image1: new ort.Tensor('float32', a, [1, 3, H, W]),
     image2: new ort.Tensor('float32', b, [1, 3, H, W]),
@@ -50,13 +63,16 @@ async function main() {
     times.push(Number(process.hrtime.bigint() - t0) / 1e9);
   }
   const flow = out.flow;  // (1, 2, H, W)
+  let meanAbs = 0;
+  for (let i = 0; i < flow.data.length; ++i) meanAbs += Math.abs(flow.data[i]);
+  meanAbs /= flow.data.length;
   let version = '?';
   try {
     version = require(path.join(__dirname, 'node_modules', 'onnxruntime-node', 'package.json')).version;
   } catch (e) { /* version is informative only */ }
   console.log(JSON.stringify({
     engine: 'onnxruntime', median_s: median(times), runs_s: times, ort: version, threads,
-    flow_shape: flow.dims, flow_u00: flow.data[0],
+    flow_shape: flow.dims, flow_u00: flow.data[0], flow_mean_abs: meanAbs,
   }));
 }
 

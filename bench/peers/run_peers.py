@@ -92,6 +92,22 @@ def measure(cmd, env=None, timeout=None):
     return result, rss_mib, ""
 
 
+def write_pair(path, h, w):
+    """Both frames as raw uint8 (2, h, w, 3): the texture ss_raft_time makes,
+    second frame shifted by (3, 2) px. Every engine reads this file."""
+    import numpy as np
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    frames = []
+    for dx, dy in ((0, 0), (3, 2)):
+        X, Y = x - dx, y - dy
+        frames.append(np.stack([128 + 60 * np.sin(0.07 * X + 0.5 * c) * np.cos(0.05 * Y) +
+                                40 * np.sin(0.013 * X * Y / 50) for c in range(3)], axis=-1))
+    pair = np.clip(np.stack(frames), 0, 255).astype(np.uint8)  # (2, h, w, 3)
+    tmp = path + ".tmp"
+    pair.tofile(tmp)
+    os.replace(tmp, path)
+
+
 def blas_of(libs):
     """Short name of the BLAS a torch child mapped."""
     names = [l for l in libs if "blas" in os.path.basename(l) or "lapack" in os.path.basename(l)]
@@ -118,6 +134,8 @@ def main():
     engines = a.engines.split(",")
     os.makedirs(a.cache, exist_ok=True)
     size = "%dx%d" % (a.height, a.width)
+    pair = os.path.join(a.cache, "pair_%s.u8" % size)
+    write_pair(pair, a.height, a.width)
 
     base_env = dict(os.environ)
     base_env["OMP_NUM_THREADS"] = str(a.threads)
@@ -137,11 +155,12 @@ def main():
         for e in engines:
             env = dict(base_env)
             if e == "shutterscope":
-                cmd = [a.ss_bin, weights, str(a.height), str(a.width), str(a.iters), str(a.threads), str(a.reps)]
+                cmd = [a.ss_bin, weights, str(a.height), str(a.width), str(a.iters), str(a.threads), str(a.reps),
+                       "auto", pair]
             elif e in ("pytorch", "pytorch+openblas"):
                 cmd = [TORCH_PY, os.path.join(HERE, "torch_time.py"), "--model", m, "--height", str(a.height),
                        "--width", str(a.width), "--iters", str(a.iters), "--threads", str(a.threads),
-                       "--reps", str(a.reps)]
+                       "--reps", str(a.reps), "--input", pair]
                 if e == "pytorch+openblas":
                     if not os.path.exists(os.path.join(OPENBLAS_DIR, "libblas.so.3")):
                         rows.append((m, e, None, None, "no %s (apt-get install libopenblas0-pthread)" % OPENBLAS_DIR))
@@ -162,7 +181,7 @@ def main():
                         rows.append((m, e, None, None, "ONNX export failed: " + why))
                         continue
                 cmd = ["node", os.path.join(HERE, "ort_time.js"), onnx, str(a.height), str(a.width),
-                       str(a.threads), str(a.reps)]
+                       str(a.threads), str(a.reps), pair]
             else:
                 sys.exit("unknown engine " + e)
             res, rss, why = measure(cmd, env, a.timeout)
@@ -174,6 +193,11 @@ def main():
                     note = "arena %.0f MiB, corr %s" % (res["arena_mib"], res["corr"])
                 elif "ort" in res:
                     note = "onnxruntime-node %s" % res["ort"]
+                    # Same torchvision weights (seed 0) and the same frames as the
+                    # PyTorch peer: their flows must agree, or the export is wrong.
+                    ref = next((r for r in raw if r["model_variant"] == m and r["engine_name"] == "pytorch"), None)
+                    if ref is not None and "flow_mean_abs" in res:
+                        note += "; mean abs flow %.5g vs PyTorch %.5g" % (res["flow_mean_abs"], ref["flow_mean_abs"])
                 res.update({"model_variant": m, "engine_name": e, "peak_rss_mib": rss})
                 raw.append(res)
             rows.append((m, e, res["median_s"] if res else None, rss, note))

@@ -6,7 +6,11 @@
 // the values). Built by run_peers.sh against a build dir's static libraries;
 // not part of the product or the test suite.
 //
-//   ss_raft_time WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate]
+//   ss_raft_time WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate [PAIR.u8]]
+//
+// PAIR.u8, when given, holds both frames as raw uint8 RGB, (2, HEIGHT, WIDTH, 3)
+// (run_peers.py writes it so that every engine sees the same pixels);
+// otherwise the frames are made here.
 #include <omp.h>
 
 #include <algorithm>
@@ -14,6 +18,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -41,11 +46,25 @@ models::RgbImage frame(int w, int h, int dx, int dy) {
   return im;
 }
 
+// Both frames of a raw (2, h, w, 3) uint8 file.
+bool read_pair(const std::string& path, int w, int h, models::RgbImage& a, models::RgbImage& b) {
+  std::ifstream f(path, std::ios::binary);
+  const std::size_t n = std::size_t(w) * h * 3;
+  for (models::RgbImage* im : {&a, &b}) {
+    im->width = w;
+    im->height = h;
+    im->rgb.resize(n);  // (h, w, 3)
+    if (!f.read(reinterpret_cast<char*>(im->rgb.data()), std::streamsize(n))) return false;
+  }
+  return f.peek() == std::char_traits<char>::eof();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   if (argc < 7) {
-    std::fprintf(stderr, "usage: %s WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate [PAIR.u8]]\n",
+                 argv[0]);
     return 2;
   }
   try {
@@ -64,7 +83,16 @@ int main(int argc, char** argv) {
     model.options().corr = corr == "allpairs"    ? models::CorrMode::AllPairs
                            : corr == "alternate" ? models::CorrMode::Alternate
                                                  : models::CorrMode::Auto;
-    const models::RgbImage a = frame(W, H, 0, 0), b = frame(W, H, 3, 2);
+    models::RgbImage a, b;
+    if (argc > 8) {
+      if (!read_pair(argv[8], W, H, a, b)) {
+        std::fprintf(stderr, "error: %s is not a (2, %d, %d, 3) uint8 file\n", argv[8], H, W);
+        return 1;
+      }
+    } else {
+      a = frame(W, H, 0, 0);
+      b = frame(W, H, 3, 2);
+    }
     nn::Tensor flow = model.flow(a, b);  // warm-up; (2, H, W)
     std::vector<double> times;
     for (int r = 0; r < reps; ++r) {
