@@ -25,11 +25,16 @@
 #   static libraries, default build-peer), PEERS_CACHE (where the driver and the exported .onnx
 #   files go, default $SS_BUILD/cache/peers; never committed).
 #
-# Inputs: shutterscope runs the committed random-weight fixtures
-# (tests/data/raft_*_random_weights.h5, real architecture); PyTorch and the
-# ONNX export use torchvision's default init at seed 0. Speed does not depend
-# on the weight values. The ONNX export (slow under netlib BLAS) is done once
-# per size and cached; it is not timed.
+# Inputs: one frame pair (a smooth texture and the same texture shifted by
+# (3, 2) px), written once as raw uint8 into the cache and read by every
+# engine, each normalising it as RAFT does. Weights: shutterscope runs the
+# committed random fixtures (tests/data/raft_*_random_weights.h5, real
+# architecture); PyTorch and the ONNX export use torchvision's default init at
+# seed 0, so ONNX Runtime's flow must match PyTorch's (the table prints both
+# mean |flow|). Speed does not depend on the weight values. The ONNX export
+# (slow under netlib BLAS: 5 and 13 minutes on the loaded machine) is done
+# once per size and cached; it is not timed. OMP_WAIT_POLICY defaults to
+# passive for every engine (set it to override).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
