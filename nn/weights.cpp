@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "nn/error.h"
+#include "nn/hdf5_util.h"
 
 namespace ss::nn {
 
@@ -25,103 +26,9 @@ std::string shape_str(const std::vector<int64_t>& s) {
 
 namespace {
 
-// RAII for HDF5 ids so early throws never leak handles.
-struct H5Id {
-  hid_t id;
-  herr_t (*close)(hid_t);
-  ~H5Id() {
-    if (id >= 0) close(id);
-  }
-};
-
-std::string read_attr_as_string(hid_t attr) {
-  H5Id type{H5Aget_type(attr), H5Tclose};
-  H5Id space{H5Aget_space(attr), H5Sclose};
-  const H5T_class_t cls = H5Tget_class(type.id);
-  const hssize_t n = H5Sget_simple_extent_npoints(space.id);
-  if (cls == H5T_STRING) {
-    if (H5Tis_variable_str(type.id) > 0) {
-      H5Id mem{H5Tcopy(H5T_C_S1), H5Tclose};
-      H5Tset_size(mem.id, H5T_VARIABLE);
-      H5Tset_cset(mem.id, H5Tget_cset(type.id));
-      char* s = nullptr;
-      if (H5Aread(attr, mem.id, &s) < 0 || !s) return "";
-      std::string r(s);
-      H5free_memory(s);
-      return r;
-    }
-    const size_t sz = H5Tget_size(type.id);
-    std::string buf(sz, '\0');
-    H5Id mem{H5Tcopy(H5T_C_S1), H5Tclose};
-    H5Tset_size(mem.id, sz);
-    if (H5Aread(attr, mem.id, buf.data()) < 0) return "";
-    return std::string(buf.c_str());
-  }
-  if (n != 1) return "";  // array attributes are not used by the scheme
-  if (cls == H5T_INTEGER) {
-    long long v = 0;
-    H5Aread(attr, H5T_NATIVE_LLONG, &v);
-    return std::to_string(v);
-  }
-  if (cls == H5T_FLOAT) {
-    double v = 0;
-    H5Aread(attr, H5T_NATIVE_DOUBLE, &v);
-    char b[64];
-    std::snprintf(b, sizeof b, "%.17g", v);
-    return b;
-  }
-  return "";
-}
-
-struct LoadCtx {
-  WeightStore* store;
-  std::map<std::string, WeightTensor>* tensors;
-  std::string error;
-};
-
-herr_t visit_dataset(hid_t group, const char* name, const H5L_info_t*, void* op) {
-  auto* ctx = static_cast<LoadCtx*>(op);
-  H5O_info_t oinfo;
-  if (H5Oget_info_by_name2(group, name, &oinfo, H5O_INFO_BASIC, H5P_DEFAULT) < 0) return 0;
-  if (oinfo.type != H5O_TYPE_DATASET) return 0;
-  H5Id ds{H5Dopen2(group, name, H5P_DEFAULT), H5Dclose};
-  if (ds.id < 0) {
-    ctx->error = std::string("cannot open dataset '") + name + "'";
-    return -1;
-  }
-  H5Id space{H5Dget_space(ds.id), H5Sclose};
-  H5Id type{H5Dget_type(ds.id), H5Tclose};
-  const int rank = H5Sget_simple_extent_ndims(space.id);
-  std::vector<hsize_t> dims(rank > 0 ? rank : 0);
-  if (rank > 0) H5Sget_simple_extent_dims(space.id, dims.data(), nullptr);
-  WeightTensor t;
-  for (auto d : dims) t.shape.push_back(static_cast<int64_t>(d));
-  const H5T_class_t cls = H5Tget_class(type.id);
-  const size_t size = H5Tget_size(type.id);
-  if (cls == H5T_FLOAT && size == 4) {
-    t.dtype = "float32";
-    t.data.resize(static_cast<size_t>(t.numel()));
-    if (!t.data.empty() && H5Dread(ds.id, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, t.data.data()) < 0) {
-      ctx->error = std::string("cannot read dataset '") + name + "' (truncated file?)";
-      return -1;
-    }
-  } else {
-    t.dtype = (cls == H5T_FLOAT ? "float" : cls == H5T_INTEGER ? "int" : "other") + std::to_string(size * 8);
-  }
-  (*ctx->tensors)[name] = std::move(t);
-  return 0;
-}
-
-herr_t visit_attr(hid_t loc, const char* name, const H5A_info_t*, void* op) {
-  auto* attrs = static_cast<std::map<std::string, std::string>*>(op);
-  H5Id a{H5Aopen(loc, name, H5P_DEFAULT), H5Aclose};
-  if (a.id >= 0) (*attrs)[name] = read_attr_as_string(a.id);
-  return 0;
-}
-
-}  // namespace
-
-WeightStore WeightStore::load(const std::string& path) {
+// Opens `path` read-only for load() and read_attrs(), mapping each way it can
+// fail to the error the CLI reports.
+h5::Id open_weight_file(const std::string& path) {
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // our messages replace HDF5's stack dumps
   if (FILE* f = std::fopen(path.c_str(), "rb")) {
     std::fclose(f);
@@ -130,19 +37,37 @@ WeightStore WeightStore::load(const std::string& path) {
   }
   if (H5Fis_hdf5(path.c_str()) <= 0)
     throw Error(ErrorKind::BadWeights, "weight file is not HDF5 (corrupt or wrong format): " + path);
-  H5Id file{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
+  h5::Id file{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
   if (file.id < 0) throw Error(ErrorKind::BadWeights, "cannot open HDF5 weight file (corrupt?): " + path);
+  return file;
+}
 
+}  // namespace
+
+WeightStore WeightStore::load(const std::string& path) {
+  h5::Id file = open_weight_file(path);
   WeightStore ws;
   ws.path_ = path;
-  H5Id root{H5Gopen2(file.id, "/", H5P_DEFAULT), H5Gclose};
-  hsize_t idx = 0;
-  H5Aiterate2(root.id, H5_INDEX_NAME, H5_ITER_INC, &idx, visit_attr, &ws.attrs_);
-  LoadCtx ctx{&ws, &ws.tensors_, ""};
-  idx = 0;
-  if (H5Literate(root.id, H5_INDEX_NAME, H5_ITER_INC, &idx, visit_dataset, &ctx) < 0)
-    throw Error(ErrorKind::BadWeights,
-                "weight file " + path + ": " + (ctx.error.empty() ? "unreadable (truncated?)" : ctx.error));
+  h5::Id root{H5Gopen2(file.id, "/", H5P_DEFAULT), H5Gclose};
+  ws.attrs_ = h5::read_attrs(root.id);
+  const std::string err = h5::for_each_dataset(root.id, [&](const h5::DatasetInfo& d) -> std::string {
+    WeightTensor t;
+    t.shape = d.shape;
+    if (d.type_class == H5T_FLOAT && d.type_size == 4) {
+      t.dtype = "float32";
+      t.data.resize(static_cast<size_t>(t.numel()));
+      if (!t.data.empty() &&
+          H5Dread(d.dataset, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, t.data.data()) < 0)
+        return std::string("cannot read dataset '") + d.name + "' (truncated file?)";
+    } else {
+      // Kept with its dtype so get() callers get a precise "wrong dtype" error.
+      t.dtype = (d.type_class == H5T_FLOAT ? "float" : d.type_class == H5T_INTEGER ? "int" : "other") +
+                std::to_string(d.type_size * 8);
+    }
+    ws.tensors_[d.name] = std::move(t);
+    return "";
+  });
+  if (!err.empty()) throw Error(ErrorKind::BadWeights, "weight file " + path + ": " + err);
   if (ws.attr("format") != "shutterscope-weights")
     throw Error(ErrorKind::BadWeights, "weight file " + path +
                                            " lacks format=shutterscope-weights; convert it with "
@@ -154,21 +79,9 @@ WeightStore WeightStore::load(const std::string& path) {
 }
 
 std::map<std::string, std::string> WeightStore::read_attrs(const std::string& path) {
-  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-  if (FILE* f = std::fopen(path.c_str(), "rb")) {
-    std::fclose(f);
-  } else {
-    throw Error(ErrorKind::InputMissing, "weight file not found or unreadable: " + path);
-  }
-  if (H5Fis_hdf5(path.c_str()) <= 0)
-    throw Error(ErrorKind::BadWeights, "weight file is not HDF5 (corrupt or wrong format): " + path);
-  H5Id file{H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose};
-  if (file.id < 0) throw Error(ErrorKind::BadWeights, "cannot open HDF5 weight file (corrupt?): " + path);
-  H5Id root{H5Gopen2(file.id, "/", H5P_DEFAULT), H5Gclose};
-  std::map<std::string, std::string> attrs;
-  hsize_t idx = 0;
-  H5Aiterate2(root.id, H5_INDEX_NAME, H5_ITER_INC, &idx, visit_attr, &attrs);
-  return attrs;
+  h5::Id file = open_weight_file(path);
+  h5::Id root{H5Gopen2(file.id, "/", H5P_DEFAULT), H5Gclose};
+  return h5::read_attrs(root.id);
 }
 
 WeightStore WeightStore::from_tensors(std::map<std::string, WeightTensor> tensors,
