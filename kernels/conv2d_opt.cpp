@@ -15,10 +15,7 @@
 #include "kernels/conv2d.h"
 #include "kernels/conv2d_internal.h"
 #include "kernels/gemm.h"
-
-#if defined(__AVX512F__)
-#include <immintrin.h>
-#endif
+#include "kernels/simd_platform.h"
 
 namespace ss::kernels {
 

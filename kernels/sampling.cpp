@@ -14,17 +14,7 @@
 
 #include "kernels/kernel_path.h"
 #include "kernels/simd_math.h"
-
-#if defined(__AVX512F__)
-#include <immintrin.h>
-#endif
-
-#if defined(__GNUC__) && !defined(__clang__)
-// GCC 12 reports -Wmaybe-uninitialized inside its own AVX-512 intrinsics
-// (they pass _mm512_undefined_ps() as the unused merge source) at every call
-// site; a known false positive that would bury real warnings in noise.
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#endif
+#include "kernels/simd_platform.h"
 
 namespace ss::kernels {
 
