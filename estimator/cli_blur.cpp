@@ -23,6 +23,7 @@
 #include "estimator/weights_locator.h"
 #include "models/interfaces.h"
 #include "nn/error.h"
+#include "nn/hdf5_util.h"
 #include "nn/weights.h"
 
 namespace ss::cli {
@@ -44,25 +45,20 @@ void check_output_path(const std::string& path) {
 }
 
 void put_attr(hid_t loc, const std::string& key, const std::string& value) {
-  hid_t t = H5Tcopy(H5T_C_S1);
-  H5Tset_size(t, std::max<std::size_t>(1, value.size()));
-  H5Tset_strpad(t, H5T_STR_NULLTERM);
-  hid_t sp = H5Screate(H5S_SCALAR);
-  hid_t a = H5Acreate2(loc, key.c_str(), t, sp, H5P_DEFAULT, H5P_DEFAULT);
-  const herr_t rc = a < 0 ? -1 : H5Awrite(a, t, value.c_str());
-  if (a >= 0) H5Aclose(a);
-  H5Sclose(sp);
-  H5Tclose(t);
-  if (rc < 0) throw Error(ErrorKind::OutputFailed, "cannot write attribute " + key);
+  nn::h5::Id t{H5Tcopy(H5T_C_S1), H5Tclose};
+  H5Tset_size(t.id, std::max<std::size_t>(1, value.size()));
+  H5Tset_strpad(t.id, H5T_STR_NULLTERM);
+  nn::h5::Id sp{H5Screate(H5S_SCALAR), H5Sclose};
+  nn::h5::Id a{H5Acreate2(loc, key.c_str(), t.id, sp.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  if (a.id < 0 || H5Awrite(a.id, t.id, value.c_str()) < 0)
+    throw Error(ErrorKind::OutputFailed, "cannot write attribute " + key);
 }
 
 void put_dataset(hid_t f, const char* name, const std::vector<hsize_t>& dims, const float* data) {
-  hid_t sp = H5Screate_simple(int(dims.size()), dims.data(), nullptr);
-  hid_t d = H5Dcreate2(f, name, H5T_IEEE_F32LE, sp, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  const herr_t rc = d < 0 ? -1 : H5Dwrite(d, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, data);
-  if (d >= 0) H5Dclose(d);
-  H5Sclose(sp);
-  if (rc < 0) throw Error(ErrorKind::OutputFailed, std::string("cannot write dataset ") + name);
+  nn::h5::Id sp{H5Screate_simple(int(dims.size()), dims.data(), nullptr), H5Sclose};
+  nn::h5::Id d{H5Dcreate2(f, name, H5T_IEEE_F32LE, sp.id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose};
+  if (d.id < 0 || H5Dwrite(d.id, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
+    throw Error(ErrorKind::OutputFailed, std::string("cannot write dataset ") + name);
 }
 
 void write_blur_h5(const std::string& path, const models::BlurField& f,
