@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 PKGS=(build-essential cmake pkg-config libeigen3-dev libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev
       libgtest-dev libbenchmark-dev libomp-dev
       python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage
-      opencv-doc)
+      opencv-doc ffmpeg)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
