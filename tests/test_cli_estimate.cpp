@@ -84,24 +84,6 @@ void write_video(const std::string& path, int frames, int w, int h) {
   }
 }
 
-// The official RAFT-small converted from ../shared into the cache, or "".
-std::string official_raft(std::string* why) {
-  const std::string h5 = test::cache_dir() + "/raft-small.h5";
-  if (test::file_exists(h5)) return h5;
-  const std::string shared = test::shared_dir();
-  const std::string pth = shared + "/weights/raft-small.pth";
-  if (shared.empty() || !test::file_exists(pth)) {
-    *why = "../shared/weights/raft-small.pth is absent";
-    return "";
-  }
-  if (test::run_command("/usr/bin/python3 " + test::source_dir() + "/weights-tools/convert.py " + pth + " " + h5 +
-                        " >/dev/null") != 0) {
-    *why = "weights-tools/convert.py could not convert " + pth;
-    return "";
-  }
-  return h5;
-}
-
 std::string blur_weights(std::string* why) {
   const std::string p = test::source_dir() + "/weights/blurnet.h5";
   if (!test::file_exists(p)) *why = "weights/blurnet.h5 (trained blur net) is not committed yet";
@@ -164,7 +146,7 @@ TEST(CliEstimate, BadOptionsAreUsageErrors) {
 
 TEST(CliEstimate, StaticSceneGivesNoEstimate) {
   std::string why;
-  const std::string raft = official_raft(&why);
+  const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
   // The same textured frame four times: the real RAFT sees no motion.
   const fs::path d = scratch() / "static";
@@ -187,7 +169,7 @@ TEST(CliEstimate, StaticSceneGivesNoEstimate) {
 
 TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
   std::string why;
-  const std::string raft = official_raft(&why);
+  const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
   const std::string blur = blur_weights(&why);
   if (blur.empty()) GTEST_SKIP() << why;
@@ -221,7 +203,7 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
 
 TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
   std::string why;
-  const std::string raft = official_raft(&why);
+  const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
   const std::string blur = blur_weights(&why);
   if (blur.empty()) GTEST_SKIP() << why;

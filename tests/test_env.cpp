@@ -50,4 +50,21 @@ int run_command(const std::string& cmd) {
   return WIFEXITED(rc) ? WEXITSTATUS(rc) : 128;
 }
 
+std::string official_raft_small_h5(std::string* why) {
+  const std::string h5 = cache_dir() + "/raft-small.h5";
+  if (file_exists(h5)) return h5;
+  const std::string shared = shared_dir();
+  const std::string pth = shared + "/weights/raft-small.pth";
+  if (shared.empty() || !file_exists(pth)) {
+    *why = "../shared/weights/raft-small.pth is absent";
+    return "";
+  }
+  if (run_command("/usr/bin/python3 " + source_dir() + "/weights-tools/convert.py " + pth + " " + h5 +
+                  " >/dev/null") != 0) {
+    *why = "weights-tools/convert.py could not convert " + pth;
+    return "";
+  }
+  return h5;
+}
+
 }  // namespace ss::test

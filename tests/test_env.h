@@ -20,6 +20,10 @@ std::string torch_python(std::string* why);
 // Runs a shell command, returning its exit status; output goes to the test log.
 int run_command(const std::string& cmd);
 std::string cli_path();
+// The official RAFT-small (../shared/weights/raft-small.pth) converted by
+// weights-tools/convert.py into cache_dir(), reused when present; "" with the
+// reason in *why when ../shared lacks it or the conversion fails.
+std::string official_raft_small_h5(std::string* why);
 bool file_exists(const std::string& path);
 
 }  // namespace ss::test

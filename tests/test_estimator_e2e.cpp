@@ -16,30 +16,10 @@
 using namespace ss;
 using namespace ss::est;
 
-namespace {
-
-std::string official_raft(std::string* why) {
-  const std::string h5 = test::cache_dir() + "/raft-small.h5";
-  if (test::file_exists(h5)) return h5;
-  const std::string shared = test::shared_dir();
-  const std::string pth = shared + "/weights/raft-small.pth";
-  if (shared.empty() || !test::file_exists(pth)) {
-    *why = "../shared/weights/raft-small.pth is absent";
-    return "";
-  }
-  if (test::run_command("/usr/bin/python3 " + test::source_dir() + "/weights-tools/convert.py " + pth + " " + h5 +
-                        " >/dev/null") != 0) {
-    *why = "weights-tools/convert.py could not convert " + pth;
-    return "";
-  }
-  return h5;
-}
-
-}  // namespace
 
 TEST(EstimatorEndToEnd, RaftSmallWithExactBlurMeasuresKnownAlpha) {
   std::string why;
-  const std::string raft = official_raft(&why);
+  const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
   auto flow_model = models::load_flow_model(raft);
   for (double alpha : {0.12, 0.24}) {
