@@ -8,20 +8,55 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
-# -march=native tunes the whole build for this CPU; turn it off to build a
-# binary for another machine of the same architecture.
-option(SHUTTERSCOPE_NATIVE "Compile with -march=native" ON)
+# The optimized kernels are compiled once per ISA and picked at run time
+# (kernels/isa.h), so the default build is one portable binary that uses
+# AVX-512 or AVX2+FMA where the CPU has them. SHUTTERSCOPE_NATIVE adds
+# -march=native to everything else (layers, models, estimator, references):
+# a binary for this CPU only.
+option(SHUTTERSCOPE_NATIVE "Compile the non-kernel code with -march=native (binary for this CPU only)" OFF)
 option(SHUTTERSCOPE_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SHUTTERSCOPE_BUILD_BENCH "Build the Google Benchmark suites" ON)
 
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
-if(SHUTTERSCOPE_NATIVE)
-  add_compile_options(-march=native)
-endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
+
+# Kernel ISA copies: every kernels/*_isa.cpp is compiled once per ISA into an
+# object library with that ISA's flags and -DSS_KERNEL_ISA_<ISA>
+# (kernels/isa_config.h puts the code in namespace ss::kernels::isa_<isa>).
+# The flags are whole feature levels, and isa.cpp tests the same levels at
+# run time. These targets are created before -march=native is added below,
+# so each copy keeps exactly its own ISA even in a native build.
+file(GLOB SS_KERNELS_ISA_SRC CONFIGURE_DEPENDS kernels/*_isa.cpp)
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+  set(SS_KERNEL_ISAS avx512 avx2 scalar)
+  set(SS_ISA_FLAGS_avx512 -march=x86-64-v4 -mtune=generic)
+  set(SS_ISA_FLAGS_avx2 -march=x86-64-v3 -mtune=generic)
+  set(SS_ISA_FLAGS_scalar -march=x86-64 -mtune=generic)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(aarch64|arm64|ARM64)$")
+  set(SS_KERNEL_ISAS neon scalar)  # Advanced SIMD is the AArch64 baseline: no flags
+else()
+  set(SS_KERNEL_ISAS scalar)
+endif()
+set(SS_KERNEL_ISA_OBJECTS)
+set(SS_KERNEL_ISA_DEFS)
+foreach(isa IN LISTS SS_KERNEL_ISAS)
+  string(TOUPPER ${isa} ISA)
+  add_library(ss_kernels_${isa} OBJECT ${SS_KERNELS_ISA_SRC})
+  target_include_directories(ss_kernels_${isa} PRIVATE ${CMAKE_SOURCE_DIR})
+  target_compile_definitions(ss_kernels_${isa} PRIVATE SS_KERNEL_ISA_${ISA})
+  target_compile_options(ss_kernels_${isa} PRIVATE ${SS_ISA_FLAGS_${isa}})
+  target_link_libraries(ss_kernels_${isa} PRIVATE OpenMP::OpenMP_CXX)
+  list(APPEND SS_KERNEL_ISA_OBJECTS $<TARGET_OBJECTS:ss_kernels_${isa}>)
+  list(APPEND SS_KERNEL_ISA_DEFS SS_BUILT_ISA_${ISA}=1)
+endforeach()
+message(STATUS "shutterscope kernel ISA copies: ${SS_KERNEL_ISAS}")
+
+if(SHUTTERSCOPE_NATIVE)
+  add_compile_options(-march=native)
+endif()
 find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(nlohmann_json 3 REQUIRED)
@@ -30,8 +65,10 @@ find_package(CLI11 REQUIRED)
 # Every layer is its own library so the dependency direction is enforced by
 # the linker: kernels <- nn <- models <- estimator <- CLI.
 file(GLOB SS_KERNELS_SRC CONFIGURE_DEPENDS kernels/*.cpp)
-add_library(ss_kernels STATIC ${SS_KERNELS_SRC})
+list(REMOVE_ITEM SS_KERNELS_SRC ${SS_KERNELS_ISA_SRC})
+add_library(ss_kernels STATIC ${SS_KERNELS_SRC} ${SS_KERNEL_ISA_OBJECTS})
 target_include_directories(ss_kernels PUBLIC ${CMAKE_SOURCE_DIR})
+target_compile_definitions(ss_kernels PRIVATE ${SS_KERNEL_ISA_DEFS})
 target_link_libraries(ss_kernels PUBLIC OpenMP::OpenMP_CXX Eigen3::Eigen)
 
 file(GLOB SS_NN_SRC CONFIGURE_DEPENDS nn/*.cpp)
@@ -73,6 +110,15 @@ if(SHUTTERSCOPE_BUILD_TESTS)
                                               SS_CLI_PATH="$<TARGET_FILE:shutterscope>")
   add_dependencies(ss_tests shutterscope)
   gtest_discover_tests(ss_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+  # Only the ISA copies may contain AVX/AVX-512/BMI instructions: a portable
+  # binary whose baseline code picked up one (an inline function merged from
+  # an ISA copy) would die with SIGILL on an older CPU. Meaningless in a
+  # native build, where all code is compiled for this CPU.
+  if(NOT SHUTTERSCOPE_NATIVE AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+    add_test(NAME KernelIsaIsolation
+             COMMAND bash ${CMAKE_SOURCE_DIR}/tests/check_isa_isolation.sh $<TARGET_FILE:shutterscope>
+                     $<TARGET_FILE:ss_tests>)
+  endif()
 endif()
 
 if(SHUTTERSCOPE_BUILD_BENCH)

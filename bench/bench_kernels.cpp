@@ -7,6 +7,9 @@
 // all threads): "GFLOPs" is FLOPs per core-second and pct_peak compares it with
 // one core's peak, which is what the kernel controls; "GFLOPs_wall" is the
 // wall-clock rate of all threads together, which includes waiting for a core.
+// Everything runs on the kernels' active ISA (SHUTTERSCOPE_ISA lowers it), and
+// the peak is measured with that ISA's vectors; the first benchmark's label
+// names it.
 #include <benchmark/benchmark.h>
 #include <omp.h>
 
@@ -16,13 +19,15 @@
 #include <cmath>
 #include <cstring>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "kernels/conv2d.h"
 #include "kernels/correlation.h"
+#include "kernels/isa.h"
 #include "kernels/sampling.h"
 
-#if defined(__AVX512F__) || defined(__AVX2__)
+#if defined(__x86_64__)
 #include <immintrin.h>
 #endif
 
@@ -46,19 +51,26 @@ double thread_cpu_seconds() {
 
 // FLOPs per CPU-second of independent FMA chains in registers on one thread:
 // 12 vector accumulators cover latency x throughput (4 x 2) of the FMA pipes.
-double fma_peak_one_thread() {
-  const long iters = 20'000'000;
-  const double t0 = thread_cpu_seconds();
-  float sink = 0.f;
-#if defined(__AVX512F__)
+// One loop per ISA, each compiled for its ISA with a target attribute (the
+// rest of the bench is portable code), run for the kernels' active ISA.
+#if defined(__x86_64__)
+#pragma GCC diagnostic push
+// GCC 12's _mm512_set1_ps passes an undefined vector as merge source: a known
+// false positive (see kernels/simd_platform.h).
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+__attribute__((target("avx512f"))) double fma_loop_avx512(long iters, float* sink) {
   __m512 a[12];
   for (int i = 0; i < 12; ++i) a[i] = _mm512_set1_ps(1.f + i * 1e-3f);
   const __m512 m = _mm512_set1_ps(0.999999f), c = _mm512_set1_ps(1e-7f);
   for (long it = 0; it < iters; ++it)
     for (int i = 0; i < 12; ++i) a[i] = _mm512_fmadd_ps(a[i], m, c);
-  for (int i = 0; i < 12; ++i) sink += _mm512_reduce_add_ps(a[i]);
-  const double flops = double(iters) * 12 * 16 * 2;
-#elif defined(__AVX2__) && defined(__FMA__)
+  for (int i = 0; i < 12; ++i) *sink += _mm512_reduce_add_ps(a[i]);
+  return double(iters) * 12 * 16 * 2;
+}
+#pragma GCC diagnostic pop
+
+__attribute__((target("avx2,fma"))) double fma_loop_avx2(long iters, float* sink) {
   __m256 a[12];
   for (int i = 0; i < 12; ++i) a[i] = _mm256_set1_ps(1.f + i * 1e-3f);
   const __m256 m = _mm256_set1_ps(0.999999f), c = _mm256_set1_ps(1e-7f);
@@ -67,10 +79,13 @@ double fma_peak_one_thread() {
   float tmp[8];
   for (int i = 0; i < 12; ++i) {
     _mm256_storeu_ps(tmp, a[i]);
-    for (float x : tmp) sink += x;
+    for (float x : tmp) *sink += x;
   }
-  const double flops = double(iters) * 12 * 8 * 2;
-#else
+  return double(iters) * 12 * 8 * 2;
+}
+#endif
+
+double fma_loop_scalar(long iters, float* sink) {
   float a[8][4];
   for (int i = 0; i < 8; ++i)
     for (int j = 0; j < 4; ++j) a[i][j] = 1.f + i * 1e-3f;
@@ -78,9 +93,22 @@ double fma_peak_one_thread() {
     for (int i = 0; i < 8; ++i)
       for (int j = 0; j < 4; ++j) a[i][j] = std::fma(a[i][j], 0.999999f, 1e-7f);
   for (int i = 0; i < 8; ++i)
-    for (int j = 0; j < 4; ++j) sink += a[i][j];
-  const double flops = double(iters) * 8 * 4 * 2;
+    for (int j = 0; j < 4; ++j) *sink += a[i][j];
+  return double(iters) * 8 * 4 * 2;
+}
+
+double fma_peak_one_thread() {
+  const long iters = 20'000'000;
+  const double t0 = thread_cpu_seconds();
+  float sink = 0.f;
+  double flops = 0;
+  switch (active_isa()) {
+#if defined(__x86_64__)
+    case Isa::Avx512: flops = fma_loop_avx512(iters, &sink); break;
+    case Isa::Avx2: flops = fma_loop_avx2(iters, &sink); break;
 #endif
+    default: flops = fma_loop_scalar(iters, &sink); break;  // NEON: the compiler vectorises this one
+  }
   const double s = thread_cpu_seconds() - t0;
   benchmark::DoNotOptimize(sink);
   return flops / s;
@@ -98,6 +126,7 @@ void BM_Kernels_FmaPeak(benchmark::State& st) {
   double p = 0;
   for (auto _ : st) p = fma_peak();
   st.counters["GFLOPs_per_core"] = p * 1e-9;
+  st.SetLabel(std::string("kernels: ") + isa_name(active_isa()));
 }
 BENCHMARK(BM_Kernels_FmaPeak)->Iterations(1)->Unit(benchmark::kMillisecond);
 

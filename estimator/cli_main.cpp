@@ -7,6 +7,7 @@
 #include <iostream>
 
 #include "estimator/cli.h"
+#include "kernels/isa.h"
 #include "kernels/kernel_path.h"
 #include "nn/error.h"
 #include "nn/profiler.h"
@@ -40,7 +41,9 @@ int main(int argc, char** argv) {
   CLI::App app{
       "shutterscope: measure a video's shutter angle (exposure fraction alpha = exposure time x fps)\n"
       "from its pixels, with RAFT optical flow and a per-pixel linear-blur classifier."};
-  app.set_version_flag("--version", std::string("shutterscope ") + SS_VERSION);
+  app.set_version_flag("--version", [] {  // a callback: a bad SHUTTERSCOPE_ISA throws inside the try below
+    return std::string("shutterscope ") + SS_VERSION + " (kernels: " + ss::kernels::isa_name(ss::kernels::active_isa()) + ")";
+  });
   app.require_subcommand(1, 1);
   auto& reg = ss::cli::registry();
   std::stable_sort(reg.begin(), reg.end(), [](const auto& a, const auto& b) { return a.first < b.first; });

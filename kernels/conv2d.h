@@ -6,6 +6,8 @@
 #include <memory>
 #include <vector>
 
+#include "kernels/isa.h"
+
 namespace ss::kernels {
 
 enum class Activation { None, ReLU, Sigmoid, Tanh };
@@ -27,26 +29,34 @@ void conv2d_f32_ref(const Conv2dShape& s, const float* in /* (in_c,H,W) */, int 
                     Activation act, float* out /* (out_c,Ho,Wo) */);
 
 // Weights laid out once for the optimized kernel; also keeps the OIHW copy so
-// the reference path can run from the same object.
+// the reference path can run from the same object. The layout depends on the
+// ISA's register tile (gemm.h), so the pack records the ISA it was made for.
 struct PackedConv2d {
   Conv2dShape shape;
   std::vector<float> weight_oihw;  // (out_c,in_c,kh,kw)
   std::vector<float> bias;         // (out_c), zeros when the layer has none
-  std::shared_ptr<float> packed;   // layout private to conv2d.cpp
+  std::shared_ptr<float> packed;   // layout private to conv2d.cpp: panels of `mr` output channels
   std::size_t packed_floats = 0;
+  Isa isa = Isa::Scalar;           // the ISA whose kernel reads `packed`
+  int mr = 0;                      // that kernel's tile rows (kGemmMR of its ISA copy)
 };
 
+// Packs for active_isa().
 PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias /* nullable */);
 
 // Floats of scratch the optimized kernel needs for an (H,W) input; the caller
 // provides it (from the arena) so the kernel never allocates. It does not
 // depend on the OpenMP thread count (it covers up to 8 threads; a call uses at
-// most 8) and stays at most ~2 MiB whatever the image size.
+// most 8) and stays at most ~2 MiB whatever the image size. It is the figure
+// of p.isa's kernel.
 std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W);
 
-// Dispatches on kernel_path(): reference or optimized. `out` may be a channel
-// slice of a larger tensor (CHW slices are contiguous), which is how models
-// concatenate for free. scratch may be null only in reference mode.
+// Dispatches on kernel_path(): reference or optimized. The optimized path runs
+// p.isa's kernel and throws ss::Error if that is no longer active_isa() (a
+// pack made before set_isa() must be made again), so a layout is never read
+// by another ISA's kernel and a lowered ISA is never silently ignored. `out`
+// may be a channel slice of a larger tensor (CHW slices are contiguous), which
+// is how models concatenate for free. scratch may be null only in reference mode.
 void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch);
 
 }  // namespace ss::kernels

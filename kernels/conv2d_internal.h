@@ -1,4 +1,6 @@
-// Helpers shared by the reference and optimized convolution (private to kernels/).
+// Helpers shared by the reference and optimized convolution (private to
+// kernels/). Everything is in the per-ISA inline namespace (isa_config.h); the
+// tile-dependent part exists only in the per-ISA sources.
 #pragma once
 #include <cmath>
 #include <cstddef>
@@ -7,9 +9,10 @@
 #include <new>
 
 #include "kernels/conv2d.h"
-#include "kernels/gemm.h"
+#include "kernels/isa_config.h"
 
 namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
 
 inline float apply_activation(Activation a, float v) {
   switch (a) {
@@ -20,6 +23,21 @@ inline float apply_activation(Activation a, float v) {
   }
   return v;
 }
+
+inline std::shared_ptr<float> conv_alloc_aligned(std::size_t n) {
+  void* p = std::aligned_alloc(64, ((n * sizeof(float) + 63) / 64 + 1) * 64);
+  if (!p) throw std::bad_alloc();
+  return std::shared_ptr<float>(static_cast<float*>(p), [](float* q) { std::free(q); });
+}
+
+}  // namespace SS_KERNEL_NS
+}  // namespace ss::kernels
+
+#if SS_ISA_TU
+#include "kernels/gemm.h"
+
+namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
 
 // Register tile of the GEMM micro-kernel (gemm.h): kConvMR output channels
 // (broadcast weights) x kConvNR output pixels (vector lanes, contiguous in CHW).
@@ -70,14 +88,10 @@ inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
   return c;
 }
 
-inline std::shared_ptr<float> conv_alloc_aligned(std::size_t n) {
-  void* p = std::aligned_alloc(64, ((n * sizeof(float) + 63) / 64 + 1) * 64);
-  if (!p) throw std::bad_alloc();
-  return std::shared_ptr<float>(static_cast<float*>(p), [](float* q) { std::free(q); });
-}
-
 // The packed GEMM path (conv2d_opt.cpp); arguments already validated.
 void conv2d_f32_packed(const PackedConv2d& p, const ConvPlan& plan, const float* in, int H, int W, Activation act,
                        float* out, float* scratch);
 
+}  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels
+#endif  // SS_ISA_TU

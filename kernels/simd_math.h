@@ -1,11 +1,11 @@
 // Vector transcendental functions for the kernels' epilogues (private to
 // kernels/). Each has the scalar std:: function as its reference in the tests.
 #pragma once
+#include "kernels/simd_platform.h"
 
-#if defined(__AVX512F__)
-#include <immintrin.h>
-
+#if SS_ISA_AVX512
 namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
 
 // e^x = 2^n e^r with n = round(x log2 e), |r| <= ln2/2 (Cody-Waite split of
 // ln 2), and Cephes' degree-6 polynomial for e^r: about 2 ulp on [-104, 88];
@@ -50,13 +50,13 @@ inline __m512 f32_tanh_avx512(__m512 x) {
   return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(ax, _mm512_set1_ps(0.25f), _CMP_LT_OQ), big, small);
 }
 
+}  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels
 #endif
 
-#if defined(__AVX2__) && defined(__FMA__)
-#include <immintrin.h>
-
+#if SS_ISA_AVX2
 namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
 
 // The same algorithms on 8 lanes (see the AVX-512 versions above); 2^n is
 // built in the exponent field since AVX2 has no scalef.
@@ -98,5 +98,6 @@ inline __m256 f32_tanh_avx2(__m256 x) {
   return _mm256_blendv_ps(big, small, _mm256_cmp_ps(ax, _mm256_set1_ps(0.25f), _CMP_LT_OQ));
 }
 
+}  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels
 #endif

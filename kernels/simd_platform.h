@@ -2,10 +2,11 @@
 // kernels/): include this instead of <immintrin.h>/<arm_neon.h> directly so
 // every kernel file sees the same headers and the same warning policy.
 #pragma once
+#include "kernels/isa_config.h"
 
-#if defined(__AVX512F__) || defined(__AVX2__)
+#if SS_ISA_AVX512 || SS_ISA_AVX2
 #include <immintrin.h>
-#elif defined(__ARM_NEON)
+#elif SS_ISA_NEON
 #include <arm_neon.h>
 #endif
 

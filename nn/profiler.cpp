@@ -2,6 +2,9 @@
 
 #include <cstdio>
 
+#include "kernels/isa.h"
+#include "kernels/kernel_path.h"
+
 namespace ss::nn {
 
 Profiler& Profiler::instance() {
@@ -25,6 +28,10 @@ std::string Profiler::table(double peak_gflops) const {
   for (const auto& s : stages_) total += s.seconds;
   std::string out;
   char line[256];
+  // Which kernels produced these times: the scalar references, or an ISA copy.
+  std::snprintf(line, sizeof line, "kernels: %s\n",
+                kernels::reference_mode() ? "scalar reference" : kernels::isa_name(kernels::active_isa()));
+  out += line;
   std::snprintf(line, sizeof line, "%-18s %10s %7s %9s %8s %7s\n", "stage", "time [ms]", "share", "GFLOP/s",
                 "% peak", "calls");
   out += line;

@@ -1,11 +1,13 @@
 // conv2d: the reference against hand-computed cases, then the packed GEMM
-// path against the reference over every layer shape the models use plus edge
-// shapes (1-pixel images, channel counts off the SIMD width, K > one block).
+// path of every ISA copy against the reference over every layer shape the
+// models use plus edge shapes (1-pixel images, channel counts off the SIMD
+// width, K > one block).
 #include <gtest/gtest.h>
 
 #include <cfloat>
 #include <cmath>
 #include <string>
+#include <tuple>
 
 #include "kernels/conv2d.h"
 #include "kernels/kernel_path.h"
@@ -83,10 +85,11 @@ struct ConvCase {
   int ic, oc, kh, kw, sh, sw, ph, pw, H, W;
 };
 
-class KernelsConvOpt : public ::testing::TestWithParam<ConvCase> {};
+class KernelsConvOpt : public ::testing::TestWithParam<std::tuple<ConvCase, Isa>> {};
 
 TEST_P(KernelsConvOpt, MatchesReferenceIntoChannelSliceOnOneAndTwoThreads) {
-  const ConvCase& c = GetParam();
+  const ConvCase& c = std::get<0>(GetParam());
+  SS_SCOPED_ISA_OR_SKIP(std::get<1>(GetParam()));
   const Conv2dShape s = shape(c.ic, c.oc, c.kh, c.kw, c.sh, c.sw, c.ph, c.pw);
   const int Ho = s.out_h(c.H), Wo = s.out_w(c.W);
   ASSERT_GT(Ho, 0);
@@ -111,6 +114,7 @@ TEST_P(KernelsConvOpt, MatchesReferenceIntoChannelSliceOnOneAndTwoThreads) {
         test::ScopedThreads th(threads);
         const Activation act = acts[ai];
         PackedConv2d pk = conv2d_pack(s, w.data(), with_bias ? b.data() : nullptr);
+        ASSERT_EQ(pk.isa, std::get<1>(GetParam()));
         std::vector<float> ref(c.oc * P);  // (oc,Ho,Wo)
         conv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), with_bias ? b.data() : nullptr, act, ref.data());
         // Output into channels [2, 2+oc) of a larger tensor; the rest must stay untouched.
@@ -138,7 +142,7 @@ TEST_P(KernelsConvOpt, MatchesReferenceIntoChannelSliceOnOneAndTwoThreads) {
 
 INSTANTIATE_TEST_SUITE_P(
     Shapes, KernelsConvOpt,
-    ::testing::Values(
+    ::testing::Combine(::testing::Values(
         ConvCase{"enc7x7s2", 3, 16, 7, 7, 2, 2, 3, 3, 37, 53}, ConvCase{"c3x3", 64, 64, 3, 3, 1, 1, 1, 1, 13, 17},
         ConvCase{"c3x3s2_odd", 17, 130, 3, 3, 2, 2, 1, 1, 9, 11},
         ConvCase{"down1x1s2", 32, 48, 1, 1, 2, 2, 0, 0, 10, 15}, ConvCase{"pw130", 130, 33, 1, 1, 1, 1, 0, 0, 7, 9},
@@ -155,12 +159,18 @@ INSTANTIATE_TEST_SUITE_P(
         ConvCase{"c3x3s2_wide", 16, 24, 3, 3, 2, 2, 1, 1, 9, 140},
         ConvCase{"gru1x5_wide", 40, 13, 1, 5, 1, 1, 0, 2, 3, 130},
         ConvCase{"c3x3_wide", 10, 14, 3, 3, 1, 1, 1, 1, 4, 97}, ConvCase{"pw_wide", 20, 14, 1, 1, 1, 1, 0, 0, 3, 100}),
-    [](const auto& info) { return std::string(info.param.name); });
+                       ::testing::ValuesIn(test::test_isas())),
+    [](const auto& info) {
+      return std::string(std::get<0>(info.param).name) + test::isa_suffix(std::get<1>(info.param));
+    });
+
+class KernelsConvIsa : public ::testing::TestWithParam<Isa> {};
 
 // The fused activations on their own: a 1x1 identity convolution over values
-// spanning every branch of the vector sigmoid/tanh (tiny, the |x| = 0.25
-// switch, saturation, overflow range, infinities, NaN) against std::.
-TEST(KernelsConv, FusedActivationsMatchStdFunctions) {
+// spanning every branch of each ISA's vector sigmoid/tanh (tiny, the
+// |x| = 0.25 switch, saturation, overflow range, infinities, NaN) against std::.
+TEST_P(KernelsConvIsa, FusedActivationsMatchStdFunctions) {
+  SS_SCOPED_ISA_OR_SKIP(GetParam());
   std::vector<float> x = {0.f, -0.f, 1e-30f, -1e-8f, 1e-4f, 0.1f, -0.2499f, 0.25f, 0.2501f, -0.5f, 1.f, -3.f, 8.f,
                           -15.f, 20.f, 40.f, -60.f, 88.f, -90.f, 100.f, -200.f, INFINITY, -INFINITY};
   for (float v = -12.f; v <= 12.f; v += 0.0137f) x.push_back(v);
@@ -213,8 +223,9 @@ TEST(KernelsConv, ReferenceModeRunsTheReferenceAndBadSizesThrow) {
 
 // Every output is computed by one thread with the same blocking whatever the
 // thread count, so results are bit-identical on 1 and 2 threads (runs are
-// reproducible across OMP settings).
-TEST(KernelsConv, ResultsDoNotDependOnTheThreadCount) {
+// reproducible across OMP settings), on every ISA.
+TEST_P(KernelsConvIsa, ResultsDoNotDependOnTheThreadCount) {
+  SS_SCOPED_ISA_OR_SKIP(GetParam());
   const Conv2dShape s = shape(37, 29, 3, 3, 1, 1, 1, 1);
   const int H = 23, W = 71;
   auto in = test::random_buffer(37 * H * W, 31);
@@ -232,4 +243,44 @@ TEST(KernelsConv, ResultsDoNotDependOnTheThreadCount) {
     conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o2.data(), scratch.data());
   }
   EXPECT_EQ(o1, o2);
+}
+
+INSTANTIATE_TEST_SUITE_P(Isas, KernelsConvIsa, ::testing::ValuesIn(test::test_isas()),
+                         [](const auto& info) { return std::string(isa_name(info.param)); });
+
+// A pack is laid out for one ISA's tile; running it after the active ISA
+// changed must fail loudly, not read the layout with another kernel.
+TEST(KernelsConv, PackRecordsItsIsaAndRefusesAnother) {
+  const std::vector<Isa> isas = supported_isas();
+  if (isas.size() < 2) GTEST_SKIP() << "only one ISA runs on this CPU";
+  const Conv2dShape s = shape(6, 13, 3, 3, 1, 1, 1, 1);
+  auto in = test::random_buffer(6 * 5 * 9, 41);
+  auto w = test::random_buffer(13 * 54, 42);
+  std::vector<float> out(13 * 45);
+  for (Isa packed_for : isas) {
+    PackedConv2d pk;
+    {
+      ScopedIsa si(packed_for);
+      pk = conv2d_pack(s, w.data(), nullptr);
+    }
+    EXPECT_EQ(pk.isa, packed_for);
+    std::vector<float> scratch(conv2d_scratch_floats(pk, 5, 9) + 16);
+    for (Isa run_on : isas) {
+      ScopedIsa si(run_on);
+      if (run_on == packed_for) {
+        EXPECT_NO_THROW(conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), scratch.data()));
+        continue;
+      }
+      try {
+        conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), scratch.data());
+        ADD_FAILURE() << "a " << isa_name(packed_for) << " pack ran under " << isa_name(run_on);
+      } catch (const Error& e) {
+        EXPECT_NE(std::string(e.what()).find(std::string("packed for ") + isa_name(packed_for)), std::string::npos)
+            << e.what();
+      }
+      // The reference path reads the OIHW copy, so it runs from any pack.
+      ScopedKernelPath ref(KernelPath::Reference);
+      EXPECT_NO_THROW(conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), nullptr));
+    }
+  }
 }

@@ -1,11 +1,14 @@
 // RAFT correlation: the references against hand-computed cases and against
 // each other (alternate == all-pairs by linearity), then the optimized paths
-// against the references at odd sizes, borders, NaN and far-outside coords.
+// of every ISA copy against the references at odd sizes, borders, NaN and
+// far-outside coords.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <string>
+#include <tuple>
 
 #include "kernels/correlation.h"
 #include "kernels/kernel_path.h"
@@ -163,10 +166,11 @@ struct CorrCase {
   int C, H, W, levels, radius;
 };
 
-class KernelsCorrOpt : public ::testing::TestWithParam<CorrCase> {};
+class KernelsCorrOpt : public ::testing::TestWithParam<std::tuple<CorrCase, Isa>> {};
 
 TEST_P(KernelsCorrOpt, AllPairsAndBothLookupsMatchReferenceOnOneAndTwoThreads) {
-  const CorrCase c = GetParam();
+  const CorrCase c = std::get<0>(GetParam());
+  SS_SCOPED_ISA_OR_SKIP(std::get<1>(GetParam()));
   Problem pb = make_problem(c.C, c.H, c.W, c.levels, c.radius, 20 + c.C);
   const std::size_t HW = std::size_t(c.H) * c.W;
   const int d = 2 * c.radius + 1;
@@ -202,14 +206,16 @@ TEST_P(KernelsCorrOpt, AllPairsAndBothLookupsMatchReferenceOnOneAndTwoThreads) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, KernelsCorrOpt,
-                         ::testing::Values(CorrCase{1, 1, 1, 1, 0}, CorrCase{3, 1, 7, 1, 1}, CorrCase{17, 7, 1, 1, 3},
-                                           CorrCase{17, 9, 13, 3, 3}, CorrCase{32, 16, 20, 4, 3},
-                                           CorrCase{130, 11, 15, 2, 4}, CorrCase{300, 6, 9, 2, 4},
-                                           CorrCase{8, 12, 40, 2, 7}),
+                         ::testing::Combine(::testing::Values(CorrCase{1, 1, 1, 1, 0}, CorrCase{3, 1, 7, 1, 1},
+                                                              CorrCase{17, 7, 1, 1, 3}, CorrCase{17, 9, 13, 3, 3},
+                                                              CorrCase{32, 16, 20, 4, 3}, CorrCase{130, 11, 15, 2, 4},
+                                                              CorrCase{300, 6, 9, 2, 4}, CorrCase{8, 12, 40, 2, 7}),
+                                            ::testing::ValuesIn(test::test_isas())),
                          [](const auto& info) {
-                           const CorrCase& c = info.param;
+                           const CorrCase& c = std::get<0>(info.param);
                            return "C" + std::to_string(c.C) + "_" + std::to_string(c.H) + "x" + std::to_string(c.W) +
-                                  "_L" + std::to_string(c.levels) + "_r" + std::to_string(c.radius);
+                                  "_L" + std::to_string(c.levels) + "_r" + std::to_string(c.radius) +
+                                  test::isa_suffix(std::get<1>(info.param));
                          });
 
 TEST(KernelsCorr, ReferenceModeAndRadiusLimit) {

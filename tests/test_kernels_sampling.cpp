@@ -1,10 +1,12 @@
 // Sampling, pooling, upsampling: references against hand-computed values and
-// an independent brute-force formula, optimized paths against references.
+// an independent brute-force formula, every ISA copy's optimized paths
+// against references.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <limits>
 #include <string>
+#include <tuple>
 
 #include "kernels/kernel_path.h"
 #include "kernels/sampling.h"
@@ -129,10 +131,11 @@ TEST(KernelsSamplingRef, ConvexUpsampleLayoutAndSoftmax) {
 struct SampCase {
   int C, H, W;
 };
-class KernelsSamplingOpt : public ::testing::TestWithParam<SampCase> {};
+class KernelsSamplingOpt : public ::testing::TestWithParam<std::tuple<SampCase, Isa>> {};
 
 TEST_P(KernelsSamplingOpt, AllMatchReferenceOnOneAndTwoThreads) {
-  const SampCase c = GetParam();
+  const SampCase c = std::get<0>(GetParam());
+  SS_SCOPED_ISA_OR_SKIP(std::get<1>(GetParam()));
   const std::size_t HW = std::size_t(c.H) * c.W;
   auto img = test::random_buffer(c.C * HW, 7, -2.f, 2.f);  // (C,H,W)
   // Sample points over and beyond the image, with borders, NaN and far values.
@@ -182,11 +185,14 @@ TEST_P(KernelsSamplingOpt, AllMatchReferenceOnOneAndTwoThreads) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, KernelsSamplingOpt,
-                         ::testing::Values(SampCase{1, 1, 1}, SampCase{3, 1, 17}, SampCase{2, 19, 1}, SampCase{17, 5, 7},
-                                           SampCase{3, 12, 33}, SampCase{2, 9, 70}, SampCase{4, 32, 48}, SampCase{1, 3, 100}),
+                         ::testing::Combine(::testing::Values(SampCase{1, 1, 1}, SampCase{3, 1, 17}, SampCase{2, 19, 1},
+                                                              SampCase{17, 5, 7}, SampCase{3, 12, 33}, SampCase{2, 9, 70},
+                                                              SampCase{4, 32, 48}, SampCase{1, 3, 100}),
+                                            ::testing::ValuesIn(test::test_isas())),
                          [](const auto& info) {
-                           const SampCase& c = info.param;
-                           return "C" + std::to_string(c.C) + "_" + std::to_string(c.H) + "x" + std::to_string(c.W);
+                           const SampCase& c = std::get<0>(info.param);
+                           return "C" + std::to_string(c.C) + "_" + std::to_string(c.H) + "x" + std::to_string(c.W) +
+                                  test::isa_suffix(std::get<1>(info.param));
                          });
 
 TEST(KernelsSampling, ReferenceModeRunsTheReference) {

@@ -1,13 +1,18 @@
 // Shared helpers of the kernel tests: seeded random buffers with SIMD tail
-// slack, a thread-count scope, and the reduction-length tolerance.
+// slack, a thread-count scope, the reduction-length tolerance, and the ISA
+// parameter every optimized-kernel test runs over.
 #pragma once
+#include <gtest/gtest.h>
 #include <omp.h>
 
 #include <cfloat>
 #include <cmath>
 #include <cstddef>
 #include <random>
+#include <string>
 #include <vector>
+
+#include "kernels/isa.h"
 
 namespace ss::test {
 
@@ -38,5 +43,17 @@ class ScopedThreads {
  private:
   int saved_;
 };
+
+// Every ISA copy built into this binary (x86-64: avx512, avx2, scalar), so
+// the test names are the same on every machine; a test body starts with
+// SS_SCOPED_ISA_OR_SKIP, which skips the copies this CPU cannot run and makes
+// the parameter the active ISA for the rest of the body.
+inline const std::vector<kernels::Isa>& test_isas() { return kernels::compiled_isas(); }
+inline std::string isa_suffix(kernels::Isa isa) { return std::string("_") + kernels::isa_name(isa); }
+
+#define SS_SCOPED_ISA_OR_SKIP(isa)                                                                              \
+  if (!::ss::kernels::isa_supported(isa))                                                                      \
+    GTEST_SKIP() << "this CPU cannot run the " << ::ss::kernels::isa_name(isa) << " kernels";                  \
+  ::ss::kernels::ScopedIsa scoped_isa_(isa)
 
 }  // namespace ss::test

@@ -1,4 +1,4 @@
-// GEMM micro-kernels (see gemm.h for the contract).
+// GEMM micro-kernels (see gemm.h for the contract); compiled once per ISA.
 #include "kernels/gemm.h"
 
 #include "kernels/conv2d_internal.h"
@@ -6,6 +6,7 @@
 #include "kernels/simd_platform.h"
 
 namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
 
 namespace {
 // Sigmoid/Tanh are rare (GRU gates) and cheap next to the K-long reduction,
@@ -34,7 +35,7 @@ void f32_gemm_tile_scalar(int kc, const float* A, const float* B, float* C, cons
   finish_tile_scalar_act(C, t);
 }
 
-#if defined(__AVX512F__)
+#if SS_ISA_AVX512
 namespace {
 // 12 x 32: 24 zmm accumulators hide the 4-cycle FMA latency on two FMA pipes;
 // per k step 2 vector loads of B and 12 broadcast loads of A feed 24 FMAs.
@@ -92,7 +93,7 @@ void f32_gemm_12x32_avx512(int kc, const float* A, const float* B, float* C, con
 void f32_gemm_tile(int kc, const float* A, const float* B, float* C, const GemmTile& t) {
   f32_gemm_12x32_avx512(kc, A, B, C, t);
 }
-#elif defined(__AVX2__) && defined(__FMA__)
+#elif SS_ISA_AVX2
 namespace {
 // 6 x 16: 12 ymm accumulators, 2 B loads + 6 A broadcasts per 12 FMAs. AVX2
 // has only 16 ymm registers, so the lane masks of a partial tile are rebuilt
@@ -168,7 +169,7 @@ void f32_gemm_6x16_avx2(int kc, const float* A, const float* B, float* C, const 
 void f32_gemm_tile(int kc, const float* A, const float* B, float* C, const GemmTile& t) {
   f32_gemm_6x16_avx2(kc, A, B, C, t);
 }
-#elif defined(__ARM_NEON)
+#elif SS_ISA_NEON
 namespace {
 // 8 x 8: 16 q accumulators; partial tiles go through a stack tile.
 void f32_gemm_8x8_neon(int kc, const float* A, const float* B, float* C, const GemmTile& t) {
@@ -219,4 +220,5 @@ void f32_gemm_tile(int kc, const float* A, const float* B, float* C, const GemmT
 }
 #endif
 
+}  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels

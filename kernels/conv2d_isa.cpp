@@ -6,6 +6,7 @@
 // scratch stays small whatever the image size. The micro-kernel keeps an
 // MR x NR tile of outputs in registers with NR along the contiguous pixel axis,
 // so stores go straight into the CHW output (or a channel slice of it).
+// Compiled once per ISA (isa_config.h); the tile sizes come from that ISA's gemm.h.
 #include <omp.h>
 
 #include <algorithm>
@@ -15,9 +16,11 @@
 #include "kernels/conv2d.h"
 #include "kernels/conv2d_internal.h"
 #include "kernels/gemm.h"
+#include "kernels/isa_kernels.h"
 #include "kernels/simd_platform.h"
 
 namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
 
 namespace {
 
@@ -27,7 +30,7 @@ namespace {
 // gathers (other strides, border runs) and masked stores, so it never touches
 // memory outside the row or the panel row.
 inline void fill_run(const float* row, long W, long ix0, int sw, float* d, int cnt) {
-#if defined(__AVX512F__)
+#if SS_ISA_AVX512
   const __m512i step = _mm512_mullo_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
                                           _mm512_set1_epi32(sw));
   const __m512i zero = _mm512_setzero_si512(), wv = _mm512_set1_epi32(int(W));
@@ -91,7 +94,7 @@ inline void pack_panel_row(const Conv2dShape& s, const float* in, int H, int W, 
       std::memcpy(d, in + (std::size_t(ci) * H + iy) * W + ix0, kConvNR * sizeof(float));
       return;
     }
-#if defined(__AVX512F__)
+#if SS_ISA_AVX512
     if (s.stride_w == 2 && iy >= 0 && iy < H && ix0 >= 0 && ix0 + 2 * kConvNR <= W) {
       // Interior stride-2 row: even lanes of 64 consecutive inputs.
       const float* src = in + (std::size_t(ci) * H + iy) * W + ix0;
@@ -230,4 +233,11 @@ void conv2d_f32_packed(const PackedConv2d& p, const ConvPlan& pl, const float* i
   }
 }
 
+std::size_t conv2d_scratch_floats_opt(const Conv2dShape& s, int H, int W) { return conv_plan(s, H, W).scratch_floats; }
+
+void conv2d_f32_opt(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch) {
+  conv2d_f32_packed(p, conv_plan(p.shape, H, W), in, H, W, act, out, scratch);
+}
+
+}  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels

@@ -1,0 +1,37 @@
+// This ISA copy's KernelTable (isa_table.h), compiled once per ISA like the
+// kernels it points to.
+#include "kernels/gemm.h"
+#include "kernels/isa_kernels.h"
+#include "kernels/isa_table.h"
+
+namespace ss::kernels {
+inline namespace SS_KERNEL_NS {
+
+#if SS_ISA_AVX512
+#define SS_THIS_ISA Isa::Avx512
+#elif SS_ISA_AVX2
+#define SS_THIS_ISA Isa::Avx2
+#elif SS_ISA_NEON
+#define SS_THIS_ISA Isa::Neon
+#else
+#define SS_THIS_ISA Isa::Scalar
+#endif
+
+extern const KernelTable kTable;
+const KernelTable kTable = {
+    SS_THIS_ISA,
+    kGemmMR,
+    conv2d_scratch_floats_opt,
+    conv2d_f32_opt,
+    corr_all_pairs_f32_opt,
+    corr_lookup_f32_opt,
+    corr_lookup_alt_f32_opt,
+    bilinear_sample_zeros_f32_opt,
+    avg_pool2x2_f32_opt,
+    max_pool2x2_ceil_f32_opt,
+    upsample_bilinear_ac_f32_opt,
+    convex_upsample8_f32_opt,
+};
+
+}  // namespace SS_KERNEL_NS
+}  // namespace ss::kernels
