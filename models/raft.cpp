@@ -193,60 +193,96 @@ CorrMode Raft::corr_mode_for(int h, int w) const {
 }
 
 // The single list of per-resolution buffers: run once with a counting
-// allocator to size the arena, then with the arena itself.
+// planner to size the arena, then with the arena itself. Buffers that are
+// never live at the same time share bytes (mark/release), which is what keeps
+// RAFT-large at 1080p under 1 GB:
+//   persistent     the feature maps, the pyramid, the GRU state and what the
+//                  update loop carries from one iteration to the next;
+//   encoder phase  the padded images and the encoders' activations, dead once
+//                  fmap1/fmap2/[net | inp] exist;
+//   update phase   reuses the encoder phase's bytes: the lookup and motion
+//                  encoder outputs and the GRU temporaries, which are dead
+//                  once the GRU has updated net, then share their bytes with
+//                  the heads' outputs computed after it.
+// Nothing in the update phase may be read before it is written in the same
+// iteration: the encoders overwrite those bytes on every frame pair.
 template <class Alloc>
-void Raft::layout(Alloc&& alloc, int hp, int wp, CorrMode mode) {
+void Raft::layout(Alloc& al, int hp, int wp, CorrMode mode) {
   const RaftConfig& c = cfg_;
   const int h = hp / 8, w = wp / 8, hd = c.hidden;
   const int gru_c = hd + c.context + c.motion_dim() + 2;
   Bufs& b = b_;
-  b.img1 = alloc(Shape{3, hp, wp});
-  b.img2 = alloc(Shape{3, hp, wp});
-  b.fmap1 = alloc(Shape{c.fnet_dim, h, w});
-  b.fmap2 = alloc(Shape{c.fnet_dim, h, w});
+  // --- Persistent
+  b.fmap1 = al.alloc(Shape{c.fnet_dim, h, w});
+  b.fmap2 = al.alloc(Shape{c.fnet_dim, h, w});
   b.pyr_levels = 0;
   for (int l = 0; l < c.levels; ++l) {
     b.corr_lvl[l] = Tensor();
     b.f2_lvl[l] = Tensor();
     if ((h >> l) == 0 || (w >> l) == 0) continue;
     b.pyr_levels = l + 1;
-    if (mode == CorrMode::AllPairs) b.corr_lvl[l] = alloc(Shape{h * w, h >> l, w >> l});
-    if (mode == CorrMode::Alternate && l > 0) b.f2_lvl[l] = alloc(Shape{c.fnet_dim, h >> l, w >> l});
+    if (mode == CorrMode::AllPairs) b.corr_lvl[l] = al.alloc(Shape{h * w, h >> l, w >> l});
+    if (mode == CorrMode::Alternate && l > 0) b.f2_lvl[l] = al.alloc(Shape{c.fnet_dim, h >> l, w >> l});
   }
-  b.hx = alloc(Shape{gru_c, h, w});
-  b.rhx = alloc(Shape{gru_c, h, w});
-  b.coords0 = alloc(Shape{2, h, w});
-  b.coords1 = alloc(Shape{2, h, w});
-  b.flow_init = alloc(Shape{2, h, w});
-  b.corr = alloc(Shape{c.corr_planes(), h, w});
-  b.c1 = c.small ? Tensor() : alloc(Shape{256, h, w});  // small writes convc1 straight into cor_flo
-  b.f1 = alloc(Shape{c.small ? 64 : 128, h, w});
-  b.cor_flo = alloc(Shape{c.small ? 128 : 256, h, w});
-  b.zr = alloc(Shape{2 * hd, h, w});
-  b.q = alloc(Shape{hd, h, w});
-  b.head = alloc(Shape{c.small ? 128 : 512, h, w});
-  b.delta = alloc(Shape{2, h, w});
-  b.flow_lr = alloc(Shape{2, h, w});
-  b.mask = c.small ? Tensor() : alloc(Shape{64 * 9, h, w});
-  b.flow_up = alloc(Shape{2, hp, wp});
+  b.hx = al.alloc(Shape{gru_c, h, w});
+  b.coords0 = al.alloc(Shape{2, h, w});
+  b.coords1 = al.alloc(Shape{2, h, w});
+  b.flow_init = al.alloc(Shape{2, h, w});
+  b.delta = al.alloc(Shape{2, h, w});
+  b.flow_lr = al.alloc(Shape{2, h, w});
+  b.flow_up = al.alloc(Shape{2, hp, wp});
+  const std::size_t phases = al.mark();
 
-  // Scratch: the largest need of any single stage (they run one at a time).
-  std::size_t s = std::max(fnet_.scratch_floats(hp, wp), cnet_.scratch_floats(hp, wp));
+  // --- Encoder phase
+  b.img1 = al.alloc(Shape{3, hp, wp});
+  b.img2 = al.alloc(Shape{3, hp, wp});
+  b.enc_scratch_floats = std::max(fnet_.scratch_floats(hp, wp), cnet_.scratch_floats(hp, wp));
+  b.enc_scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(b.enc_scratch_floats, 1))}).data();
+  al.release(phases);
+
+  // --- Update phase: conv and lookup scratch, the largest need of any one
+  // update-loop stage (they run one at a time).
+  std::size_t s = 0;
   for (const nn::Conv2d* cv : {&convc1_, &convc2_, &convf1_, &convf2_, &conv_, &convzr_[0], &convq_[0], &convzr_[1],
                                &convq_[1], &fh1_, &fh2_, &mask2_, &fh1_mask0_})
     if (cv->defined()) s = std::max(s, cv->scratch_floats(h, w));
   if (mode == CorrMode::Alternate) s = std::max(s, kernels::corr_lookup_alt_scratch_floats(c.fnet_dim, h, w, c.radius));
   b.scratch_floats = s;
-  b.scratch = alloc(Shape{1, 1, int(std::max<std::size_t>(s, 1))}).data();
+  b.scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(s, 1))}).data();
+  const std::size_t before_gru_end = al.mark();
+  // Written and read between the lookup and the GRU's blend.
+  b.corr = al.alloc(Shape{c.corr_planes(), h, w});
+  b.c1 = c.small ? Tensor() : al.alloc(Shape{256, h, w});  // small writes convc1 straight into cor_flo
+  b.f1 = al.alloc(Shape{c.small ? 64 : 128, h, w});
+  b.cor_flo = al.alloc(Shape{c.small ? 128 : 256, h, w});
+  b.rhx = al.alloc(Shape{gru_c, h, w});
+  b.zr = al.alloc(Shape{2 * hd, h, w});
+  b.q = al.alloc(Shape{hd, h, w});
+  al.release(before_gru_end);
+  // Written and read after the blend.
+  b.head = al.alloc(Shape{c.small ? 128 : 512, h, w});
+  b.mask = c.small ? Tensor() : al.alloc(Shape{64 * 9, h, w});
 }
 
 void Raft::plan(int hp, int wp, CorrMode mode) {
   if (hp == hp_ && wp == wp_ && mode == planned_mode_) return;
-  nn::ArenaPlanner planner;
-  layout([&](Shape s) { planner.add(s); return Tensor(nullptr, s); }, hp, wp, mode);
+  struct Planner {
+    nn::ArenaPlanner p;
+    Tensor alloc(Shape s) { p.add(s); return Tensor(nullptr, s); }
+    std::size_t mark() const { return p.mark(); }
+    void release(std::size_t m) { p.release(m); }
+  } planner;
+  layout(planner, hp, wp, mode);
+  struct InArena {
+    nn::Arena& a;
+    Tensor alloc(Shape s) { return a.alloc(s); }
+    std::size_t mark() const { return a.mark(); }
+    void release(std::size_t m) { a.release(m); }
+  };
   arena_.reset();
-  arena_.reserve(planner.bytes());
-  layout([&](Shape s) { return arena_.alloc(s); }, hp, wp, mode);
+  arena_.reserve(planner.p.bytes());
+  InArena in_arena{arena_};
+  layout(in_arena, hp, wp, mode);
   hp_ = hp;
   wp_ = wp;
   planned_mode_ = mode;
@@ -363,10 +399,10 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
     nn::ScopedStage st("encoders", 2 * fnet_.flops(hp, wp) + cnet_.flops(hp, wp));
     pad_normalise(a, pad, b.img1);   // (3, Hp, Wp)
     pad_normalise(b2, pad, b.img2);  // (3, Hp, Wp)
-    fnet_.forward(b.img1.data(), hp, wp, b.fmap1.data(), b.scratch);  // fmap1 (fnet_dim, h, w)
-    fnet_.forward(b.img2.data(), hp, wp, b.fmap2.data(), b.scratch);  // fmap2 (fnet_dim, h, w)
+    fnet_.forward(b.img1.data(), hp, wp, b.fmap1.data(), b.enc_scratch);  // fmap1 (fnet_dim, h, w)
+    fnet_.forward(b.img2.data(), hp, wp, b.fmap2.data(), b.enc_scratch);  // fmap2 (fnet_dim, h, w)
     // cnet writes straight into [net | inp] of the GRU input buffer.
-    cnet_.forward(b.img1.data(), hp, wp, b.hx.data(), b.scratch);  // (hidden + context, h, w)
+    cnet_.forward(b.img1.data(), hp, wp, b.hx.data(), b.enc_scratch);  // (hidden + context, h, w)
     nn::tanh_inplace(b.hx.channel(0), std::size_t(hd) * h * w);
     nn::relu_inplace(b.hx.channel(hd), std::size_t(cd) * h * w);
   }

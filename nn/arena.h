@@ -41,14 +41,23 @@ class Arena {
 
 // Counts bytes instead of allocating: run a model's allocation sequence through
 // it once to learn the arena size for a resolution.
+// mark()/release() mirror the Arena's, so a layout whose phases reuse the
+// same bytes (buffers never live at the same time) plans the high-water mark,
+// not the sum.
 class ArenaPlanner {
  public:
-  void add(Shape s) { bytes_ += Arena::bytes_for(s); }
-  void add_floats(std::size_t n) { bytes_ += padded_floats(n) * sizeof(float); }
-  std::size_t bytes() const { return bytes_; }
+  void add(Shape s) { grow(Arena::bytes_for(s)); }
+  void add_floats(std::size_t n) { grow(padded_floats(n) * sizeof(float)); }
+  std::size_t mark() const { return used_; }
+  void release(std::size_t mark) { used_ = mark; }
+  std::size_t bytes() const { return high_water_; }
 
  private:
-  std::size_t bytes_ = 0;
+  void grow(std::size_t b) {
+    used_ += b;
+    if (used_ > high_water_) high_water_ = used_;
+  }
+  std::size_t used_ = 0, high_water_ = 0;
 };
 
 }  // namespace ss::nn

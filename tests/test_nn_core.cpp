@@ -41,6 +41,29 @@ TEST(Arena, BumpsAlignedAndRefusesToGrowPastItsPlan) {
   EXPECT_EQ(a.high_water(), m);
 }
 
+// Phases released with mark()/release() reuse bytes: the plan is the
+// high-water mark, and the arena laid out the same way fits it exactly.
+TEST(Arena, PlannerCountsReleasedPhasesOnce) {
+  ArenaPlanner plan;
+  plan.add({4, 8, 8});  // persistent
+  const size_t phase = plan.mark();
+  plan.add({16, 8, 8});  // phase A
+  plan.release(phase);
+  plan.add({8, 8, 8});  // phase B, smaller than A
+  plan.add({4, 8, 8});
+  EXPECT_EQ(plan.bytes(), Arena::bytes_for({4, 8, 8}) + Arena::bytes_for({16, 8, 8}));
+  Arena a;
+  a.reserve(plan.bytes());
+  a.alloc({4, 8, 8});
+  const size_t m = a.mark();
+  Tensor pa = a.alloc({16, 8, 8});  // (16,8,8)
+  a.release(m);
+  Tensor pb = a.alloc({8, 8, 8});  // (8,8,8): starts where phase A did
+  EXPECT_EQ(pb.data(), pa.data());
+  EXPECT_NO_THROW(a.alloc({4, 8, 8}));
+  EXPECT_EQ(a.high_water(), plan.bytes());
+}
+
 TEST(WeightStore, ValidateListsEveryMismatchInOneMessage) {
   std::map<std::string, WeightTensor> t;
   t["a.weight"] = {{2, 3}, "float32", std::vector<float>(6, 1.f)};

@@ -287,6 +287,25 @@ TEST(RaftModel, ReplansPerResolutionAndStaysDeterministic) {
   EXPECT_EQ(test::compare(again, first).max_abs, 0.0);
 }
 
+// The update-phase buffers share their bytes with the encoders' activations
+// (Raft::layout), so every frame pair overwrites them: a pair must give the
+// same flow whatever pair ran before it at the same resolution.
+TEST(RaftModel, FlowDoesNotDependOnThePreviousPair) {
+  for (const std::string variant : {"small", "large"})
+    for (const CorrMode mode : {CorrMode::AllPairs, CorrMode::Alternate}) {
+      Fixture f = load_fixture(variant);
+      Raft m(f.ws);
+      m.options().iterations = 3;
+      m.options().corr = mode;
+      const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+      const nn::Tensor first = m.flow(a, b);  // (2, H, W)
+      const nn::Tensor other = m.flow(b, a);  // (2, H, W), fills every buffer with other values
+      EXPECT_GT(test::compare(other, first).max_abs, 0.0);
+      const nn::Tensor again = m.flow(a, b);  // (2, H, W)
+      EXPECT_EQ(test::compare(again, first).max_abs, 0.0) << variant << (mode == CorrMode::AllPairs ? " all-pairs" : " alternate");
+    }
+}
+
 // The smallest accepted inputs leave the coarse pyramid levels empty (16 px ->
 // a 2x2 grid -> levels 2x2, 1x1, none, none); those levels must read as zeros
 // in both corr modes, never as garbage or NaN.
