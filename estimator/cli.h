@@ -4,6 +4,8 @@
 #pragma once
 #include <CLI/CLI.hpp>
 #include <functional>
+
+#include "models/interfaces.h"
 #include <string>
 #include <vector>
 
@@ -29,5 +31,14 @@ void add_common_options(CLI::App* cmd, CommonOptions& o);
 void apply_common_options(const CommonOptions& o);
 // Prints the profiler table when --profile was given.
 void finish_common_options(const CommonOptions& o);
+
+// RAFT options every command that computes flow takes (flow, estimate, eval).
+struct FlowCliOptions {
+  int iters = 12;
+  std::string corr = "auto";    // all-pairs | alternate | auto
+  double corr_budget_mib = 64;  // auto's threshold on the all-pairs pyramid
+  models::FlowOptions to_flow_options() const;
+};
+void add_flow_options(CLI::App* cmd, FlowCliOptions& o);
 
 }  // namespace ss::cli

@@ -43,7 +43,7 @@ struct EstimateArgs {
   std::string input, json_out, csv_out, viz_dir, raft = "small", weights, blur_weights, ratio = "mean";
   double fps = 0;
   est::MethodParams method;
-  int iters = 12;
+  FlowCliOptions flow;
   est::PairSelection sel;
   CommonOptions common;
 };
@@ -253,7 +253,6 @@ void run_estimate(EstimateArgs& a) {
   if (a.method.patch < 1) throw Error(ErrorKind::Usage, "--patch must be >= 1");
   if (!(a.method.max_angle_deg > 0 && a.method.max_angle_deg < 90))
     throw Error(ErrorKind::Usage, "--max-angle must be in (0, 90) degrees");
-  if (a.iters < 1) throw Error(ErrorKind::Usage, "--iters must be >= 1");
   if (a.fps < 0) throw Error(ErrorKind::Usage, "--fps must be > 0");
   if (a.raft != "small" && a.raft != "large") throw Error(ErrorKind::Usage, "--raft must be small or large");
   a.method.ratio = a.ratio == "median" ? est::PatchRatio::MedianRatios : est::PatchRatio::MeanVectors;
@@ -265,9 +264,7 @@ void run_estimate(EstimateArgs& a) {
   auto src = est::open_input(a.input, &info, a.sel);
   const std::string flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
   const std::string blur_w = a.blur_weights.empty() ? io::find_default_weights("blurnet.h5") : a.blur_weights;
-  models::FlowOptions fo;
-  fo.iterations = a.iters;
-  auto flow_model = models::load_flow_model(flow_w, fo);
+  auto flow_model = models::load_flow_model(flow_w, a.flow.to_flow_options());
   auto blur_model = models::load_blur_model(blur_w);
 
   std::vector<est::FrameRecord> recs;
@@ -331,7 +328,8 @@ void run_estimate(EstimateArgs& a) {
                   {"height", info.height}, {"announced_frames", info.announced_frames}};
     j["settings"] = {{"patch", a.method.patch},   {"max_angle_deg", a.method.max_angle_deg},
                      {"patches", a.method.patches}, {"ratio", a.ratio},
-                     {"iters", a.iters},          {"raft", a.raft},
+                     {"iters", a.flow.iters},     {"raft", a.raft},
+                     {"corr", a.flow.corr},       {"corr_budget_mib", a.flow.corr_budget_mib},
                      {"start", a.sel.start},      {"stride", a.sel.stride},
                      {"max_frames", a.sel.max_pairs}};
     j["weights"] = {{"flow", weight_identity(flow_w, flow_model->name())},
@@ -393,7 +391,7 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
   c->add_option("--ratio", a->ratio, "Patch ratio: mean (the paper: |mean K|/|mean f|) or median (of |K|/|f|)")
       ->check(CLI::IsMember({"mean", "median"}))
       ->capture_default_str();
-  c->add_option("--iters", a->iters, "RAFT update iterations")->capture_default_str();
+  add_flow_options(c, a->flow);
   c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
   c->add_option("--weights", a->weights, "RAFT weight file (.h5); default: the search order in README.md");
   c->add_option("--blur-weights", a->blur_weights, "Blur net weight file (.h5); default: weights/blurnet.h5");

@@ -34,7 +34,7 @@ struct EvalArgs {
   bool variants = false;
   bool blur_oracle = false;
   int per_subset = 0;
-  int iters = 12;
+  FlowCliOptions flow;
   est::PairSelection sel;
   CommonOptions common;
 };
@@ -66,7 +66,8 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   // Size and mtime: a retrained checkpoint has the same size, never the same time.
   for (const auto& w : {fw, bw})
     s << "|" << w << ":" << fs::file_size(w, ec) << ":" << fs::last_write_time(w, ec).time_since_epoch().count();
-  s << "|" << a.iters << "|" << a.blur_oracle << "|" << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
+  s << "|" << a.flow.iters << "|" << a.flow.corr << "|" << a.flow.corr_budget_mib << "|" << a.blur_oracle << "|"
+    << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
   for (const auto& c : cells)
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
       << int(c.params.ratio);
@@ -115,9 +116,7 @@ void run_eval(EvalArgs& a) {
   std::unique_ptr<models::BlurModel> blur;
   auto nets = [&]() {
     if (!flow) {
-      models::FlowOptions fo;
-      fo.iterations = a.iters;
-      flow = models::load_flow_model(fw, fo);
+      flow = models::load_flow_model(fw, a.flow.to_flow_options());
       if (!a.blur_oracle) blur = models::load_blur_model(bw);
     }
   };
@@ -226,7 +225,12 @@ void run_eval(EvalArgs& a) {
   if (!a.json_out.empty())
     io::write_atomically(a.json_out, [&](const std::string& tmp) {
       std::ofstream f(tmp);
-      f << json{{"clips", per_clip}, {"weights", {{"flow", fw}, {"blur", bw}}}, {"iters", a.iters}}.dump(2) << "\n";
+      f << json{{"clips", per_clip},
+                {"weights", {{"flow", fw}, {"blur", bw}}},
+                {"iters", a.flow.iters},
+                {"corr", a.flow.corr}}
+               .dump(2)
+        << "\n";
       if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
     });
   finish_common_options(a.common);
@@ -247,7 +251,7 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_flag("--variants", a->variants, "Also measure the improvements (more patches, median ratio) at D=30, phi=5");
   c->add_flag("--blur-oracle", a->blur_oracle,
               "Synth clips only: exact blur vectors from the ground truth instead of the blur net (isolates RAFT + method)");
-  c->add_option("--iters", a->iters, "RAFT update iterations")->capture_default_str();
+  add_flow_options(c, a->flow);
   c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
   c->add_option("--weights", a->weights, "RAFT weight file (.h5)");
   c->add_option("--blur-weights", a->blur_weights, "Blur net weight file (.h5)");

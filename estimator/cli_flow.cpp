@@ -20,8 +20,8 @@ namespace ss::cli {
 namespace {
 
 struct FlowArgs {
-  std::string img1, img2, out, png, weights, corr = "auto";
-  int iters = 12;
+  std::string img1, img2, out, png, weights;
+  FlowCliOptions flow;
   CommonOptions common;
 };
 
@@ -48,11 +48,7 @@ void run_flow(FlowArgs& a) {
   if (im1.width < 16 || im1.height < 16)
     throw Error(ErrorKind::BadInput, "images are " + std::to_string(im1.width) + "x" + std::to_string(im1.height) +
                                          ", RAFT needs at least 16 px in each dimension");
-  models::FlowOptions opt;
-  opt.iterations = a.iters;
-  opt.corr = a.corr == "all-pairs" ? models::CorrMode::AllPairs
-             : a.corr == "alternate" ? models::CorrMode::Alternate
-                                     : models::CorrMode::Auto;
+  const models::FlowOptions opt = a.flow.to_flow_options();
   const std::string weights = a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights;
   auto model = models::load_flow_model(weights, opt);
 
@@ -75,7 +71,7 @@ void run_flow(FlowArgs& a) {
   mean /= double(flow.plane());
   char line[512];
   std::snprintf(line, sizeof line, "%s %dx%d, %d iterations, %.2f s, %d threads, mean |f| %.3f px -> %s%s%s",
-                model->name().c_str(), flow.w(), flow.h(), a.iters, secs, omp_get_max_threads(), mean, a.out.c_str(),
+                model->name().c_str(), flow.w(), flow.h(), a.flow.iters, secs, omp_get_max_threads(), mean, a.out.c_str(),
                 a.png.empty() ? "" : ", ", a.png.c_str());
   std::cout << line << "\n";
   finish_common_options(a.common);
@@ -89,10 +85,7 @@ SubcommandRegistrar reg(10, [](CLI::App& app) {
   c->add_option("-o,--output", a->out, "Output Middlebury .flo file")->required();
   c->add_option("--png", a->png, "Also write the Middlebury colour-wheel visualisation (PNG)");
   c->add_option("--weights", a->weights, "RAFT weight file (.h5 from weights-tools/convert.py); default raft-small.h5");
-  c->add_option("--iters", a->iters, "Refinement iterations")->check(CLI::Range(1, 1000))->capture_default_str();
-  c->add_option("--corr", a->corr, "Correlation: all-pairs volume, alternate (on the fly, low memory) or auto")
-      ->check(CLI::IsMember({"all-pairs", "alternate", "auto"}))
-      ->capture_default_str();
+  add_flow_options(c, a->flow);
   add_common_options(c, a->common);
   c->callback([a] { run_flow(*a); });
 });

@@ -31,6 +31,27 @@ void apply_common_options(const CommonOptions& o) {
   nn::Profiler::instance().enable(o.profile);
 }
 
+void add_flow_options(CLI::App* cmd, FlowCliOptions& o) {
+  cmd->add_option("--iters", o.iters, "RAFT update iterations")->check(CLI::Range(1, 1000))->capture_default_str();
+  cmd->add_option("--corr", o.corr, "Correlation: all-pairs volume, alternate (on the fly, low memory) or auto")
+      ->check(CLI::IsMember({"all-pairs", "alternate", "auto"}))
+      ->capture_default_str();
+  cmd->add_option("--corr-budget", o.corr_budget_mib,
+                  "auto: MiB the all-pairs pyramid may take before alternate is used")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+}
+
+models::FlowOptions FlowCliOptions::to_flow_options() const {
+  models::FlowOptions f;
+  f.iterations = iters;
+  f.corr = corr == "all-pairs" ? models::CorrMode::AllPairs
+           : corr == "alternate" ? models::CorrMode::Alternate
+                                 : models::CorrMode::Auto;
+  f.corr_budget_bytes = std::size_t(corr_budget_mib * double(1 << 20));
+  return f;
+}
+
 void finish_common_options(const CommonOptions& o) {
   if (o.profile) std::cerr << nn::Profiler::instance().table(0);
 }

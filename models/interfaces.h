@@ -23,8 +23,11 @@ enum class CorrMode { AllPairs, Alternate, Auto };
 struct FlowOptions {
   int iterations = 12;
   CorrMode corr = CorrMode::Auto;
-  // Auto picks Alternate when the all-pairs pyramid would exceed this.
-  std::size_t corr_budget_bytes = std::size_t(512) << 20;
+  // Auto picks Alternate when the all-pairs pyramid would exceed this. 64 MiB:
+  // the alternate lookup is as fast as the all-pairs volume for RAFT-large and
+  // faster for RAFT-small at 440x1024 (BENCHMARKS.md, Kernels), so the volume
+  // only pays off on small frames, where it is cheap to hold.
+  std::size_t corr_budget_bytes = std::size_t(64) << 20;
 };
 
 class OpticalFlowModel {

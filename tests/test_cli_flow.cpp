@@ -205,4 +205,24 @@ TEST_F(CliFlow, UnwritableOutputAndBadOptions) {
                  "sideways");
   expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ + " --iters 0", ErrorKind::Usage,
                  "iters");
+  expect_failure(img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ + " --corr-budget 0",
+                 ErrorKind::Usage, "corr-budget");
+}
+
+// --corr auto with a budget below this pair's pyramid switches to the
+// alternate lookup: the same golden flow, and the profile shows no volume
+// build FLOPs (corr build is only the pooling of fmap2 then).
+TEST_F(CliFlow, CorrBudgetSwitchesAutoToAlternate) {
+  const CliRun r = run(img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ +
+                       " --iters 4 --corr auto --corr-budget 0.001 --profile --threads 1");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
+  EXPECT_LE(test::compare(io::read_flo(out_), g.get("flow").tensor()).max_abs, 1e-4);
+  const std::size_t at = r.err.find("corr build");
+  ASSERT_NE(at, std::string::npos) << r.err;
+  // "corr build  <ms>  <share>%  <GFLOP/s>  ...": the GFLOP/s column is 0.
+  std::istringstream line(r.err.substr(at + std::strlen("corr build"), r.err.find('\n', at) - at));
+  std::string ms, share, gflops;
+  line >> ms >> share >> gflops;
+  EXPECT_EQ(gflops, "0.0") << r.err;
 }
