@@ -86,6 +86,20 @@ def validate(net, val, u_cls, v_cls, device, bs=8):
     return out
 
 
+def learning_rate(args, step):
+    """Warm-up, then halve the rate every 40k steps; with --cosine-from, a
+    cosine decay from the rate reached at that step down to lr-min-ratio of
+    it, held after cosine-steps. The schedule is a pure function of the step,
+    so a resumed run continues it exactly."""
+    def halving(s):
+        return args.lr * min(1.0, (s + 1) / 300.0) * (0.5 ** (s // 40000))
+    if args.cosine_from is None or step < args.cosine_from:
+        return halving(step)
+    base = halving(args.cosine_from)
+    t = min(1.0, (step - args.cosine_from) / float(args.cosine_steps))
+    return base * (args.lr_min_ratio + (1 - args.lr_min_ratio) * 0.5 * (1 + np.cos(np.pi * t)))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="build-blur/train")
@@ -101,6 +115,10 @@ def main():
     ap.add_argument("--val-every", type=int, default=400)
     ap.add_argument("--val-size", type=int, default=48)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--cosine-from", type=int, default=None,
+                    help="step at which the rate starts a cosine decay (replaces the 40k halving from then on)")
+    ap.add_argument("--cosine-steps", type=int, default=20000, help="length of the cosine decay")
+    ap.add_argument("--lr-min-ratio", type=float, default=0.05, help="rate at the end of the decay, as a fraction")
     ap.add_argument("--phases", type=int, default=4,
                     help="output phases (of 16) supervised per step; 16 = every pixel")
     args = ap.parse_args()
@@ -155,8 +173,7 @@ def main():
     run_loss, run_n, t_window = 0.0, 0, time.time()
     while step < args.max_steps and not stop["flag"]:
         t0 = time.time()
-        # Warm-up, then halve the rate every 40k steps.
-        lr = args.lr * min(1.0, (step + 1) / 300.0) * (0.5 ** (step // 40000))
+        lr = learning_rate(args, step)
         for g in opt.param_groups:
             g["lr"] = lr
         x, K = make_batch(rng, imgs, args.batch, args.patch, device)
