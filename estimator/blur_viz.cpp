@@ -49,12 +49,19 @@ float blur_auto_max_len(const nn::Tensor& blur) {
   return std::ceil(std::max(4.f, p99));
 }
 
-models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
+namespace {
+
+models::RgbImage from_mat(const cv::Mat& img) {
+  models::RgbImage out;
+  out.width = img.cols;
+  out.height = img.rows;
+  out.rgb.assign(img.data, img.data + std::size_t(img.cols) * img.rows * 3);
+  return out;
+}
+
+cv::Mat field_mat(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   const int H = blur.h(), W = blur.w();
-  if (max_len <= 0) max_len = blur_auto_max_len(blur);
-  // Key panel: wide enough for the disc and its labels, at least 96 px tall.
-  const int panel = 120, outH = std::max(H, 150);
-  cv::Mat img(outH, W + panel, CV_8UC3, cv::Scalar(32, 32, 32));  // RGB order throughout
+  cv::Mat img(H, W, CV_8UC3);  // RGB order throughout
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {
       const auto c = blur_color(blur.at(0, y, x), blur.at(1, y, x), max_len);
@@ -72,8 +79,14 @@ models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows,
         cv::line(img, a, b, cv::Scalar(255, 255, 255), 1, cv::LINE_AA, 4);
       }
   }
-  // The key: disc of radius R; the point at offset d shows K = d / R * max_len.
-  const int R = 44, cx = W + panel / 2, cy = 56;
+  return img;
+}
+
+// The key: a disc of radius R on a dark panel; the point at offset d shows
+// K = d / R * max_len, so opposite points agree (K is modulo pi).
+cv::Mat key_mat(float max_len, int height) {
+  const int panel = 120, R = 44, cx = panel / 2, cy = 56;
+  cv::Mat img(std::max(height, 150), panel, CV_8UC3, cv::Scalar(32, 32, 32));
   for (int dy = -R; dy <= R; ++dy)
     for (int dx = -R; dx <= R; ++dx) {
       if (dx * dx + dy * dy > R * R) continue;
@@ -82,15 +95,29 @@ models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows,
     }
   char txt[64];
   std::snprintf(txt, sizeof txt, "|K| 0-%.0f px", max_len);
-  cv::putText(img, txt, cv::Point(W + 8, cy + R + 20), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(230, 230, 230), 1,
+  cv::putText(img, txt, cv::Point(8, cy + R + 20), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(230, 230, 230), 1,
               cv::LINE_AA);
-  cv::putText(img, "dir mod 180", cv::Point(W + 8, cy + R + 38), cv::FONT_HERSHEY_SIMPLEX, 0.4,
+  cv::putText(img, "dir mod 180", cv::Point(8, cy + R + 38), cv::FONT_HERSHEY_SIMPLEX, 0.4,
               cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
-  models::RgbImage out;
-  out.width = img.cols;
-  out.height = img.rows;
-  out.rgb.assign(img.data, img.data + std::size_t(img.cols) * img.rows * 3);
-  return out;
+  return img;
+}
+
+}  // namespace
+
+models::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
+  if (max_len <= 0) max_len = blur_auto_max_len(blur);
+  return from_mat(field_mat(blur, max_len, arrows, arrow_step));
+}
+
+models::RgbImage blur_key_rgb(float max_len, int height) { return from_mat(key_mat(max_len, height)); }
+
+models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
+  if (max_len <= 0) max_len = blur_auto_max_len(blur);
+  const cv::Mat field = field_mat(blur, max_len, arrows, arrow_step), key = key_mat(max_len, field.rows);
+  cv::Mat img(key.rows, field.cols + key.cols, CV_8UC3, cv::Scalar(32, 32, 32));
+  field.copyTo(img(cv::Rect(0, 0, field.cols, field.rows)));
+  key.copyTo(img(cv::Rect(field.cols, 0, key.cols, key.rows)));
+  return from_mat(img);
 }
 
 }  // namespace ss::viz

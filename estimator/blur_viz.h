@@ -23,6 +23,11 @@ std::array<uint8_t, 3> blur_color(float kx, float ky, float max_len);
 // modulo pi) every `arrow_step` px.
 models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
 
+// The two halves of blur_to_rgb, for layouts that scale the field but not the
+// key: the field alone (H, W), and the key panel (max(height, 150), 120).
+models::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
+models::RgbImage blur_key_rgb(float max_len, int height);
+
 // The length that max_len <= 0 resolves to for this field.
 float blur_auto_max_len(const nn::Tensor& blur);
 

@@ -234,6 +234,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   const nn::Tensor fc = crop(flow, x0, y0, side, side);  // (2,side,side)
   const nn::Tensor bc = crop(blur, x0, y0, side, side);  // (2,side,side)
   const auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg);
+  const float blur_len = viz::blur_auto_max_len(bc);
   models::RgbImage mask = crop(f0, x0, y0, side, side);
   static const uint8_t colors[6][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40}, {240, 170, 0}, {255, 0, 255}};
   for (size_t i = 0; i < tests.size(); ++i)
@@ -242,9 +243,13 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   const std::vector<cv::Mat> parts = {
       panel(crop(f0, x0, y0, side, side), scale, "frame " + std::to_string(pick->frame), &p, x0, y0),
       panel(viz::flow_to_rgb(fc), scale, "flow (mean " + fmt("%.1f", pick->mean_flow_px) + " px)", &p, x0, y0),
-      panel(viz::blur_to_rgb(bc, 0, true, 12), scale, "blur (mean " + fmt("%.1f", pick->mean_blur_px) + " px)", &p, x0, y0),
+      panel(viz::blur_field_rgb(bc, blur_len, true, 12), scale,
+            "blur (mean " + fmt("%.1f", pick->mean_blur_px) + " px)", &p, x0, y0),
       panel(mask, scale, "pixel tests (phi = " + fmt("%.0f", a.method.max_angle_deg) + " deg)", &p, x0, y0,
-            {"green: valid", "dark/light grey: |f| <= 1 / |K| <= 1", "red: |K| > |f|", "orange: angle > phi"})};
+            {"green: valid", "dark/light grey: |f| <= 1 / |K| <= 1", "red: |K| > |f|", "orange: angle > phi"}),
+      // The blur key at its own size: scaled with the close-ups it would be
+      // wider than the field it explains.
+      panel(viz::blur_key_rgb(blur_len, 150), 1, "blur key", nullptr, 0, 0)};
   io::save_rgb(from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
 }
 
