@@ -118,6 +118,11 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     add_test(NAME KernelIsaIsolation
              COMMAND bash ${CMAKE_SOURCE_DIR}/tests/check_isa_isolation.sh $<TARGET_FILE:shutterscope>
                      $<TARGET_FILE:ss_tests>)
+    # The NEON copy cannot run here, but it must keep compiling (issue #5).
+    find_program(SS_CLANGXX clang++)
+    if(SS_CLANGXX)
+      add_test(NAME KernelsCompileForAarch64 COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_aarch64_kernels.sh ${SS_CLANGXX})
+    endif()
   endif()
 endif()
 

@@ -85,13 +85,17 @@ __attribute__((target("avx2,fma"))) double fma_loop_avx2(long iters, float* sink
 }
 #endif
 
+// Multiply then add, which is what the scalar copy's code compiles to on a
+// baseline x86-64 (no FMA unit to assume; std::fma would be a libm call
+// there); the compiler may pack the 32 chains into SSE2/NEON vectors, as it
+// does in the scalar kernels.
 double fma_loop_scalar(long iters, float* sink) {
   float a[8][4];
   for (int i = 0; i < 8; ++i)
     for (int j = 0; j < 4; ++j) a[i][j] = 1.f + i * 1e-3f;
   for (long it = 0; it < iters; ++it)
     for (int i = 0; i < 8; ++i)
-      for (int j = 0; j < 4; ++j) a[i][j] = std::fma(a[i][j], 0.999999f, 1e-7f);
+      for (int j = 0; j < 4; ++j) a[i][j] = a[i][j] * 0.999999f + 1e-7f;
   for (int i = 0; i < 8; ++i)
     for (int j = 0; j < 4; ++j) *sink += a[i][j];
   return double(iters) * 8 * 4 * 2;
