@@ -88,7 +88,7 @@ inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
   return c;
 }
 
-// The packed GEMM path (conv2d_opt.cpp); arguments already validated.
+// The packed GEMM path (conv2d_isa.cpp); arguments already validated (conv2d.cpp).
 void conv2d_f32_packed(const PackedConv2d& p, const ConvPlan& plan, const float* in, int H, int W, Activation act,
                        float* out, float* scratch);
 
