@@ -8,6 +8,8 @@
 #include <memory>
 #include <vector>
 
+#include "kernels/conv2d.h"
+
 namespace ss::kernels {
 
 struct Deconv2dShape {
@@ -23,23 +25,27 @@ struct Deconv2dShape {
 void deconv2d_f32_ref(const Deconv2dShape& s, const float* in /* (in_c,H,W) */, int H, int W,
                       const float* weight_iokk /* (in_c,out_c,k,k) */, float* out /* (out_c,Ho,Wo) */);
 
-// Weights re-laid once for the optimized path as a row-major (out_c*k*k, in_c)
-// matrix, so each band of input rows becomes one GEMM followed by col2im.
+// The optimized path: the taps of each band of input rows are one GEMM,
+//   cols (out_c*k*k, rows*W) = wt (out_c*k*k, in_c) x band (in_c, rows*W),
+// run as a 1x1 convolution on the dispatched, packed conv kernels (so it gets
+// the active ISA's micro-kernel), then col2im adds each tap into place.
 struct PackedDeconv2d {
   Deconv2dShape shape;
   std::vector<float> weight_iokk;  // (in_c,out_c,k,k): the reference path runs from the same object
-  std::vector<float> wt;           // (out_c*k*k, in_c)
+  PackedConv2d taps;               // 1x1 conv in_c -> out_c*k*k, no bias; row (o*k*k + ky*k + kx)
 };
 
 PackedDeconv2d deconv2d_pack(const Deconv2dShape& s, const float* weight_iokk);
 
-// Floats of scratch deconv2d_f32 wants for an (H,W) input with up to `threads`
-// OpenMP threads (0: omp_get_max_threads()); one band buffer per thread.
+// Floats of scratch deconv2d_f32 needs for an (H,W) input: one band's input
+// copy and taps, plus the GEMM's scratch. `threads` is accepted for callers
+// that plan per thread count; the need does not depend on it (bands run one
+// after another, each using every thread).
 std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W, int threads = 0);
 
-// Dispatches on kernel_path(). The optimized path runs on as many threads as
-// `scratch_floats` floats of scratch allow (at least one band buffer is
-// required); scratch may be null only in reference mode. `out` is overwritten.
+// Dispatches on kernel_path(); scratch may be null only in reference mode,
+// otherwise it must hold deconv2d_scratch_floats() floats. `out` is
+// overwritten.
 void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float* out, float* scratch,
                   std::size_t scratch_floats);
 

@@ -9,7 +9,9 @@
 #include <vector>
 
 #include "kernels/deconv2d.h"
+#include "kernels/isa.h"
 #include "kernels/kernel_path.h"
+#include "tests/test_kernels_util.h"
 
 namespace {
 
@@ -83,45 +85,57 @@ TEST(BlurKernels, DeconvReferenceMatchesGather) {
   }
 }
 
+// On every ISA copy this machine runs, and with 1-3 threads. The 80->80 k8 s4
+// case (the blur net's last layer at a small size) needs several bands of
+// input rows, so the band copy and the per-band GEMM are covered as well as
+// the single band read in place.
 TEST(BlurKernels, DeconvOptimizedMatchesReference) {
   const int saved = omp_get_max_threads();
-  for (int threads : {1, 2, 3}) {
-    omp_set_num_threads(threads);
-    for (Case c : {Case{13, 11, 4, 2, 9, 13}, Case{12, 12, 8, 4, 17, 23}, Case{7, 5, 3, 1, 11, 6},
-                   Case{5, 9, 5, 3, 7, 10}, Case{80, 80, 8, 4, 33, 41}, Case{3, 4, 4, 2, 1, 1}}) {
-      Deconv2dShape s{c.in_c, c.out_c, c.k, c.stride};
-      const auto in = randv(std::size_t(c.in_c) * c.H * c.W, 3 + c.k),
-                 w = randv(std::size_t(c.in_c) * c.out_c * c.k * c.k, 4 + c.k);
-      const auto p = ss::kernels::deconv2d_pack(s, w.data());
-      const std::size_t n = std::size_t(c.out_c) * s.out_h(c.H) * s.out_w(c.W);
-      std::vector<float> ref(n), opt(n, 12345.f);
-      ss::kernels::deconv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), ref.data());
-      const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, c.H, c.W, threads);
-      std::vector<float> scratch(sf);
-      ss::kernels::deconv2d_f32(p, in.data(), c.H, c.W, opt.data(), scratch.data(), sf);
-      double max_ref = 0;
-      for (float v : ref) max_ref = std::max(max_ref, double(std::fabs(v)));
-      for (std::size_t i = 0; i < n; ++i)
-        ASSERT_NEAR(opt[i], ref[i], 1e-5 * (1 + max_ref))
-            << "threads " << threads << " shape " << c.in_c << "->" << c.out_c << " k" << c.k << " s" << c.stride << " "
-            << c.H << "x" << c.W << " at " << i;
+  for (const ss::kernels::Isa isa : ss::test::test_isas()) {
+    if (!ss::kernels::isa_supported(isa)) continue;
+    ss::kernels::ScopedIsa scoped(isa);
+    for (int threads : {1, 2, 3}) {
+      omp_set_num_threads(threads);
+      for (Case c : {Case{13, 11, 4, 2, 9, 13}, Case{12, 12, 8, 4, 17, 23}, Case{7, 5, 3, 1, 11, 6},
+                     Case{5, 9, 5, 3, 7, 10}, Case{80, 80, 8, 4, 33, 41}, Case{3, 4, 4, 2, 1, 1}}) {
+        Deconv2dShape s{c.in_c, c.out_c, c.k, c.stride};
+        const auto in = randv(std::size_t(c.in_c) * c.H * c.W, 3 + c.k),
+                   w = randv(std::size_t(c.in_c) * c.out_c * c.k * c.k, 4 + c.k);
+        const auto p = ss::kernels::deconv2d_pack(s, w.data());
+        const std::size_t n = std::size_t(c.out_c) * s.out_h(c.H) * s.out_w(c.W);
+        std::vector<float> ref(n), opt(n, 12345.f);
+        ss::kernels::deconv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), ref.data());
+        const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, c.H, c.W, threads);
+        std::vector<float> scratch(sf);
+        ss::kernels::deconv2d_f32(p, in.data(), c.H, c.W, opt.data(), scratch.data(), sf);
+        double max_ref = 0;
+        for (float v : ref) max_ref = std::max(max_ref, double(std::fabs(v)));
+        for (std::size_t i = 0; i < n; ++i)
+          ASSERT_NEAR(opt[i], ref[i], 1e-5 * (1 + max_ref))
+              << ss::kernels::isa_name(isa) << " threads " << threads << " shape " << c.in_c << "->" << c.out_c
+              << " k" << c.k << " s" << c.stride << " " << c.H << "x" << c.W << " at " << i;
+      }
     }
   }
   omp_set_num_threads(saved);
 }
 
-TEST(BlurKernels, DeconvOptimizedRunsOnOneBandOfScratch) {
-  // Less scratch than the planned thread count only lowers the parallelism.
-  Deconv2dShape s{6, 4, 4, 2};
-  const int H = 31, W = 9;
-  const auto in = randv(std::size_t(6) * H * W, 7), w = randv(6 * 4 * 16, 8);
+// The scratch need is exact: it suffices, and one float less is refused
+// (an Internal error, never a write past the end).
+TEST(BlurKernels, DeconvOptimizedNeedsExactlyItsScratch) {
+  Deconv2dShape s{80, 80, 8, 4};
+  const int H = 33, W = 41;
+  const auto in = randv(std::size_t(80) * H * W, 7), w = randv(std::size_t(80) * 80 * 64, 8);
   const auto p = ss::kernels::deconv2d_pack(s, w.data());
-  const std::size_t one = ss::kernels::deconv2d_scratch_floats(p, H, W, 1);
-  std::vector<float> scratch(one), ref(std::size_t(4) * s.out_h(H) * s.out_w(W)), opt(ref.size());
+  const std::size_t need = ss::kernels::deconv2d_scratch_floats(p, H, W);
+  EXPECT_EQ(need, ss::kernels::deconv2d_scratch_floats(p, H, W, 7)) << "the need depends on the thread count";
+  std::vector<float> scratch(need), ref(std::size_t(80) * s.out_h(H) * s.out_w(W)), opt(ref.size());
   ss::kernels::deconv2d_f32_ref(s, in.data(), H, W, w.data(), ref.data());
-  ss::kernels::deconv2d_f32(p, in.data(), H, W, opt.data(), scratch.data(), one);
-  for (std::size_t i = 0; i < ref.size(); ++i) ASSERT_NEAR(opt[i], ref[i], 1e-4);
-  EXPECT_ANY_THROW(ss::kernels::deconv2d_f32(p, in.data(), H, W, opt.data(), scratch.data(), one / 2));
+  ss::kernels::deconv2d_f32(p, in.data(), H, W, opt.data(), scratch.data(), need);
+  double max_ref = 0;
+  for (float v : ref) max_ref = std::max(max_ref, double(std::fabs(v)));
+  for (std::size_t i = 0; i < ref.size(); ++i) ASSERT_NEAR(opt[i], ref[i], 1e-5 * (1 + max_ref));
+  EXPECT_ANY_THROW(ss::kernels::deconv2d_f32(p, in.data(), H, W, opt.data(), scratch.data(), need - 1));
 }
 
 TEST(BlurKernels, DeconvReferenceModeDispatch) {
