@@ -20,7 +20,6 @@ option(SHUTTERSCOPE_BUILD_BENCH "Build the Google Benchmark suites" ON)
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
 
-find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 
 # Kernel ISA copies: every kernels/*_isa.cpp is compiled once per ISA into an
@@ -69,7 +68,7 @@ list(REMOVE_ITEM SS_KERNELS_SRC ${SS_KERNELS_ISA_SRC})
 add_library(ss_kernels STATIC ${SS_KERNELS_SRC} ${SS_KERNEL_ISA_OBJECTS})
 target_include_directories(ss_kernels PUBLIC ${CMAKE_SOURCE_DIR})
 target_compile_definitions(ss_kernels PRIVATE ${SS_KERNEL_ISA_DEFS})
-target_link_libraries(ss_kernels PUBLIC OpenMP::OpenMP_CXX Eigen3::Eigen)
+target_link_libraries(ss_kernels PUBLIC OpenMP::OpenMP_CXX)
 
 file(GLOB SS_NN_SRC CONFIGURE_DEPENDS nn/*.cpp)
 add_library(ss_nn STATIC ${SS_NN_SRC})

@@ -24,7 +24,7 @@ gxx="$(ls -d /usr/include/c++/* | sort -V | tail -1)"
 ver="$(basename "$gxx")"
 flags=(--target=aarch64-linux-gnu -std=c++17 -O2 -c -Wall -Wextra -Wno-unused-parameter -Werror -fopenmp
        -I"$root" -isystem "$tmp/shim" -isystem "$gxx" -isystem "/usr/include/x86_64-linux-gnu/c++/$ver"
-       -isystem /usr/include -isystem /usr/include/x86_64-linux-gnu -isystem /usr/include/eigen3)
+       -isystem /usr/include -isystem /usr/include/x86_64-linux-gnu)
 n=0
 for src in "$root"/kernels/*.cpp; do
   name="$(basename "$src" .cpp)"

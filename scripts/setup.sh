@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 # Build: compiler, CMake, the C++ libraries. Reference/golden data: Debian's
 # torch + torchvision (PyTorch reference), numpy + h5py (converters, fixtures).
-PKGS=(build-essential cmake pkg-config libeigen3-dev libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev
+PKGS=(build-essential cmake pkg-config libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev
       libgtest-dev libbenchmark-dev libomp-dev
       python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage
       opencv-doc ffmpeg)

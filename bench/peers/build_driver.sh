@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Compiles bench/peers/ss_raft_time.cpp against a build dir's static libraries
-# (same flags as the Release build) when it is missing or older than its
+# (the Release build's flags; no -march, like the portable product build, so
+# no inline function of the driver can carry AVX-512 into shared code) when it is missing or older than its
 # inputs, and prints its path. Used by run_peers.sh and memory.sh.
 #   bench/peers/build_driver.sh BUILD_DIR OUT_DIR
 set -euo pipefail
@@ -16,8 +17,8 @@ driver="$out/ss_raft_time"
 if [[ ! -x "$driver" || "$here/ss_raft_time.cpp" -nt "$driver" || "$build/libss_models.a" -nt "$driver" ||
       "$build/libss_kernels.a" -nt "$driver" || "$build/libss_nn.a" -nt "$driver" ]]; then
   echo "# compiling $driver" >&2
-  c++ -std=gnu++17 -O3 -DNDEBUG -march=native -fopenmp -fno-math-errno \
-    -I"$root" -I/usr/include/hdf5/serial -isystem /usr/include/eigen3 \
+  c++ -std=gnu++17 -O3 -DNDEBUG -fopenmp -fno-math-errno \
+    -I"$root" -I/usr/include/hdf5/serial \
     "$here/ss_raft_time.cpp" -o "$driver.tmp" \
     "$build/libss_models.a" "$build/libss_nn.a" "$build/libss_kernels.a" \
     -L/usr/lib/x86_64-linux-gnu/hdf5/serial -lhdf5
