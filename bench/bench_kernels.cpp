@@ -25,11 +25,8 @@
 #include "kernels/conv2d.h"
 #include "kernels/correlation.h"
 #include "kernels/isa.h"
+#include "kernels/peak.h"
 #include "kernels/sampling.h"
-
-#if defined(__x86_64__)
-#include <immintrin.h>
-#endif
 
 using namespace ss::kernels;
 
@@ -43,88 +40,9 @@ std::vector<float> rnd(std::size_t n, unsigned seed, float lo = -1.f, float hi =
   return v;
 }
 
-double thread_cpu_seconds() {
-  timespec ts;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return ts.tv_sec + 1e-9 * ts.tv_nsec;
-}
-
-// FLOPs per CPU-second of independent FMA chains in registers on one thread:
-// 12 vector accumulators cover latency x throughput (4 x 2) of the FMA pipes.
-// One loop per ISA, each compiled for its ISA with a target attribute (the
-// rest of the bench is portable code), run for the kernels' active ISA.
-#if defined(__x86_64__)
-#pragma GCC diagnostic push
-// GCC 12's _mm512_set1_ps passes an undefined vector as merge source: a known
-// false positive (see kernels/simd_platform.h).
-#pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-__attribute__((target("avx512f"))) double fma_loop_avx512(long iters, float* sink) {
-  __m512 a[12];
-  for (int i = 0; i < 12; ++i) a[i] = _mm512_set1_ps(1.f + i * 1e-3f);
-  const __m512 m = _mm512_set1_ps(0.999999f), c = _mm512_set1_ps(1e-7f);
-  for (long it = 0; it < iters; ++it)
-    for (int i = 0; i < 12; ++i) a[i] = _mm512_fmadd_ps(a[i], m, c);
-  for (int i = 0; i < 12; ++i) *sink += _mm512_reduce_add_ps(a[i]);
-  return double(iters) * 12 * 16 * 2;
-}
-#pragma GCC diagnostic pop
-
-__attribute__((target("avx2,fma"))) double fma_loop_avx2(long iters, float* sink) {
-  __m256 a[12];
-  for (int i = 0; i < 12; ++i) a[i] = _mm256_set1_ps(1.f + i * 1e-3f);
-  const __m256 m = _mm256_set1_ps(0.999999f), c = _mm256_set1_ps(1e-7f);
-  for (long it = 0; it < iters; ++it)
-    for (int i = 0; i < 12; ++i) a[i] = _mm256_fmadd_ps(a[i], m, c);
-  float tmp[8];
-  for (int i = 0; i < 12; ++i) {
-    _mm256_storeu_ps(tmp, a[i]);
-    for (float x : tmp) *sink += x;
-  }
-  return double(iters) * 12 * 8 * 2;
-}
-#endif
-
-// Multiply then add, which is what the scalar copy's code compiles to on a
-// baseline x86-64 (no FMA unit to assume; std::fma would be a libm call
-// there); the compiler may pack the 32 chains into SSE2/NEON vectors, as it
-// does in the scalar kernels.
-double fma_loop_scalar(long iters, float* sink) {
-  float a[8][4];
-  for (int i = 0; i < 8; ++i)
-    for (int j = 0; j < 4; ++j) a[i][j] = 1.f + i * 1e-3f;
-  for (long it = 0; it < iters; ++it)
-    for (int i = 0; i < 8; ++i)
-      for (int j = 0; j < 4; ++j) a[i][j] = a[i][j] * 0.999999f + 1e-7f;
-  for (int i = 0; i < 8; ++i)
-    for (int j = 0; j < 4; ++j) *sink += a[i][j];
-  return double(iters) * 8 * 4 * 2;
-}
-
-double fma_peak_one_thread() {
-  const long iters = 20'000'000;
-  const double t0 = thread_cpu_seconds();
-  float sink = 0.f;
-  double flops = 0;
-  switch (active_isa()) {
-#if defined(__x86_64__)
-    case Isa::Avx512: flops = fma_loop_avx512(iters, &sink); break;
-    case Isa::Avx2: flops = fma_loop_avx2(iters, &sink); break;
-#endif
-    default: flops = fma_loop_scalar(iters, &sink); break;  // NEON: the compiler vectorises this one
-  }
-  const double s = thread_cpu_seconds() - t0;
-  benchmark::DoNotOptimize(sink);
-  return flops / s;
-}
-
-// One core's FMA peak per CPU-second; the best of three runs, measured once.
-double fma_peak() {
-  static double peak = 0;
-  if (peak == 0)
-    for (int i = 0; i < 3; ++i) peak = std::max(peak, fma_peak_one_thread());
-  return peak;
-}
+// One core's FMA peak per CPU-second for the active ISA (kernels/peak.h: the
+// same measurement `--profile` divides by).
+double fma_peak() { return ss::kernels::fma_peak_gflops_per_core() * 1e9; }
 
 void BM_Kernels_FmaPeak(benchmark::State& st) {
   double p = 0;

@@ -8,6 +8,7 @@
 
 #include "estimator/cli.h"
 #include "kernels/isa.h"
+#include "kernels/peak.h"
 #include "kernels/kernel_path.h"
 #include "nn/error.h"
 #include "nn/profiler.h"
@@ -53,7 +54,9 @@ models::FlowOptions FlowCliOptions::to_flow_options() const {
 }
 
 void finish_common_options(const CommonOptions& o) {
-  if (o.profile) std::cerr << nn::Profiler::instance().table(0);
+  // "% peak" is of every thread's measured FMA peak on the active kernels.
+  if (o.profile)
+    std::cerr << nn::Profiler::instance().table(kernels::fma_peak_gflops_per_core() * omp_get_max_threads());
 }
 
 }  // namespace ss::cli

@@ -30,5 +30,7 @@ void max_pool2x2_ceil_f32_opt(const float* in, int N, int H, int W, float* out);
 void upsample_bilinear_ac_f32_opt(const float* in, int C, int H, int W, int Ho, int Wo, float scale, float* out);
 void convex_upsample8_f32_opt(const float* flow, const float* mask, int H, int W, float* out);
 
+double fma_peak_loop_opt(long iters, float* sink);
+
 }  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels

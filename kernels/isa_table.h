@@ -32,6 +32,9 @@ struct KernelTable {
   void (*max_pool2x2_ceil)(const float* in, int N, int H, int W, float* out);
   void (*upsample_bilinear_ac)(const float* in, int C, int H, int W, int Ho, int Wo, float scale, float* out);
   void (*convex_upsample8)(const float* flow, const float* mask, int H, int W, float* out);
+  // Runs `iters` rounds of independent FMA chains; returns the FLOPs done
+  // and adds the chains' values into *sink (kernels/peak.h).
+  double (*fma_peak_loop)(long iters, float* sink);
 };
 
 // The table of a compiled-in ISA (the CPU is not consulted: callers check

@@ -4,6 +4,7 @@
 #include <hdf5.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -225,4 +226,16 @@ TEST_F(CliFlow, CorrBudgetSwitchesAutoToAlternate) {
   std::string ms, share, gflops;
   line >> ms >> share >> gflops;
   EXPECT_EQ(gflops, "0.0") << r.err;
+  // The update stage has FLOPs, so its "% peak" (of the measured FMA peak of
+  // the threads in use) is a percentage in (0, 100].
+  const std::size_t up = r.err.find("\nupdate");
+  ASSERT_NE(up, std::string::npos) << r.err;
+  std::istringstream uline(r.err.substr(up + std::strlen("\nupdate"), r.err.find('\n', up + 1) - up));
+  std::string pct;
+  uline >> ms >> share >> gflops >> pct;
+  ASSERT_FALSE(pct.empty());
+  EXPECT_EQ(pct.back(), '%') << r.err;
+  const double v = std::atof(pct.c_str());
+  EXPECT_GT(v, 0.0) << r.err;
+  EXPECT_LE(v, 100.0) << r.err;
 }

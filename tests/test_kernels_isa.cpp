@@ -2,6 +2,8 @@
 // overrides and their errors. That each ISA copy computes the right thing is
 // in the per-kernel tests, which run over every copy.
 #include <gtest/gtest.h>
+
+#include <cmath>
 #include <sys/wait.h>
 
 #include <cstdio>
@@ -12,6 +14,7 @@
 
 #include "kernels/conv2d.h"
 #include "kernels/isa.h"
+#include "kernels/peak.h"
 #include "nn/error.h"
 #include "tests/test_env.h"
 
@@ -174,4 +177,16 @@ TEST(KernelsIsa, EnvironmentChoosesLowersAndRejects) {
   EXPECT_EQ(r.out.rfind("shutterscope: error: SHUTTERSCOPE_ISA=avx512: this CPU lacks AVX-512", 0), 0u) << r.out;
   EXPECT_NE(r.out.find("(supported here: avx2, scalar)"), std::string::npos) << r.out;
 #endif
+}
+
+// The yardstick of --profile's "% peak": a positive, finite rate for every ISA
+// this machine runs, measured once per ISA and then the same value.
+TEST(KernelIsa, FmaPeakIsMeasuredOncePerIsa) {
+  for (const Isa isa : supported_isas()) {
+    ScopedIsa scoped(isa);
+    const double p = fma_peak_gflops_per_core();
+    EXPECT_GT(p, 0.0) << isa_name(isa);
+    EXPECT_TRUE(std::isfinite(p)) << isa_name(isa);
+    EXPECT_EQ(fma_peak_gflops_per_core(), p) << isa_name(isa);
+  }
 }
