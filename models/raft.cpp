@@ -192,8 +192,8 @@ CorrMode Raft::corr_mode_for(int h, int w) const {
   return pyramid_bytes(h8, w8, cfg_.levels) > opt_.corr_budget_bytes ? CorrMode::Alternate : CorrMode::AllPairs;
 }
 
-// The single list of per-resolution buffers: run once with a counting
-// planner to size the arena, then with the arena itself. Buffers that are
+// The single list of per-resolution buffers: run once planning to size the
+// arena, then carving it. Buffers that are
 // never live at the same time share bytes (mark/release), which is what keeps
 // RAFT-large at 1080p under 1 GB:
 //   persistent     the feature maps, the pyramid, the GRU state and what the
@@ -206,8 +206,7 @@ CorrMode Raft::corr_mode_for(int h, int w) const {
 //                  the heads' outputs computed after it.
 // Nothing in the update phase may be read before it is written in the same
 // iteration: the encoders overwrite those bytes on every frame pair.
-template <class Alloc>
-void Raft::layout(Alloc& al, int hp, int wp, CorrMode mode) {
+void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
   const RaftConfig& c = cfg_;
   const int h = hp / 8, w = wp / 8, hd = c.hidden;
   const int gru_c = hd + c.context + c.motion_dim() + 2;
@@ -236,8 +235,8 @@ void Raft::layout(Alloc& al, int hp, int wp, CorrMode mode) {
   // --- Encoder phase
   b.img1 = al.alloc(Shape{3, hp, wp});
   b.img2 = al.alloc(Shape{3, hp, wp});
-  b.enc_scratch_floats = std::max(fnet_.scratch_floats(hp, wp), cnet_.scratch_floats(hp, wp));
-  b.enc_scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(b.enc_scratch_floats, 1))}).data();
+  const std::size_t enc_s = std::max(fnet_.scratch_floats(hp, wp), cnet_.scratch_floats(hp, wp));
+  b.enc_scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(enc_s, 1))}).data();
   al.release(phases);
 
   // --- Update phase: conv and lookup scratch, the largest need of any one
@@ -247,7 +246,6 @@ void Raft::layout(Alloc& al, int hp, int wp, CorrMode mode) {
                                &convq_[1], &fh1_, &fh2_, &mask2_, &fh1_mask0_})
     if (cv->defined()) s = std::max(s, cv->scratch_floats(h, w));
   if (mode == CorrMode::Alternate) s = std::max(s, kernels::corr_lookup_alt_scratch_floats(c.fnet_dim, h, w, c.radius));
-  b.scratch_floats = s;
   b.scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(s, 1))}).data();
   const std::size_t before_gru_end = al.mark();
   // Written and read between the lookup and the GRU's blend.
@@ -266,23 +264,12 @@ void Raft::layout(Alloc& al, int hp, int wp, CorrMode mode) {
 
 void Raft::plan(int hp, int wp, CorrMode mode) {
   if (hp == hp_ && wp == wp_ && mode == planned_mode_) return;
-  struct Planner {
-    nn::ArenaPlanner p;
-    Tensor alloc(Shape s) { p.add(s); return Tensor(nullptr, s); }
-    std::size_t mark() const { return p.mark(); }
-    void release(std::size_t m) { p.release(m); }
-  } planner;
-  layout(planner, hp, wp, mode);
-  struct InArena {
-    nn::Arena& a;
-    Tensor alloc(Shape s) { return a.alloc(s); }
-    std::size_t mark() const { return a.mark(); }
-    void release(std::size_t m) { a.release(m); }
-  };
+  nn::ArenaPass planning;
+  layout(planning, hp, wp, mode);
   arena_.reset();
-  arena_.reserve(planner.p.bytes());
-  InArena in_arena{arena_};
-  layout(in_arena, hp, wp, mode);
+  arena_.reserve(planning.planned_bytes());
+  nn::ArenaPass carving(arena_);
+  layout(carving, hp, wp, mode);
   hp_ = hp;
   wp_ = wp;
   planned_mode_ = mode;

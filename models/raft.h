@@ -99,8 +99,7 @@ class Raft : public OpticalFlowModel {
   void init_layers();
   nn::Manifest layer_manifest(bool bn_aliases) const;
   void plan(int hp, int wp, CorrMode mode);
-  template <class Alloc>
-  void layout(Alloc& al, int hp, int wp, CorrMode mode);
+  void layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode);
   void emit(const std::string& name, const nn::Tensor& t) const {
     if (trace_) trace_(name, t);
   }
@@ -141,10 +140,8 @@ class Raft : public OpticalFlowModel {
     nn::Tensor flow_lr;           // (2, h, w) coords1 - coords0
     nn::Tensor mask;              // (576, h, w) large only
     nn::Tensor flow_up;           // (2, Hp, Wp)
-    float* enc_scratch = nullptr;  // encoders' activations and conv scratch, enc_scratch_floats
-    std::size_t enc_scratch_floats = 0;
-    float* scratch = nullptr;      // update-loop conv / lookup scratch, scratch_floats
-    std::size_t scratch_floats = 0;
+    float* enc_scratch = nullptr;  // encoders' activations and conv scratch
+    float* scratch = nullptr;      // update-loop conv / lookup scratch
     int pyr_levels = 0;           // levels with a non-empty grid
   } b_;
 };

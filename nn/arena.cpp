@@ -15,10 +15,10 @@ void Arena::reserve(std::size_t bytes) {
   capacity_ = bytes;
 }
 
-std::size_t Arena::bytes_for(Shape s) { return round_up(padded_floats(s.numel()) * sizeof(float), kTensorAlign); }
+std::size_t Arena::bytes_for_floats(std::size_t n) { return round_up(padded_floats(n) * sizeof(float), kTensorAlign); }
 
 float* Arena::alloc_floats(std::size_t n) {
-  const std::size_t bytes = round_up(padded_floats(n) * sizeof(float), kTensorAlign);
+  const std::size_t bytes = bytes_for_floats(n);
   if (used_ + bytes > capacity_)
     throw Error(ErrorKind::Internal, "arena exhausted: need " + std::to_string(used_ + bytes) +
                                          " bytes, planned " + std::to_string(capacity_));
@@ -34,6 +34,24 @@ Tensor Arena::alloc(Shape s) {
   Tensor t = alloc_uninit(s);
   std::memset(t.data(), 0, padded_floats(s.numel()) * sizeof(float));
   return t;
+}
+
+Tensor ArenaPass::alloc(Shape s) {
+  if (!planning()) return arena_->alloc(s);
+  planner_.add(s);
+  return Tensor(nullptr, s);
+}
+
+Tensor ArenaPass::alloc_uninit(Shape s) {
+  if (!planning()) return arena_->alloc_uninit(s);
+  planner_.add(s);
+  return Tensor(nullptr, s);
+}
+
+float* ArenaPass::alloc_floats(std::size_t n) {
+  if (!planning()) return arena_->alloc_floats(n);
+  planner_.add_floats(n);
+  return nullptr;
 }
 
 }  // namespace ss::nn

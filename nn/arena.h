@@ -18,8 +18,10 @@ class Arena {
 
   // Replaces the block with one of at least `bytes` bytes (no-op if already big enough).
   void reserve(std::size_t bytes);
-  // Bytes a tensor of this shape takes in the arena (padded and aligned).
-  static std::size_t bytes_for(Shape s);
+  // Bytes a tensor of this shape, or n floats of scratch, take in the arena
+  // (padded and aligned).
+  static std::size_t bytes_for(Shape s) { return bytes_for_floats(s.numel()); }
+  static std::size_t bytes_for_floats(std::size_t n);
 
   Tensor alloc(Shape s);                // zero-filled
   Tensor alloc_uninit(Shape s);         // contents undefined
@@ -47,7 +49,7 @@ class Arena {
 class ArenaPlanner {
  public:
   void add(Shape s) { grow(Arena::bytes_for(s)); }
-  void add_floats(std::size_t n) { grow(padded_floats(n) * sizeof(float)); }
+  void add_floats(std::size_t n) { grow(Arena::bytes_for_floats(n)); }
   std::size_t mark() const { return used_; }
   void release(std::size_t mark) { used_ = mark; }
   std::size_t bytes() const { return high_water_; }
@@ -58,6 +60,29 @@ class ArenaPlanner {
     if (used_ > high_water_) high_water_ = used_;
   }
   std::size_t used_ = 0, high_water_ = 0;
+};
+
+// One run of a model's allocation sequence, either planning (an ArenaPlanner
+// counts; tensors have no storage, scratch is null) or carving an arena that
+// was reserved with the plan. A model writes its buffer list once against this
+// and runs it twice, so the plan and the layout cannot disagree.
+class ArenaPass {
+ public:
+  ArenaPass() = default;  // planning
+  explicit ArenaPass(Arena& a) : arena_(&a) {}
+
+  bool planning() const { return arena_ == nullptr; }
+  Tensor alloc(Shape s);         // zero-filled
+  Tensor alloc_uninit(Shape s);  // contents undefined
+  float* alloc_floats(std::size_t n);
+  std::size_t mark() const { return planning() ? planner_.mark() : arena_->mark(); }
+  void release(std::size_t m) { planning() ? planner_.release(m) : arena_->release(m); }
+  // What a planning pass reached: the arena size the layout needs.
+  std::size_t planned_bytes() const { return planner_.bytes(); }
+
+ private:
+  Arena* arena_ = nullptr;
+  ArenaPlanner planner_;
 };
 
 }  // namespace ss::nn
