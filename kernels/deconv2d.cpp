@@ -56,6 +56,7 @@ int band_rows(const Deconv2dShape& s, int H, int W) {
 }
 
 struct DeconvScratch {
+  int rows = 0;  // input rows per band
   std::size_t band_in = 0, taps = 0, gemm = 0;
   std::size_t total() const { return band_in + taps + gemm; }
 };
@@ -64,6 +65,7 @@ DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
   const Deconv2dShape& s = p.shape;
   const int nb = band_rows(s, H, W);
   DeconvScratch d;
+  d.rows = nb;
   // A single band reads the input in place; several need a contiguous copy
   // (channel planes of a band are H*W apart in the input).
   d.band_in = nb < H ? std::size_t(s.in_c) * nb * W : 0;
@@ -74,7 +76,7 @@ DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
 
 }  // namespace
 
-std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W, int /*threads*/) {
+std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W) {
   return scratch_plan(p, H, W).total();
 }
 
@@ -88,7 +90,7 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
   const DeconvScratch plan = scratch_plan(p, H, W);
   if (!scratch || scratch_floats < plan.total())
     throw Error(ErrorKind::Internal, "deconv2d_f32: scratch smaller than deconv2d_scratch_floats()");
-  const int Ho = s.out_h(H), Wo = s.out_w(W), k = s.k, st = s.stride, nb = band_rows(s, H, W);
+  const int Ho = s.out_h(H), Wo = s.out_w(W), k = s.k, st = s.stride, nb = plan.rows;
   float* band_in = scratch;                 // (in_c, rows, W) when there are several bands
   float* taps = scratch + plan.band_in;     // (out_c*k*k, rows, W)
   float* gemm_scratch = taps + plan.taps;

@@ -38,10 +38,9 @@ struct PackedDeconv2d {
 PackedDeconv2d deconv2d_pack(const Deconv2dShape& s, const float* weight_iokk);
 
 // Floats of scratch deconv2d_f32 needs for an (H,W) input: one band's input
-// copy and taps, plus the GEMM's scratch. `threads` is accepted for callers
-// that plan per thread count; the need does not depend on it (bands run one
-// after another, each using every thread).
-std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W, int threads = 0);
+// copy and taps, plus the GEMM's scratch. It does not depend on the thread
+// count: bands run one after another, each using every thread.
+std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W);
 
 // Dispatches on kernel_path(); scratch may be null only in reference mode,
 // otherwise it must hold deconv2d_scratch_floats() floats. `out` is

@@ -1,6 +1,5 @@
 #include "models/blurnet.h"
 
-#include <omp.h>
 
 #include <algorithm>
 #include <cmath>
@@ -85,40 +84,6 @@ nn::Manifest blurnet_manifest(const BlurNetConfig& c) {
   return m;
 }
 
-// Stack-discipline allocator over the arena; in plan mode it only tracks the
-// peak the same sequence of allocations would reach.
-struct BlurNet::Mem {
-  nn::Arena* arena = nullptr;
-  bool plan = false;
-  std::size_t used = 0, peak = 0;
-  static std::size_t bytes(std::size_t floats) {
-    return nn::Arena::bytes_for(nn::Shape{1, 1, int(floats)});
-  }
-  nn::Tensor tensor(nn::Shape s) {
-    if (plan) {
-      used += nn::Arena::bytes_for(s);
-      peak = std::max(peak, used);
-      return nn::Tensor(nullptr, s);
-    }
-    return arena->alloc_uninit(s);
-  }
-  float* floats(std::size_t n) {
-    if (plan) {
-      used += bytes(n);
-      peak = std::max(peak, used);
-      return nullptr;
-    }
-    return arena->alloc_floats(n);
-  }
-  std::size_t mark() const { return plan ? used : arena->mark(); }
-  void release(std::size_t m) {
-    if (plan)
-      used = m;
-    else
-      arena->release(m);
-  }
-};
-
 BlurNet::BlurNet(const nn::WeightStore& ws, const BlurOptions& opt) : opt_(opt) {
   if (ws.attr("model") != "blurnet")
     throw Error(ErrorKind::BadWeights,
@@ -201,19 +166,18 @@ double BlurNet::flops(int H, int W) const {
   return 2 * f;
 }
 
-nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, Mem& mem,
+nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, nn::ArenaPass& mem,
                             std::map<std::string, nn::Tensor>* blobs) {
   const BlurNetSizes sh = blurnet_sizes(h), sw = blurnet_sizes(w);
   if (!sh.valid || !sw.valid) throw Error(ErrorKind::Internal, "blurnet forward on an invalid size");
   const int n = cfg_.classes();
   const int* c = cfg_.widths;
-  const int nt = omp_get_max_threads();
   auto keep = [&](const char* name, const nn::Tensor& t) {
-    if (blobs && !mem.plan) (*blobs)[name] = t.clone();
+    if (blobs && !mem.planning()) (*blobs)[name] = t.clone();
   };
 
-  nn::Tensor x = mem.tensor({3, h, w});  // (3,h,w) BGR - mean
-  if (!mem.plan) {
+  nn::Tensor x = mem.alloc_uninit({3, h, w});  // (3,h,w) BGR - mean
+  if (!mem.planning()) {
     const std::size_t hw = std::size_t(h) * w;
 #pragma omp parallel for schedule(static)
     for (int y = 0; y < h; ++y) {
@@ -231,11 +195,11 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
   // the conv output, so the conv output and its scratch are released at once.
   auto conv_pool = [&](int i, const nn::Tensor& in, int ih, int iw, int oh, int ow, int ph, int pw,
                        const char* cname, const char* pname) {
-    nn::Tensor pooled = mem.tensor({c[i], ph, pw});  // (c_i, ph, pw)
+    nn::Tensor pooled = mem.alloc_uninit({c[i], ph, pw});  // (c_i, ph, pw)
     const std::size_t m = mem.mark();
-    nn::Tensor out = mem.tensor({c[i], oh, ow});  // (c_i, oh, ow)
-    float* scr = mem.floats(kernels::conv2d_scratch_floats(conv_[i], ih, iw));
-    if (!mem.plan) {
+    nn::Tensor out = mem.alloc_uninit({c[i], oh, ow});  // (c_i, oh, ow)
+    float* scr = mem.alloc_floats(kernels::conv2d_scratch_floats(conv_[i], ih, iw));
+    if (!mem.planning()) {
       kernels::conv2d_f32(conv_[i], in.data(), ih, iw, kernels::Activation::ReLU, out.data(), scr);
       kernels::max_pool2x2_ceil_f32(out.data(), c[i], oh, ow, pooled.data());
     }
@@ -249,13 +213,13 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
   nn::Tensor pool3 = conv_pool(2, pool2, sh.pool2, sw.pool2, sh.conv3, sw.conv3, sh.pool3, sw.pool3, "conv3", "pool3");  // (c3, pool3 h, w)
   nn::Tensor pool4 = conv_pool(3, pool3, sh.pool3, sw.pool3, sh.conv4, sw.conv4, sh.pool4, sw.pool4, "conv4", "pool4");  // (c4, pool4 h, w)
 
-  nn::Tensor score_fr = mem.tensor({n, sh.conv5, sw.conv5});  // (n, h5, w5)
+  nn::Tensor score_fr = mem.alloc_uninit({n, sh.conv5, sw.conv5});  // (n, h5, w5)
   {
     const std::size_t m = mem.mark();
-    nn::Tensor conv5 = mem.tensor({c[4], sh.conv5, sw.conv5});  // (c5, h5, w5)
-    float* scr = mem.floats(std::max(kernels::conv2d_scratch_floats(conv_[4], sh.pool4, sw.pool4),
+    nn::Tensor conv5 = mem.alloc_uninit({c[4], sh.conv5, sw.conv5});  // (c5, h5, w5)
+    float* scr = mem.alloc_floats(std::max(kernels::conv2d_scratch_floats(conv_[4], sh.pool4, sw.pool4),
                                      kernels::conv2d_scratch_floats(score_fr_, sh.conv5, sw.conv5)));
-    if (!mem.plan) {
+    if (!mem.planning()) {
       kernels::conv2d_f32(conv_[4], pool4.data(), sh.pool4, sw.pool4, kernels::Activation::ReLU, conv5.data(), scr);
       kernels::conv2d_f32(score_fr_, conv5.data(), sh.conv5, sw.conv5, kernels::Activation::None, score_fr.data(),
                           scr);
@@ -267,11 +231,11 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
 
   auto deconv = [&](const kernels::PackedDeconv2d& p, const nn::Tensor& in, int ih, int iw, int oh, int ow,
                     const char* name) {
-    nn::Tensor out = mem.tensor({n, oh, ow});  // (n, oh, ow)
+    nn::Tensor out = mem.alloc_uninit({n, oh, ow});  // (n, oh, ow)
     const std::size_t m = mem.mark();
-    const std::size_t sf = kernels::deconv2d_scratch_floats(p, ih, iw, nt);
-    float* scr = mem.floats(sf);
-    if (!mem.plan) kernels::deconv2d_f32(p, in.data(), ih, iw, out.data(), scr, sf);
+    const std::size_t sf = kernels::deconv2d_scratch_floats(p, ih, iw);
+    float* scr = mem.alloc_floats(sf);
+    if (!mem.planning()) kernels::deconv2d_f32(p, in.data(), ih, iw, out.data(), scr, sf);
     keep(name, out);
     mem.release(m);
     return out;
@@ -280,10 +244,10 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
   auto skip = [&](const kernels::PackedConv2d& p, const nn::Tensor& pool, int ph, int pw, nn::Tensor& acc, int off,
                   const char* sname, const char* cname, const char* fname) {
     const std::size_t m = mem.mark();
-    nn::Tensor sc = mem.tensor({n, ph, pw});  // (n, ph, pw)
-    float* scr = mem.floats(kernels::conv2d_scratch_floats(p, ph, pw));
+    nn::Tensor sc = mem.alloc_uninit({n, ph, pw});  // (n, ph, pw)
+    float* scr = mem.alloc_floats(kernels::conv2d_scratch_floats(p, ph, pw));
     const int ah = acc.h(), aw = acc.w();
-    if (!mem.plan) {
+    if (!mem.planning()) {
       kernels::conv2d_f32(p, pool.data(), ph, pw, kernels::Activation::None, sc.data(), scr);
       if (blobs) {
         keep(sname, sc);
@@ -313,11 +277,10 @@ nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, M
 }
 
 std::size_t BlurNet::plan_bytes(int H, int W) const {
-  Mem mem;
-  mem.plan = true;
+  nn::ArenaPass mem;
   RgbImage none;
   const_cast<BlurNet*>(this)->forward(none, 0, 0, H, W, mem, nullptr);
-  return mem.peak;
+  return mem.planned_bytes();
 }
 
 static void check_image(const RgbImage& img) {
@@ -334,8 +297,7 @@ nn::Tensor BlurNet::logits(const RgbImage& img, std::map<std::string, nn::Tensor
   const int H = img.height, W = img.width, n = cfg_.classes();
   arena_.reset();
   arena_.reserve(plan_bytes(H, W));
-  Mem mem;
-  mem.arena = &arena_;
+  nn::ArenaPass mem(arena_);
   nn::Tensor up = forward(img, 0, 0, H, W, mem, blobs);  // (n, Hu, Wu)
   nn::Tensor out = nn::Tensor::zeros({n, H, W});         // (n, H, W)
   for (int c = 0; c < n; ++c)
@@ -438,8 +400,7 @@ BlurField BlurNet::blur(const RgbImage& img) {
   arena_.reserve(need);
   for (const Tile& t : tiles) {
     stage.add_flops(flops(t.h, t.w));
-    Mem mem;
-    mem.arena = &arena_;
+    nn::ArenaPass mem(arena_);
     nn::Tensor up = forward(img, t.y0, t.x0, t.h, t.w, mem, nullptr);  // (n, Hu, Wu)
     decode(up.data(), up.h(), up.w(), kCropOut + (t.cy0 - t.y0), kCropOut + (t.cx0 - t.x0), cfg_.u_classes,
            cfg_.v_classes, opt_.decode, t.ch, t.cw, out.blur, out.confidence, t.cy0, t.cx0);

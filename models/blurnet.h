@@ -77,12 +77,11 @@ class BlurNet : public BlurModel {
   double flops(int H, int W) const;
 
  private:
-  struct Mem;
   // Runs the net on the (h, w) window at (y0, x0) of img inside the arena (or,
-  // with mem.plan, only counts the bytes it would take) and returns the
+  // with a planning pass, only counts the bytes it would take) and returns the
   // uncropped upscore_pool2 (classes, Hu, Wu): input pixel (y, x) of the window
   // is answered at (y + 9, x + 9).
-  nn::Tensor forward(const RgbImage& img, int y0, int x0, int h, int w, Mem& mem,
+  nn::Tensor forward(const RgbImage& img, int y0, int x0, int h, int w, nn::ArenaPass& mem,
                      std::map<std::string, nn::Tensor>* blobs);
 
   BlurOptions opt_;

@@ -105,7 +105,7 @@ TEST(BlurKernels, DeconvOptimizedMatchesReference) {
         const std::size_t n = std::size_t(c.out_c) * s.out_h(c.H) * s.out_w(c.W);
         std::vector<float> ref(n), opt(n, 12345.f);
         ss::kernels::deconv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), ref.data());
-        const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, c.H, c.W, threads);
+        const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, c.H, c.W);
         std::vector<float> scratch(sf);
         ss::kernels::deconv2d_f32(p, in.data(), c.H, c.W, opt.data(), scratch.data(), sf);
         double max_ref = 0;
@@ -127,8 +127,12 @@ TEST(BlurKernels, DeconvOptimizedNeedsExactlyItsScratch) {
   const int H = 33, W = 41;
   const auto in = randv(std::size_t(80) * H * W, 7), w = randv(std::size_t(80) * 80 * 64, 8);
   const auto p = ss::kernels::deconv2d_pack(s, w.data());
+  const int saved = omp_get_max_threads();
+  omp_set_num_threads(7);
+  const std::size_t need_at_7 = ss::kernels::deconv2d_scratch_floats(p, H, W);
+  omp_set_num_threads(saved);
   const std::size_t need = ss::kernels::deconv2d_scratch_floats(p, H, W);
-  EXPECT_EQ(need, ss::kernels::deconv2d_scratch_floats(p, H, W, 7)) << "the need depends on the thread count";
+  EXPECT_EQ(need, need_at_7) << "the need depends on the thread count";
   std::vector<float> scratch(need), ref(std::size_t(80) * s.out_h(H) * s.out_w(W)), opt(ref.size());
   ss::kernels::deconv2d_f32_ref(s, in.data(), H, W, w.data(), ref.data());
   ss::kernels::deconv2d_f32(p, in.data(), H, W, opt.data(), scratch.data(), need);
