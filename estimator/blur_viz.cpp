@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "estimator/io.h"
+
 namespace ss::viz {
 
 std::array<uint8_t, 3> blur_color(float kx, float ky, float max_len) {
@@ -50,14 +52,6 @@ float blur_auto_max_len(const nn::Tensor& blur) {
 }
 
 namespace {
-
-models::RgbImage from_mat(const cv::Mat& img) {
-  models::RgbImage out;
-  out.width = img.cols;
-  out.height = img.rows;
-  out.rgb.assign(img.data, img.data + std::size_t(img.cols) * img.rows * 3);
-  return out;
-}
 
 cv::Mat field_mat(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   const int H = blur.h(), W = blur.w();
@@ -106,10 +100,10 @@ cv::Mat key_mat(float max_len, int height) {
 
 models::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   if (max_len <= 0) max_len = blur_auto_max_len(blur);
-  return from_mat(field_mat(blur, max_len, arrows, arrow_step));
+  return io::rgb_from_mat(field_mat(blur, max_len, arrows, arrow_step));
 }
 
-models::RgbImage blur_key_rgb(float max_len, int height) { return from_mat(key_mat(max_len, height)); }
+models::RgbImage blur_key_rgb(float max_len, int height) { return io::rgb_from_mat(key_mat(max_len, height)); }
 
 models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   if (max_len <= 0) max_len = blur_auto_max_len(blur);
@@ -117,7 +111,7 @@ models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows,
   cv::Mat img(key.rows, field.cols + key.cols, CV_8UC3, cv::Scalar(32, 32, 32));
   field.copyTo(img(cv::Rect(0, 0, field.cols, field.rows)));
   key.copyTo(img(cv::Rect(field.cols, 0, key.cols, key.rows)));
-  return from_mat(img);
+  return io::rgb_from_mat(img);
 }
 
 }  // namespace ss::viz

@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
 
+#include "estimator/io.h"
+
 namespace ss::viz {
 
 namespace {
@@ -13,14 +15,6 @@ const int kW = 800, kH = 460;
 const int kLeft = 80, kRight = 30, kTop = 50, kBottom = 70;
 const cv::Scalar kInk(30, 30, 30), kGrid(225, 225, 225), kBar(70, 130, 200), kMedian(200, 60, 40),
     kTrue(40, 150, 60);
-
-models::RgbImage to_rgb(const cv::Mat& m) {
-  models::RgbImage img;
-  img.width = m.cols;
-  img.height = m.rows;
-  img.rgb.assign(m.data, m.data + size_t(m.cols) * m.rows * 3);
-  return img;
-}
 
 std::string fmt(double v) {
   char b[32];
@@ -129,7 +123,7 @@ models::RgbImage histogram_chart(const std::vector<double>& values, const std::s
   cv::Mat m(kH, kW, CV_8UC3, cv::Scalar(255, 255, 255));
   if (values.empty()) {
     no_data(m, title);
-    return to_rgb(m);
+    return io::rgb_from_mat(m);
   }
   const double xmax = upper_range(values, marker);
   // Freedman-Diaconis-like bin count, clamped to stay readable.
@@ -157,7 +151,7 @@ models::RgbImage histogram_chart(const std::vector<double>& values, const std::s
     label_at(*marker, 36, "true " + fmt(*marker), kTrue);
   }
   text(m, std::to_string(values.size()) + " frames", {kLeft, kTop - 8}, 0.45, kInk, 0);
-  return to_rgb(m);
+  return io::rgb_from_mat(m);
 }
 
 models::RgbImage box_chart(const std::vector<double>& values, const std::string& title, const std::string& xl) {
@@ -166,7 +160,7 @@ models::RgbImage box_chart(const std::vector<double>& values, const std::string&
   if (values.empty()) {
     text(m, title, {kW / 2, 30}, 0.65, kInk, 1);
     text(m, "no per-frame estimates", {kW / 2, H / 2}, 0.7, kMedian, 1);
-    return to_rgb(m);
+    return io::rgb_from_mat(m);
   }
   const double q1 = quantile(values, 0.25), q2 = quantile(values, 0.5), q3 = quantile(values, 0.75);
   const double iqr = q3 - q1;
@@ -199,7 +193,7 @@ models::RgbImage box_chart(const std::vector<double>& values, const std::string&
     if (v < wlo || v > whi) cv::circle(m, {px(v), cy}, 3, kMedian, 1, cv::LINE_AA);
   text(m, "Q1 " + fmt(q1) + "   median " + fmt(q2) + "   Q3 " + fmt(q3) + "   n = " + std::to_string(values.size()),
        {kW / 2, kTop + 8}, 0.45, kInk, 1);
-  return to_rgb(m);
+  return io::rgb_from_mat(m);
 }
 
 models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
@@ -211,7 +205,7 @@ models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::v
     if (v) have.push_back(*v);
   if (frames.empty()) {
     no_data(m, title);
-    return to_rgb(m);
+    return io::rgb_from_mat(m);
   }
   const double fmin = double(frames.front()), fmax = std::max(double(frames.back()), fmin + 1);
   const double ymax = upper_range(have.empty() ? std::vector<double>{1.0} : have, band ? std::optional<double>(band->second) : std::nullopt);
@@ -240,7 +234,7 @@ models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::v
     cv::circle(m, p, 3, kBar, cv::FILLED, cv::LINE_AA);
     prev = p;
   }
-  return to_rgb(m);
+  return io::rgb_from_mat(m);
 }
 
 }  // namespace ss::viz

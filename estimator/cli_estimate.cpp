@@ -133,22 +133,10 @@ nn::Tensor crop(const nn::Tensor& t, int x0, int y0, int w, int h) {
   return c;
 }
 
-cv::Mat as_mat(const models::RgbImage& img) {
-  return cv::Mat(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data())).clone();
-}
-
-models::RgbImage from_mat(const cv::Mat& m) {
-  models::RgbImage img;
-  img.width = m.cols;
-  img.height = m.rows;
-  img.rgb.assign(m.data, m.data + size_t(m.cols) * m.rows * 3);
-  return img;
-}
-
 // One labelled panel, scaled by an integer factor (nearest: pixels stay visible).
 cv::Mat panel(const models::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
              const std::vector<std::string>& caption = {}) {
-  cv::Mat m = as_mat(img), big;
+  cv::Mat m = io::mat_from_rgb(img), big;
   cv::resize(m, big, {}, scale, scale, cv::INTER_NEAREST);
   if (p)
     cv::rectangle(big, {(p->x - ox) * scale, (p->y - oy) * scale},
@@ -211,7 +199,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   const est::Patch& p = pick->patches.front();
   // Whole frame with the patch.
   {
-    cv::Mat m = as_mat(f0);
+    cv::Mat m = io::mat_from_rgb(f0);
     for (const auto& q : pick->patches) {
       cv::rectangle(m, {q.x - 2, q.y - 2}, {q.x + q.size + 1, q.y + q.size + 1}, cv::Scalar(0, 0, 0), 3);
       cv::rectangle(m, {q.x - 1, q.y - 1}, {q.x + q.size, q.y + q.size}, cv::Scalar(255, 230, 0), 2);
@@ -221,7 +209,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
                               "x" + std::to_string(p.size) + " patch";
     cv::rectangle(m, {0, 0}, {m.cols, 26}, cv::Scalar(0, 0, 0), cv::FILLED);
     cv::putText(m, label, {6, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-    io::save_rgb(from_mat(m), (dir / "patch_on_frame.png").string());
+    io::save_rgb(io::rgb_from_mat(m), (dir / "patch_on_frame.png").string());
   }
   // Full-frame flow and blur fields.
   io::save_rgb(viz::flow_to_rgb(flow), (dir / "flow.png").string());
@@ -250,7 +238,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
       // The blur key at its own size: scaled with the close-ups it would be
       // wider than the field it explains.
       panel(viz::blur_key_rgb(blur_len, 150), 1, "blur key", nullptr, 0, 0)};
-  io::save_rgb(from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
+  io::save_rgb(io::rgb_from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
 }
 
 void run_estimate(EstimateArgs& a) {

@@ -31,6 +31,19 @@ models::RgbImage load_rgb(const std::string& path) {
   return img;
 }
 
+cv::Mat mat_from_rgb(const models::RgbImage& img) {
+  return cv::Mat(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data())).clone();
+}
+
+models::RgbImage rgb_from_mat(const cv::Mat& m) {
+  const cv::Mat c = m.isContinuous() ? m : m.clone();
+  models::RgbImage img;
+  img.width = c.cols;
+  img.height = c.rows;
+  img.rgb.assign(c.data, c.data + size_t(c.cols) * c.rows * 3);
+  return img;
+}
+
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write) {
   namespace fs = std::filesystem;
   const fs::path target(path);

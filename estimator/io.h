@@ -5,6 +5,10 @@
 
 #include "models/interfaces.h"
 
+namespace cv {
+class Mat;
+}
+
 namespace ss::io {
 
 // Reads an image as 8-bit RGB. Throws Error(InputMissing) if the file is
@@ -12,6 +16,11 @@ namespace ss::io {
 models::RgbImage load_rgb(const std::string& path);
 // Writes an RGB image (PNG by extension) atomically.
 void save_rgb(const models::RgbImage& img, const std::string& path);
+
+// An RgbImage as an 8-bit 3-channel Mat (a copy) and back. Both keep the
+// channels in RGB order: the drawing code works in RGB throughout.
+cv::Mat mat_from_rgb(const models::RgbImage& img);
+models::RgbImage rgb_from_mat(const cv::Mat& m /* CV_8UC3 */);
 
 // Writes `path` by calling write(tmp_path) and then renaming tmp over path,
 // so a failure never leaves a partial file. Throws Error(OutputFailed).
