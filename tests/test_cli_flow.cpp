@@ -10,6 +10,7 @@
 #include <fstream>
 #include <set>
 #include <sstream>
+#include <vector>
 
 #include "estimator/io.h"
 #include "nn/error.h"
@@ -219,21 +220,24 @@ TEST_F(CliFlow, CorrBudgetSwitchesAutoToAlternate) {
   ASSERT_EQ(r.rc, 0) << r.err;
   const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
   EXPECT_LE(test::compare(io::read_flo(out_), g.get("flow").tensor()).max_abs, 1e-4);
-  const std::size_t at = r.err.find("corr build");
-  ASSERT_NE(at, std::string::npos) << r.err;
-  // "corr build  <ms>  <share>%  <GFLOP/s>  ...": the GFLOP/s column is 0.
-  std::istringstream line(r.err.substr(at + std::strlen("corr build"), r.err.find('\n', at) - at));
-  std::string ms, share, gflops;
-  line >> ms >> share >> gflops;
-  EXPECT_EQ(gflops, "0.0") << r.err;
+  // A profile row "<stage>  <ms>  <share>%  <GFLOP/s>  <% peak>  <calls>",
+  // as its columns after the stage name (empty when the stage is missing).
+  const auto columns = [&](const std::string& stage) {
+    std::vector<std::string> cols;
+    const std::size_t at = r.err.find("\n" + stage + " ");
+    if (at == std::string::npos) return cols;
+    std::istringstream line(r.err.substr(at + 1 + stage.size(), r.err.find('\n', at + 1) - at - 1 - stage.size()));
+    for (std::string c; line >> c;) cols.push_back(c);
+    return cols;
+  };
+  const auto corr = columns("corr build");
+  ASSERT_GE(corr.size(), 3u) << r.err;
+  EXPECT_EQ(corr[2], "0.0") << r.err;  // GFLOP/s: no volume is built
   // The update stage has FLOPs, so its "% peak" (of the measured FMA peak of
   // the threads in use) is a percentage in (0, 100].
-  const std::size_t up = r.err.find("\nupdate");
-  ASSERT_NE(up, std::string::npos) << r.err;
-  std::istringstream uline(r.err.substr(up + std::strlen("\nupdate"), r.err.find('\n', up + 1) - up));
-  std::string pct;
-  uline >> ms >> share >> gflops >> pct;
-  ASSERT_FALSE(pct.empty());
+  const auto update = columns("update");
+  ASSERT_GE(update.size(), 4u) << r.err;
+  const std::string& pct = update[3];
   EXPECT_EQ(pct.back(), '%') << r.err;
   const double v = std::atof(pct.c_str());
   EXPECT_GT(v, 0.0) << r.err;
