@@ -47,7 +47,9 @@ PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const f
 // Floats of scratch the optimized kernel needs for an (H,W) input; the caller
 // provides it (from the arena) so the kernel never allocates. It does not
 // depend on the OpenMP thread count (it covers up to 8 threads; a call uses at
-// most 8) and stays at most ~2 MiB whatever the image size. It is the figure
+// most 8) and stays at most ~6 MiB of address space whatever the image size
+// (each thread's region is followed by a 512 KiB gap it never touches, see
+// conv2d_internal.h; allocate it uninitialised so the gaps stay unpaged). It is the figure
 // of p.isa's kernel.
 std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W);
 

@@ -51,6 +51,14 @@ constexpr int kConvNC = 8 * kConvNR;
 // Scratch is planned for at most this many threads so its size does not
 // depend on the OpenMP setting at planning time; more threads are not used.
 constexpr int kConvMaxThreads = 8;
+// Gap between two threads' scratch regions. Measured on the 2-core Zen 5 VM
+// (BENCHMARKS.md, "Conv thread scaling"): with the regions back to back, or
+// up to ~256 KiB apart, each of two threads ran 25-35% slower than alone, and
+// 2 threads gained only 1.2-1.4x; from 384 KiB on they gained 1.7-1.9x, as
+// much as two separate allocations. The cause is not identified (no hardware
+// counters in the VM); 512 KiB keeps a margin. It costs address space, and
+// RSS only where the arena touches it.
+constexpr std::size_t kConvThreadGapFloats = (512u << 10) / sizeof(float);
 
 struct ConvPlan {
   int ho = 0, wo = 0;
@@ -58,7 +66,9 @@ struct ConvPlan {
   int kc = 0;                // reduction block actually used
   int nc = 0;                // pixel columns per chunk (multiple of kConvNR)
   int chunks = 0;
-  std::size_t per_thread = 0, scratch_floats = 0;
+  std::size_t per_thread = 0;    // floats of packed columns one thread uses
+  std::size_t thread_stride = 0; // floats from one thread's region to the next: per_thread + the gap
+  std::size_t scratch_floats = 0;
 };
 
 inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
@@ -84,7 +94,8 @@ inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
   c.chunks = int((panels + per_chunk - 1) / per_chunk);
   c.per_thread = std::size_t(c.kc) * c.nc;
   const int t = c.chunks < kConvMaxThreads ? c.chunks : kConvMaxThreads;
-  c.scratch_floats = c.per_thread * t;
+  c.thread_stride = (c.per_thread + 15) / 16 * 16 + kConvThreadGapFloats;
+  c.scratch_floats = c.thread_stride * std::size_t(t - 1) + c.per_thread;
   return c;
 }
 

@@ -200,7 +200,7 @@ void conv2d_f32_packed(const PackedConv2d& p, const ConvPlan& pl, const float* i
   const int nt = std::max(1, std::min({omp_get_max_threads(), kConvMaxThreads, pl.chunks}));
 #pragma omp parallel num_threads(nt)
   {
-    float* bs = scratch + std::size_t(omp_get_thread_num()) * pl.per_thread;
+    float* bs = scratch + std::size_t(omp_get_thread_num()) * pl.thread_stride;
     float bias_blk[kConvMR];  // bias padded to a whole MR block: the kernel reads kConvMR values
 #pragma omp for schedule(static)
     for (int ch = 0; ch < pl.chunks; ++ch) {

@@ -236,7 +236,7 @@ void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
   b.img1 = al.alloc(Shape{3, hp, wp});
   b.img2 = al.alloc(Shape{3, hp, wp});
   const std::size_t enc_s = std::max(fnet_.scratch_floats(hp, wp), cnet_.scratch_floats(hp, wp));
-  b.enc_scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(enc_s, 1))}).data();
+  b.enc_scratch = al.alloc_floats(std::max<std::size_t>(enc_s, 1));
   al.release(phases);
 
   // --- Update phase: conv and lookup scratch, the largest need of any one
@@ -246,7 +246,7 @@ void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
                                &convq_[1], &fh1_, &fh2_, &mask2_, &fh1_mask0_})
     if (cv->defined()) s = std::max(s, cv->scratch_floats(h, w));
   if (mode == CorrMode::Alternate) s = std::max(s, kernels::corr_lookup_alt_scratch_floats(c.fnet_dim, h, w, c.radius));
-  b.scratch = al.alloc(Shape{1, 1, int(std::max<std::size_t>(s, 1))}).data();
+  b.scratch = al.alloc_floats(std::max<std::size_t>(s, 1));
   const std::size_t before_gru_end = al.mark();
   // Written and read between the lookup and the GRU's blend.
   b.corr = al.alloc(Shape{c.corr_planes(), h, w});
