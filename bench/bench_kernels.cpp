@@ -310,6 +310,24 @@ void BM_Kernels_ConvexUpsample8(benchmark::State& st) {
 BENCHMARK(BM_Kernels_ConvexUpsample8)->Arg(1)->Arg(2)->ArgName("thr")->MeasureProcessCPUTime()
     ->Unit(benchmark::kMillisecond);
 
+// The blur net's decoder at 640x480: softmax over the 27 u and 53 v classes
+// of the project weights, peak with the +-1 window (the subpixel decoder).
+void BM_Kernels_SoftmaxPeak(benchmark::State& st) {
+  omp_set_num_threads(int(st.range(1)));
+  const int H = 480, W = 640, classes = int(st.range(0));
+  const std::size_t plane = std::size_t(H) * W;
+  auto scores = rnd(classes * plane, 1, -8.f, 8.f);
+  std::vector<float> values(classes), value(plane + 16), mass(plane + 16);
+  for (int k = 0; k < classes; ++k) values[k] = float(k);
+  for (auto _ : st) {
+    softmax_peak_f32(scores.data(), plane, classes, H, W, W, values.data(), 1, value.data(), mass.data(), W);
+    benchmark::ClobberMemory();
+  }
+  st.counters["Mpix"] = benchmark::Counter(1e-6 * plane, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_Kernels_SoftmaxPeak)->ArgsProduct({{27, 53}, {1, 2}})->ArgNames({"K", "thr"})->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMillisecond);
+
 // Bilinear sampling of a 128-channel 1/8 map at one point per pixel (a warp).
 void BM_Kernels_BilinearSample(benchmark::State& st) {
   omp_set_num_threads(int(st.range(0)));

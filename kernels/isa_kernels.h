@@ -29,6 +29,9 @@ void avg_pool2x2_f32_opt(const float* in, int N, int H, int W, float* out);
 void max_pool2x2_ceil_f32_opt(const float* in, int N, int H, int W, float* out);
 void upsample_bilinear_ac_f32_opt(const float* in, int C, int H, int W, int Ho, int Wo, float scale, float* out);
 void convex_upsample8_f32_opt(const float* flow, const float* mask, int H, int W, float* out);
+void softmax_peak_f32_opt(const float* scores, std::size_t plane, int classes, int rows, int cols,
+                          std::size_t row_stride, const float* values, int window, float* value, float* mass,
+                          std::size_t out_stride);
 
 double fma_peak_loop_opt(long iters, float* sink);
 

@@ -32,6 +32,9 @@ struct KernelTable {
   void (*max_pool2x2_ceil)(const float* in, int N, int H, int W, float* out);
   void (*upsample_bilinear_ac)(const float* in, int C, int H, int W, int Ho, int Wo, float scale, float* out);
   void (*convex_upsample8)(const float* flow, const float* mask, int H, int W, float* out);
+  // classes >= 1, rows, cols >= 0, window 0 or 1.
+  void (*softmax_peak)(const float* scores, std::size_t plane, int classes, int rows, int cols, std::size_t row_stride,
+                       const float* values, int window, float* value, float* mass, std::size_t out_stride);
   // Runs `iters` rounds of independent FMA chains; returns the FLOPs done
   // and adds the chains' values into *sink (kernels/peak.h).
   double (*fma_peak_loop)(long iters, float* sink);

@@ -4,6 +4,7 @@
 
 #include "kernels/isa_table.h"
 #include "kernels/kernel_path.h"
+#include "nn/error.h"
 
 namespace ss::kernels {
 
@@ -41,6 +42,17 @@ void convex_upsample8_f32(const float* flow, const float* mask, int H, int W, fl
     convex_upsample8_f32_ref(flow, mask, H, W, out);
   else
     active_kernels().convex_upsample8(flow, mask, H, W, out);
+}
+
+void softmax_peak_f32(const float* scores, std::size_t plane, int classes, int rows, int cols, std::size_t row_stride,
+                      const float* values, int window, float* value, float* mass, std::size_t out_stride) {
+  if (classes < 1 || rows < 0 || cols < 0 || (window != 0 && window != 1))
+    throw Error(ErrorKind::Internal, "softmax_peak_f32: bad arguments");
+  if (reference_mode())
+    softmax_peak_f32_ref(scores, plane, classes, rows, cols, row_stride, values, window, value, mass, out_stride);
+  else
+    active_kernels().softmax_peak(scores, plane, classes, rows, cols, row_stride, values, window, value, mass,
+                                  out_stride);
 }
 
 }  // namespace ss::kernels

@@ -1,5 +1,6 @@
 // Bilinear sampling, pooling and flow upsampling, float32 CHW.
 #pragma once
+#include <cstddef>
 
 namespace ss::kernels {
 
@@ -31,5 +32,21 @@ void upsample_bilinear_ac_f32(const float* in, int C, int H, int W, int Ho, int 
 // over the zero-padded 3x3 neighbourhood. flow (2,H,W), mask (576,H,W) -> (2,8H,8W).
 void convex_upsample8_f32_ref(const float* flow, const float* mask, int H, int W, float* out);
 void convex_upsample8_f32(const float* flow, const float* mask, int H, int W, float* out);
+
+// Per-pixel softmax over `classes` score planes, reduced to its peak: the
+// decoder of a classification head. Scores of class k at pixel (r, c) are
+// scores[k*plane + r*row_stride + c], r < rows, c < cols. At each pixel, with
+// a = the first argmax (as torch.argmax) and p_k the softmax probabilities:
+//   window 0:  value = values[a],                          mass = p_a
+//   window 1:  value = sum p_k values[k] / sum p_k,        mass = sum p_k
+//              over k in [a-1, a+1] inside the table,
+// written to value/mass[r*out_stride + c]. The reference sums in double; the
+// optimized copies in float with the vector exp (a few ulp).
+void softmax_peak_f32_ref(const float* scores, std::size_t plane, int classes, int rows, int cols,
+                          std::size_t row_stride, const float* values /* (classes) */, int window, float* value,
+                          float* mass, std::size_t out_stride);
+void softmax_peak_f32(const float* scores, std::size_t plane, int classes, int rows, int cols, std::size_t row_stride,
+                      const float* values /* (classes) */, int window, float* value, float* mass,
+                      std::size_t out_stride);
 
 }  // namespace ss::kernels

@@ -244,5 +244,94 @@ void convex_upsample8_f32_opt(const float* flow, const float* mask, int H, int W
 #endif
 }
 
+namespace {
+
+// One pixel of softmax_peak, in float: the tail and the scalar ISA copies.
+inline void softmax_peak_one(const float* s, std::size_t plane, int classes, const float* values, int window,
+                             float* value, float* mass) {
+  int am = 0;
+  float mx = s[0];
+  for (int k = 1; k < classes; ++k)
+    if (s[std::size_t(k) * plane] > mx) mx = s[std::size_t(k) * plane], am = k;
+  float z = 0.f, pw = 0.f, pv = 0.f;
+  const int lo = window ? am - 1 : am, hi = window ? am + 1 : am;
+  for (int k = 0; k < classes; ++k) {
+    const float e = std::exp(s[std::size_t(k) * plane] - mx);
+    z += e;
+    if (k >= lo && k <= hi) pw += e, pv += e * values[k];
+  }
+  *value = pv / pw;
+  *mass = pw / z;
+}
+
+}  // namespace
+
+// Two passes over the class planes per vector of pixels: max and first
+// argmax, then exp, the partition sum and the window's sums in one sweep.
+// The planes of one row chunk (classes x 16 floats) stay in L1 between them.
+void softmax_peak_f32_opt(const float* scores, std::size_t plane, int classes, int rows, int cols,
+                          std::size_t row_stride, const float* values, int window, float* value, float* mass,
+                          std::size_t out_stride) {
+  const int wlo = window ? -1 : 0, whi = window ? 1 : 0;
+#pragma omp parallel for schedule(static)
+  for (int r = 0; r < rows; ++r) {
+    const float* srow = scores + std::size_t(r) * row_stride;
+    float* vrow = value + std::size_t(r) * out_stride;
+    float* mrow = mass + std::size_t(r) * out_stride;
+    int c = 0;
+#if SS_ISA_AVX512
+    for (; c + 16 <= cols; c += 16) {
+      const float* s = srow + c;
+      __m512 mx = _mm512_loadu_ps(s);
+      __m512i am = _mm512_setzero_si512();
+      for (int k = 1; k < classes; ++k) {
+        const __m512 v = _mm512_loadu_ps(s + std::size_t(k) * plane);
+        const __mmask16 gt = _mm512_cmp_ps_mask(v, mx, _CMP_GT_OQ);
+        mx = _mm512_mask_mov_ps(mx, gt, v);
+        am = _mm512_mask_mov_epi32(am, gt, _mm512_set1_epi32(k));
+      }
+      const __m512i lo = _mm512_add_epi32(am, _mm512_set1_epi32(wlo)), hi = _mm512_add_epi32(am, _mm512_set1_epi32(whi));
+      __m512 z = _mm512_setzero_ps(), pw = z, pv = z;
+      for (int k = 0; k < classes; ++k) {
+        const __m512 e = f32_exp_avx512(_mm512_sub_ps(_mm512_loadu_ps(s + std::size_t(k) * plane), mx));
+        z = _mm512_add_ps(z, e);
+        const __m512i kv = _mm512_set1_epi32(k);
+        const __mmask16 in = _mm512_cmple_epi32_mask(lo, kv) & _mm512_cmpge_epi32_mask(hi, kv);
+        pw = _mm512_mask_add_ps(pw, in, pw, e);
+        pv = _mm512_mask3_fmadd_ps(e, _mm512_set1_ps(values[k]), pv, in);  // lanes outside keep pv
+      }
+      _mm512_storeu_ps(vrow + c, _mm512_div_ps(pv, pw));
+      _mm512_storeu_ps(mrow + c, _mm512_div_ps(pw, z));
+    }
+#elif SS_ISA_AVX2
+    for (; c + 8 <= cols; c += 8) {
+      const float* s = srow + c;
+      __m256 mx = _mm256_loadu_ps(s);
+      __m256 am = _mm256_setzero_ps();  // class indices as floats: exact below 2^24
+      for (int k = 1; k < classes; ++k) {
+        const __m256 v = _mm256_loadu_ps(s + std::size_t(k) * plane);
+        const __m256 gt = _mm256_cmp_ps(v, mx, _CMP_GT_OQ);
+        mx = _mm256_blendv_ps(mx, v, gt);
+        am = _mm256_blendv_ps(am, _mm256_set1_ps(float(k)), gt);
+      }
+      const __m256 lo = _mm256_add_ps(am, _mm256_set1_ps(float(wlo))), hi = _mm256_add_ps(am, _mm256_set1_ps(float(whi)));
+      __m256 z = _mm256_setzero_ps(), pw = z, pv = z;
+      for (int k = 0; k < classes; ++k) {
+        const __m256 e = f32_exp_avx2(_mm256_sub_ps(_mm256_loadu_ps(s + std::size_t(k) * plane), mx));
+        z = _mm256_add_ps(z, e);
+        const __m256 kv = _mm256_set1_ps(float(k));
+        const __m256 in = _mm256_and_ps(_mm256_cmp_ps(lo, kv, _CMP_LE_OQ), _mm256_cmp_ps(hi, kv, _CMP_GE_OQ));
+        const __m256 ew = _mm256_and_ps(e, in);
+        pw = _mm256_add_ps(pw, ew);
+        pv = _mm256_fmadd_ps(ew, _mm256_set1_ps(values[k]), pv);
+      }
+      _mm256_storeu_ps(vrow + c, _mm256_div_ps(pv, pw));
+      _mm256_storeu_ps(mrow + c, _mm256_div_ps(pw, z));
+    }
+#endif
+    for (; c < cols; ++c) softmax_peak_one(srow + c, plane, classes, values, window, vrow + c, mrow + c);
+  }
+}
+
 }  // namespace SS_KERNEL_NS
 }  // namespace ss::kernels

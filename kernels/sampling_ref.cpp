@@ -131,4 +131,28 @@ void convex_upsample8_f32_ref(const float* flow, const float* mask, int H, int W
     }
 }
 
+void softmax_peak_f32_ref(const float* scores, std::size_t plane, int classes, int rows, int cols,
+                          std::size_t row_stride, const float* values, int window, float* value, float* mass,
+                          std::size_t out_stride) {
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      const float* s = scores + std::size_t(r) * row_stride + c;
+      int am = 0;
+      float mx = s[0];
+      for (int k = 1; k < classes; ++k)
+        if (s[std::size_t(k) * plane] > mx) mx = s[std::size_t(k) * plane], am = k;
+      double z = 0;
+      for (int k = 0; k < classes; ++k) z += std::exp(double(s[std::size_t(k) * plane]) - mx);
+      const int lo = window ? std::max(0, am - 1) : am, hi = window ? std::min(classes - 1, am + 1) : am;
+      double pw = 0, pv = 0;
+      for (int k = lo; k <= hi; ++k) {
+        const double p = std::exp(double(s[std::size_t(k) * plane]) - mx);
+        pw += p;
+        pv += p * values[k];
+      }
+      value[std::size_t(r) * out_stride + c] = float(pv / pw);
+      mass[std::size_t(r) * out_stride + c] = float(pw / z);
+    }
+}
+
 }  // namespace ss::kernels

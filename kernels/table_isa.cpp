@@ -31,6 +31,7 @@ const KernelTable kTable = {
     max_pool2x2_ceil_f32_opt,
     upsample_bilinear_ac_f32_opt,
     convex_upsample8_f32_opt,
+    softmax_peak_f32_opt,
     fma_peak_loop_opt,
 };
 

@@ -310,47 +310,26 @@ void BlurNet::decode(const float* scores, int sh, int sw, int oy, int ox, const 
                      const std::vector<float>& v_cls, BlurDecode mode, int rows, int cols, nn::Tensor& blur,
                      nn::Tensor& conf, int y0, int x0) {
   const int nu = int(u_cls.size()), nv = int(v_cls.size());
-  const std::size_t plane = std::size_t(sh) * sw;
+  const std::size_t plane = std::size_t(sh) * sw, W = std::size_t(blur.w());
+  const float* s = scores + std::size_t(oy) * sw + ox;
+  // argmax: the class value; subpixel: the expectation over the argmax bin and
+  // its neighbours only, so a bimodal v (the modulo-pi wrap at near-vertical
+  // motion) keeps one mode. Confidence = product of the two masses used.
+  const int window = mode == BlurDecode::Argmax ? 0 : 1;
+  float* ku = &blur.at(0, y0, x0);  // rows x cols at row stride W
+  float* kv = &blur.at(1, y0, x0);
+  float* cf = &conf.at(0, y0, x0);
+  std::vector<float> mass_v(std::size_t(rows) * W);  // (rows, W): the kernel writes both outputs at one stride
+  kernels::softmax_peak_f32(s, plane, nu, rows, cols, sw, u_cls.data(), window, ku, cf, W);
+  kernels::softmax_peak_f32(s + std::size_t(nu) * plane, plane, nv, rows, cols, sw, v_cls.data(), window, kv,
+                            mass_v.data(), W);
 #pragma omp parallel for schedule(static)
-  for (int r = 0; r < rows; ++r) {
+  for (int r = 0; r < rows; ++r)
     for (int cc = 0; cc < cols; ++cc) {
-      const float* s = scores + std::size_t(oy + r) * sw + (ox + cc);
-      // One table: softmax, argmax (first of equal maxima, as torch), then the
-      // value and the probability mass the decoder reports.
-      auto one = [&](int c0, int nc, const std::vector<float>& cls, float& value, float& mass) {
-        int am = 0;
-        float mx = s[std::size_t(c0) * plane];
-        for (int k = 1; k < nc; ++k) {
-          const float v = s[std::size_t(c0 + k) * plane];
-          if (v > mx) mx = v, am = k;
-        }
-        double z = 0;
-        for (int k = 0; k < nc; ++k) z += std::exp(double(s[std::size_t(c0 + k) * plane]) - mx);
-        if (mode == BlurDecode::Argmax) {
-          value = cls[am];
-          mass = float(1.0 / z);
-          return;
-        }
-        // Expectation over the argmax bin and its neighbours only: a bimodal
-        // v (the modulo-pi wrap at near-vertical motion) keeps one mode.
-        double pw = 0, pv = 0;
-        for (int k = std::max(0, am - 1); k <= std::min(nc - 1, am + 1); ++k) {
-          const double p = std::exp(double(s[std::size_t(c0 + k) * plane]) - mx);
-          pw += p;
-          pv += p * cls[k];
-        }
-        value = float(pv / pw);
-        mass = float(pw / z);
-      };
-      float u, v, mu, mv;
-      one(0, nu, u_cls, u, mu);
-      one(nu, nv, v_cls, v, mv);
-      if (u < 0) u = -u, v = -v;  // kx >= 0 (K is defined modulo pi)
-      blur.at(0, y0 + r, x0 + cc) = u;
-      blur.at(1, y0 + r, x0 + cc) = v;
-      conf.at(0, y0 + r, x0 + cc) = mu * mv;
+      const std::size_t i = std::size_t(r) * W + cc;
+      if (ku[i] < 0) ku[i] = -ku[i], kv[i] = -kv[i];  // kx >= 0 (K is defined modulo pi)
+      cf[i] *= mass_v[i];
     }
-  }
 }
 
 BlurField BlurNet::blur(const RgbImage& img) {

@@ -3,6 +3,7 @@
 // against references.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -193,6 +194,84 @@ INSTANTIATE_TEST_SUITE_P(Shapes, KernelsSamplingOpt,
                            const SampCase& c = std::get<0>(info.param);
                            return "C" + std::to_string(c.C) + "_" + std::to_string(c.H) + "x" + std::to_string(c.W) +
                                   test::isa_suffix(std::get<1>(info.param));
+                         });
+
+TEST(KernelsSamplingRef, SoftmaxPeakTiesWindowAndMass) {
+  // 3 classes, 3 pixels in one row: a tie (first maximum wins), a peak at the
+  // table's first class (window clipped), and a clear peak in the middle.
+  const std::size_t plane = 3;
+  const float s[9] = {1.f, 5.f, 0.f,   // class 0
+                      3.f, 0.f, 4.f,   // class 1
+                      3.f, 1.f, 0.f};  // class 2
+  const float values[3] = {-2.f, 0.5f, 7.f};
+  float v[3], m[3];
+  softmax_peak_f32_ref(s, plane, 3, 1, 3, 3, values, 0, v, m, 3);
+  const double e1 = std::exp(1.0), e3 = std::exp(3.0);
+  EXPECT_EQ(v[0], 0.5f) << "first of equal maxima, as torch.argmax";
+  EXPECT_NEAR(m[0], e3 / (e1 + 2 * e3), 1e-6);
+  EXPECT_EQ(v[1], -2.f);
+  EXPECT_EQ(v[2], 0.5f);
+  EXPECT_NEAR(m[2], std::exp(4.0) / (2 + std::exp(4.0)), 1e-6);
+  softmax_peak_f32_ref(s, plane, 3, 1, 3, 3, values, 1, v, m, 3);
+  EXPECT_NEAR(v[0], (-2 * e1 + 0.5 * e3 + 7 * e3) / (e1 + 2 * e3), 1e-5);
+  EXPECT_NEAR(m[0], 1.0, 1e-6) << "the window covers the whole 3-class table";
+  const double e5 = std::exp(5.0);
+  EXPECT_NEAR(v[1], (-2 * e5 + 0.5 * 1) / (e5 + 1), 1e-5) << "window clipped to classes 0..1";
+  EXPECT_NEAR(m[1], (e5 + 1) / (e5 + 1 + std::exp(1.0)), 1e-6);
+}
+
+struct PeakCase {
+  int classes, rows, cols;
+};
+class KernelsSoftmaxPeakOpt : public ::testing::TestWithParam<std::tuple<PeakCase, Isa>> {};
+
+TEST_P(KernelsSoftmaxPeakOpt, MatchesReferenceOnOneAndTwoThreads) {
+  const PeakCase c = std::get<0>(GetParam());
+  SS_SCOPED_ISA_OR_SKIP(std::get<1>(GetParam()));
+  // Scores inside a larger frame (row stride and plane stride > the block),
+  // quantised to quarters so that equal maxima are common.
+  const std::size_t row_stride = c.cols + 5, plane = row_stride * (c.rows + 2) + 3;
+  auto scores = test::random_buffer(plane * c.classes, 21, -6.f, 6.f);
+  for (auto& x : scores) x = std::round(x * 4.f) / 4.f;
+  const float* block = scores.data() + row_stride + 2;
+  std::vector<float> values(c.classes);
+  for (int k = 0; k < c.classes; ++k) values[k] = float(k - c.classes / 2);
+  const std::size_t out_stride = c.cols + 3, n = out_stride * c.rows;
+  for (int window = 0; window <= 1; ++window) {
+    std::vector<float> rv(n, 0.f), rm(n, 0.f);
+    softmax_peak_f32_ref(block, plane, c.classes, c.rows, c.cols, row_stride, values.data(), window, rv.data(),
+                         rm.data(), out_stride);
+    for (int threads = 1; threads <= 2; ++threads) {
+      test::ScopedThreads th(threads);
+      const float guard = 555.f;
+      std::vector<float> v(n + 16, guard), m(n + 16, guard);
+      softmax_peak_f32(block, plane, c.classes, c.rows, c.cols, row_stride, values.data(), window, v.data(), m.data(),
+                       out_stride);
+      for (std::size_t i = n; i < n + 16; ++i) ASSERT_TRUE(v[i] == guard && m[i] == guard) << "wrote past the output";
+      for (int r = 0; r < c.rows; ++r)
+        for (int x = 0; x < c.cols; ++x) {
+          const std::size_t i = r * out_stride + x;
+          if (window == 0)
+            ASSERT_EQ(v[i], rv[i]) << "argmax value, window 0, pixel " << r << "," << x;
+          else  // a 3-term weighted mean of |values| <= classes/2
+            ASSERT_NEAR(v[i], rv[i], 1e-5f * c.classes) << "window 1, pixel " << r << "," << x;
+          ASSERT_NEAR(m[i], rm[i], 1e-5f * std::max(1.f, rm[i])) << "mass, window " << window << ", " << r << "," << x;
+        }
+      for (int r = 0; r < c.rows; ++r)  // the gaps between output rows are untouched
+        for (std::size_t x = c.cols; x < out_stride; ++x) ASSERT_EQ(v[r * out_stride + x], guard);
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, KernelsSoftmaxPeakOpt,
+                         ::testing::Combine(::testing::Values(PeakCase{1, 1, 1}, PeakCase{2, 3, 7}, PeakCase{27, 4, 37},
+                                                              PeakCase{53, 3, 64}, PeakCase{39, 2, 17},
+                                                              PeakCase{73, 5, 100}),
+                                            ::testing::ValuesIn(test::test_isas())),
+                         [](const auto& info) {
+                           const PeakCase& c = std::get<0>(info.param);
+                           return "K" + std::to_string(c.classes) + "_" + std::to_string(c.rows) + "x" +
+                                  std::to_string(c.cols) + test::isa_suffix(std::get<1>(info.param));
                          });
 
 TEST(KernelsSampling, ReferenceModeRunsTheReference) {
