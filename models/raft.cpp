@@ -5,6 +5,8 @@
 // corr.py and utils/utils.py (InputPadder, upflow8).
 #include "models/raft.h"
 
+#include "kernels/kernel_path.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -266,6 +268,7 @@ void Raft::plan(int hp, int wp, CorrMode mode) {
   if (hp == hp_ && wp == wp_ && mode == planned_mode_) return;
   nn::ArenaPass planning;
   layout(planning, hp, wp, mode);
+  prev_fmap2_valid_ = false;  // a new layout: fmap2 is gone
   arena_.reset();
   arena_.reserve(planning.planned_bytes());
   nn::ArenaPass carving(arena_);
@@ -383,11 +386,25 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
 
   // --- Encoders ------------------------------------------------------------
   {
-    nn::ScopedStage st("encoders", 2 * fnet_.flops(hp, wp) + cnet_.flops(hp, wp));
+    const bool reuse_fmap1 = prev_fmap2_valid_ && a.width == prev_w_ && a.height == prev_h_ &&
+                             prev_isa_ == kernels::active_isa() && prev_reference_ == kernels::reference_mode() &&
+                             a.rgb == prev_img2_;
+    prev_fmap2_valid_ = false;
+    last_reused_fmap1_ = reuse_fmap1;
+    nn::ScopedStage st("encoders", (reuse_fmap1 ? 1 : 2) * fnet_.flops(hp, wp) + cnet_.flops(hp, wp));
     pad_normalise(a, pad, b.img1);   // (3, Hp, Wp)
     pad_normalise(b2, pad, b.img2);  // (3, Hp, Wp)
-    fnet_.forward(b.img1.data(), hp, wp, b.fmap1.data(), b.enc_scratch);  // fmap1 (fnet_dim, h, w)
+    if (reuse_fmap1)
+      std::memcpy(b.fmap1.data(), b.fmap2.data(), b.fmap2.numel() * sizeof(float));  // fmap1 = last fmap2
+    else
+      fnet_.forward(b.img1.data(), hp, wp, b.fmap1.data(), b.enc_scratch);  // fmap1 (fnet_dim, h, w)
     fnet_.forward(b.img2.data(), hp, wp, b.fmap2.data(), b.enc_scratch);  // fmap2 (fnet_dim, h, w)
+    prev_img2_ = b2.rgb;  // same size as last time: no allocation
+    prev_w_ = b2.width;
+    prev_h_ = b2.height;
+    prev_isa_ = kernels::active_isa();
+    prev_reference_ = kernels::reference_mode();
+    prev_fmap2_valid_ = true;
     // cnet writes straight into [net | inp] of the GRU input buffer.
     cnet_.forward(b.img1.data(), hp, wp, b.hx.data(), b.enc_scratch);  // (hidden + context, h, w)
     nn::tanh_inplace(b.hx.channel(0), std::size_t(hd) * h * w);

@@ -20,9 +20,12 @@
 // a level with no pixels at all (padded side < 8 * 2^level) reads as zeros.
 // Inputs under 16 px in either dimension are refused (Error BadInput).
 #pragma once
+#include <cstdint>
 #include <functional>
 #include <string>
+#include <vector>
 
+#include "kernels/isa.h"
 #include "models/interfaces.h"
 #include "nn/arena.h"
 #include "nn/layers.h"
@@ -93,6 +96,8 @@ class Raft : public OpticalFlowModel {
   // FLOPs (2 per multiply-add, convolutions and the all-pairs product) of one
   // frame pair at (h, w) with `iters` iterations.
   double flops(int h, int w, int iters) const;
+  // Whether the last pair took its fmap1 from the pair before (see prev_img2_).
+  bool reused_fmap1() const { return last_reused_fmap1_; }
 
  private:
   Raft() = default;  // layers only, for manifest()
@@ -115,6 +120,18 @@ class Raft : public OpticalFlowModel {
   nn::Conv2d convc1_, convc2_, convf1_, convf2_, conv_;                 // motion encoder
   nn::Conv2d convz_[2], convr_[2], convq_[2], convzr_[2];              // GRU; [1] only for SepConvGRU
   nn::Conv2d fh1_, fh2_, mask0_, mask2_, fh1_mask0_;                   // heads (fh1_mask0_ fused, large)
+
+  // Video pairs overlap: the next pair's first image is usually this pair's
+  // second, whose features are already in fmap2. The bytes of that image and
+  // the kernels that encoded it decide whether fmap1 may be copied from fmap2
+  // instead of running the feature encoder again (bit-identical: the conv
+  // kernels' sums do not depend on the thread count).
+  std::vector<uint8_t> prev_img2_;  // (H, W, 3) of the last pair's second image
+  int prev_w_ = 0, prev_h_ = 0;
+  bool prev_fmap2_valid_ = false;
+  kernels::Isa prev_isa_ = kernels::Isa::Scalar;
+  bool prev_reference_ = false;
+  bool last_reused_fmap1_ = false;
 
   // Per-resolution state.
   nn::Arena arena_;

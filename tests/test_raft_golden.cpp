@@ -306,6 +306,32 @@ TEST(RaftModel, FlowDoesNotDependOnThePreviousPair) {
     }
 }
 
+// A video's next pair starts with this pair's second image: its features are
+// copied from fmap2 instead of being encoded again. That must give the flow a
+// fresh model gives, bit for bit, and must not happen when one byte differs.
+TEST(RaftModel, ConsecutivePairsReuseTheSecondImagesFeaturesExactly) {
+  for (const std::string variant : {"small", "large"}) {
+    Fixture f = load_fixture(variant);
+    const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
+    Raft fresh(f.ws);
+    fresh.options().iterations = 2;
+    const nn::Tensor ba = fresh.flow(b, a);  // (2, H, W)
+    EXPECT_FALSE(fresh.reused_fmap1());
+    Raft video(f.ws);
+    video.options().iterations = 2;
+    video.flow(a, b);
+    const nn::Tensor reused = video.flow(b, a);  // (2, H, W), first image = the last pair's second
+    EXPECT_TRUE(video.reused_fmap1()) << variant;
+    EXPECT_EQ(test::compare(reused, ba).max_abs, 0.0) << variant;
+    models::RgbImage b1 = b;
+    b1.rgb[b1.rgb.size() / 2] ^= 1;  // one byte off: not the same image
+    video.flow(a, b);
+    const nn::Tensor changed = video.flow(b1, a);
+    EXPECT_FALSE(video.reused_fmap1()) << variant;
+    EXPECT_EQ(test::compare(changed, fresh.flow(b1, a)).max_abs, 0.0) << variant;
+  }
+}
+
 // The smallest accepted inputs leave the coarse pyramid levels empty (16 px ->
 // a 2x2 grid -> levels 2x2, 1x1, none, none); those levels must read as zeros
 // in both corr modes, never as garbage or NaN.
