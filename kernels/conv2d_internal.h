@@ -2,6 +2,7 @@
 // kernels/). Everything is in the per-ISA inline namespace (isa_config.h); the
 // tile-dependent part exists only in the per-ISA sources.
 #pragma once
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdlib>
@@ -88,7 +89,21 @@ inline ConvPlan conv_plan(const Conv2dShape& s, int H, int W) {
   const std::size_t panels = (c.P + kConvNR - 1) / kConvNR;
   // Enough chunks that kConvMaxThreads threads all get work on small images.
   std::size_t per_chunk = (panels + kConvMaxThreads - 1) / kConvMaxThreads;
-  if (per_chunk > std::size_t(kConvNC / kConvNR)) per_chunk = kConvNC / kConvNR;
+  constexpr std::size_t kMaxPer = kConvNC / kConvNR;
+  if (per_chunk > kMaxPer) {
+    // Large images: the chunk size that splits best over 2 threads (the
+    // product's 2-core target), among kMaxPer..kMaxPer/2+1 panels, largest on
+    // ties. The static schedule gives thread 0 the first ceil(chunks/2): at
+    // 640x480 RAFT's 1/8 grid has 150 panels, 19 chunks of 8 = 80:70 panels,
+    // 30 chunks of 5 = 75:75.
+    std::size_t best = kMaxPer, best_span = panels;
+    for (std::size_t pc = kMaxPer; pc > kMaxPer / 2; --pc) {
+      const std::size_t chunks = (panels + pc - 1) / pc;
+      const std::size_t span = std::min(panels, (chunks + 1) / 2 * pc);
+      if (span < best_span) best = pc, best_span = span;
+    }
+    per_chunk = best;
+  }
   if (per_chunk < 1) per_chunk = 1;
   c.nc = int(per_chunk) * kConvNR;
   c.chunks = int((panels + per_chunk - 1) / per_chunk);

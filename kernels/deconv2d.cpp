@@ -74,6 +74,54 @@ DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
   return d;
 }
 
+// col2im for kernel = 2 x stride (Caffe's bilinear-style upsampling deconvs,
+// 4/2 and 8/4), output-centric: output (ST*by + py, ST*bx + px) sums exactly
+// the taps (py [+ST], px [+ST]) of input pixels (by [-1], bx [-1]). Each
+// output row is written in one pass over a contiguous run: stored by the
+// first input row that reaches it (iy - 1's lower taps), completed by the
+// second (iy's upper taps), so the output needs no clearing and no strided
+// read-modify-write. Bands arrive in input-row order, so a row's two input
+// rows are always seen in that order.
+template <int ST>
+void col2im_k2s(const float* taps /* (out_c*K*K, rows, W) */, int out_c, int r0, int rows, int H, int W, int Wo,
+                float* out) {
+  constexpr int K = 2 * ST;
+  const std::size_t n = std::size_t(rows) * W;
+  const int Ho = (H - 1) * ST + K;
+#pragma omp parallel for schedule(static)
+  for (int o = 0; o < out_c; ++o) {
+    float* op = out + std::size_t(o) * Ho * Wo;
+    const float* t = taps + std::size_t(o) * K * K * n;
+    for (int iy = 0; iy < rows; ++iy) {
+      const int gy = r0 + iy;
+      for (int half = 0; half < 2; ++half)  // 0: taps ky < ST onto row ST*gy+py; 1: ky >= ST onto ST*(gy+1)+py
+        for (int py = 0; py < ST; ++py) {
+          const int ky = py + half * ST;
+          float* orow = op + std::size_t(ST * (gy + half) + py) * Wo;
+          // Rows ST*gy+py for gy > 0 were stored by input row gy-1's lower
+          // taps; everything else is reached here first.
+          const bool accumulate = half == 0 && gy > 0;
+          const float* a[ST];  // tap (ky, px) of input column j lands at ST*j + px
+          const float* b[ST];  // tap (ky, px+ST) of input column j-1
+          for (int px = 0; px < ST; ++px) {
+            a[px] = t + std::size_t(ky * K + px) * n + std::size_t(iy) * W;
+            b[px] = t + std::size_t(ky * K + px + ST) * n + std::size_t(iy) * W;
+          }
+          // j = 0: only a; j = W: only b.
+          for (int px = 0; px < ST; ++px) orow[px] = (accumulate ? orow[px] : 0.f) + a[px][0];
+          if (accumulate) {
+            for (int j = 1; j < W; ++j)
+              for (int px = 0; px < ST; ++px) orow[ST * j + px] += a[px][j] + b[px][j - 1];
+          } else {
+            for (int j = 1; j < W; ++j)
+              for (int px = 0; px < ST; ++px) orow[ST * j + px] = a[px][j] + b[px][j - 1];
+          }
+          for (int px = 0; px < ST; ++px) orow[ST * W + px] = (accumulate ? orow[ST * W + px] : 0.f) + b[px][W - 1];
+        }
+    }
+  }
+}
+
 }  // namespace
 
 std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W) {
@@ -94,7 +142,7 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
   float* band_in = scratch;                 // (in_c, rows, W) when there are several bands
   float* taps = scratch + plan.band_in;     // (out_c*k*k, rows, W)
   float* gemm_scratch = taps + plan.taps;
-  std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
+  if (!(k == 2 * st && (st == 2 || st == 4))) std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
   for (int r0 = 0; r0 < H; r0 += nb) {
     const int rows = std::min(nb, H - r0);
     const std::size_t n = std::size_t(rows) * W;
@@ -106,6 +154,13 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
       xb = band_in;
     }
     conv2d_f32(p.taps, xb, rows, W, Activation::None, taps, gemm_scratch);  // (out_c*k*k, rows, W)
+    if (k == 2 * st && (st == 2 || st == 4)) {
+      if (st == 2)
+        col2im_k2s<2>(taps, s.out_c, r0, rows, H, W, Wo, out);
+      else
+        col2im_k2s<4>(taps, s.out_c, r0, rows, H, W, Wo, out);
+      continue;
+    }
     // col2im: tap (o, ky, kx) of input pixel (iy, ix) lands at (s*iy+ky, s*ix+kx).
     // One output channel per thread: taps of one channel overlap (k > s), of
     // different channels never.
