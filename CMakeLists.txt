@@ -122,6 +122,11 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     if(SS_CLANGXX)
       add_test(NAME KernelsCompileForAarch64 COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_aarch64_kernels.sh ${SS_CLANGXX})
     endif()
+    # ...and pass the kernel tests: cross-compiled and run under qemu-aarch64
+    # (skipped, exit 77, where the cross compiler or qemu-user is missing).
+    add_test(NAME KernelTestsOnAarch64Emulated
+             COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/test_aarch64_qemu.sh ${CMAKE_BINARY_DIR}/aarch64-kernel-tests)
+    set_tests_properties(KernelTestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1200)
   endif()
 endif()
 

@@ -10,7 +10,8 @@ cd "$(dirname "$0")/.."
 PKGS=(build-essential cmake pkg-config libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev
       libgtest-dev libbenchmark-dev libomp-dev
       python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage
-      opencv-doc ffmpeg)
+      opencv-doc ffmpeg
+      g++-aarch64-linux-gnu qemu-user googletest)  # the NEON kernels' tests, run under emulation (README)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Runs the kernel tests on AArch64, under user-mode emulation: the NEON copy of
+# every optimized kernel (and the scalar copy) against its scalar reference.
+# It cross-compiles, with Debian's aarch64-linux-gnu-g++, exactly what CMake
+# builds on an aarch64 host for the kernels (kernels/*_isa.cpp once as the
+# NEON copy and once as the scalar copy, the baseline sources with both
+# declared built), GoogleTest from /usr/src/googletest, and the kernel test
+# files that need nothing but the kernels; links them statically and runs the
+# result with qemu-aarch64. Emulated timings mean nothing: this is for
+# correctness only.
+#   usage: scripts/test_aarch64_qemu.sh [OUT_DIR] [-- GTEST_ARGS...]
+#   needs: g++-aarch64-linux-gnu, qemu-user, googletest (Debian packages);
+#   exits 77 (ctest: skipped) when one is missing.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+out="${1:-$(mktemp -d)}"
+shift || true
+[[ "${1:-}" == "--" ]] && shift
+cxx=aarch64-linux-gnu-g++
+for tool in "$cxx" qemu-aarch64; do
+  command -v "$tool" >/dev/null || { echo "test_aarch64_qemu: $tool not found (apt-get install g++-aarch64-linux-gnu qemu-user)" >&2; exit 77; }
+done
+gtest_src=/usr/src/googletest/googletest
+[[ -f "$gtest_src/src/gtest-all.cc" ]] || { echo "test_aarch64_qemu: $gtest_src missing (apt-get install googletest)" >&2; exit 77; }
+mkdir -p "$out/obj"
+flags=(-std=gnu++17 -O2 -fopenmp -fno-math-errno -Wall -Wextra -Wno-unused-parameter -I"$root")
+jobs=()
+compile() {  # compile SRC OBJ EXTRA_FLAGS...: only when the object is older than the source
+  local src="$1" obj="$2"
+  shift 2
+  if [[ ! -f "$obj" || "$src" -nt "$obj" ]] || find "$root/kernels" "$root/nn" "$root/tests" -name '*.h' -newer "$obj" | grep -q .; then
+    "$cxx" "${flags[@]}" "$@" -c "$src" -o "$obj" &
+    jobs+=($!)
+  fi
+  objs+=("$obj")
+}
+objs=()
+for src in "$root"/kernels/*.cpp; do
+  name="$(basename "$src" .cpp)"
+  if [[ "$name" == *_isa ]]; then
+    compile "$src" "$out/obj/$name.neon.o" -DSS_KERNEL_ISA_NEON
+    compile "$src" "$out/obj/$name.scalar.o" -DSS_KERNEL_ISA_SCALAR
+  else
+    compile "$src" "$out/obj/$name.o" -DSS_BUILT_ISA_NEON=1 -DSS_BUILT_ISA_SCALAR=1
+  fi
+done
+tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kernels)
+for t in "${tests[@]}"; do compile "$root/tests/$t.cpp" "$out/obj/$t.o" -isystem "$gtest_src/include"; done
+compile "$gtest_src/src/gtest-all.cc" "$out/obj/gtest-all.o" -isystem "$gtest_src/include" -I"$gtest_src" -w
+compile "$gtest_src/src/gtest_main.cc" "$out/obj/gtest_main.o" -isystem "$gtest_src/include" -w
+for j in "${jobs[@]}"; do wait "$j"; done
+"$cxx" -static -fopenmp "${objs[@]}" -o "$out/ss_kernel_tests_aarch64" -lpthread
+echo "test_aarch64_qemu: built $out/ss_kernel_tests_aarch64 ($(file -b "$out/ss_kernel_tests_aarch64" | cut -d, -f1-2))"
+# The NEON copy must be what runs: the ISA-parameterised tests name it, and a
+# skipped NEON case would mean the emulated CPU lacks Advanced SIMD.
+OMP_NUM_THREADS=2 qemu-aarch64 "$out/ss_kernel_tests_aarch64" "$@" | tee "$out/log.txt"
+if grep -q "_neon" "$out/log.txt" && ! grep -q "SKIPPED.*_neon" "$out/log.txt"; then
+  echo "test_aarch64_qemu: NEON kernel cases ran: $(grep -c '^\[       OK \].*_neon' "$out/log.txt")"
+else
+  echo "test_aarch64_qemu: no NEON case ran" >&2
+  exit 1
+fi
