@@ -65,7 +65,7 @@ void run_synth(SynthArgs& a) {
 SubcommandRegistrar reg(40, [](CLI::App& app) {
   auto args = std::make_shared<SynthArgs>();
   CLI::App* c = app.add_subcommand("synth", "Make a synthetic clip with a known shutter angle (PNG folder or video + ground-truth JSON)");
-  c->add_option("OUT", args->out, "Output: a folder (PNG frames + ground_truth.json) or a .avi/.mkv (FFV1) / .mp4 file")
+  c->add_option("OUT", args->out, "Output: a folder (PNG frames + ground_truth.json) or a .avi/.mkv (lossless FFV1) / .mp4 (H.264) file")
       ->required();
   auto& s = args->spec;
   c->add_option("--source", args->source, "Sharp photo, or a folder of photos (the seed picks one); default: procedural texture");

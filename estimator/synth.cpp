@@ -411,12 +411,21 @@ void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::jso
   const std::string ext = lower_ext(out);
   std::error_code ec;
   if (ext == ".avi" || ext == ".mkv" || ext == ".mp4") {
-    const int fourcc = ext == ".mp4" ? cv::VideoWriter::fourcc('m', 'p', '4', 'v') : cv::VideoWriter::fourcc('F', 'F', 'V', '1');
+    // .mp4: H.264 (libx264, what cameras write), else MPEG-4 part 2 where this
+    // OpenCV/FFmpeg build has no H.264 encoder; .avi/.mkv: lossless FFV1.
+    std::vector<int> fourccs;
+    if (ext == ".mp4")
+      fourccs = {cv::VideoWriter::fourcc('a', 'v', 'c', '1'), cv::VideoWriter::fourcc('m', 'p', '4', 'v')};
+    else
+      fourccs = {cv::VideoWriter::fourcc('F', 'F', 'V', '1')};
     io::write_atomically(out, [&](const std::string& tmp) {
       cv::VideoWriter w;
-      try {
-        w.open(tmp, cv::CAP_FFMPEG, fourcc, fps, cv::Size(frames[0].width, frames[0].height));
-      } catch (const cv::Exception&) {
+      for (const int fourcc : fourccs) {
+        try {
+          w.open(tmp, cv::CAP_FFMPEG, fourcc, fps, cv::Size(frames[0].width, frames[0].height));
+        } catch (const cv::Exception&) {
+        }
+        if (w.isOpened()) break;
       }
       if (!w.isOpened()) throw Error(ErrorKind::OutputFailed, "cannot open a video writer for " + out);
       for (const auto& f : frames) w.write(to_bgr(f));
