@@ -181,7 +181,18 @@ void pack_cols(const Conv2dShape& s, const ConvPlan& pl, const float* in, int H,
   // Decode K rows into (channel, ky, kx) incrementally: an integer division
   // per row and panel cost more than the copy itself.
   int ci = k0 / khw, ky = (k0 % khw) / s.kw, kx = (k0 % khw) % s.kw;
+  // The input rows this chunk reads, per channel: the next channel's are
+  // prefetched when a channel starts, so its first taps do not wait on L3.
+  const PanelRuns& last = runs[panels - 1];
+  const int iy_lo = std::max(0, runs[0].oy[0] * s.stride_h - s.pad_h);
+  const int iy_hi = std::min(H - 1, last.oy[last.nseg - 1] * s.stride_h + s.kh - 1 - s.pad_h);
+  const int ci_end = (k0 + kc + khw - 1) / khw;  // channels of this K block
   for (int kk = 0; kk < kc; ++kk) {
+    if (ky == 0 && kx == 0 && ci + 1 < ci_end && iy_lo <= iy_hi) {
+      const char* p0 = reinterpret_cast<const char*>(in + (std::size_t(ci + 1) * H + iy_lo) * W);
+      const std::size_t bytes = std::size_t(iy_hi - iy_lo + 1) * W * sizeof(float);
+      for (std::size_t b = 0; b < bytes; b += 64) __builtin_prefetch(p0 + b, 0, 3);
+    }
     for (int j = 0; j < panels; ++j) pack_panel_row(s, in, H, W, runs[j], ci, ky, kx, dst + j * pstride + kk * kConvNR);
     if (++kx == s.kw) {
       kx = 0;
