@@ -272,7 +272,9 @@ inline void softmax_peak_one(const float* s, std::size_t plane, int classes, con
 void softmax_peak_f32_opt(const float* scores, std::size_t plane, int classes, int rows, int cols,
                           std::size_t row_stride, const float* values, int window, float* value, float* mass,
                           std::size_t out_stride) {
-  const int wlo = window ? -1 : 0, whi = window ? 1 : 0;
+  // The window's offsets around the argmax (the vector paths; the scalar tail
+  // takes `window` itself).
+  [[maybe_unused]] const int wlo = window ? -1 : 0, whi = window ? 1 : 0;
 #pragma omp parallel for schedule(static)
   for (int r = 0; r < rows; ++r) {
     const float* srow = scores + std::size_t(r) * row_stride;
