@@ -53,7 +53,7 @@ constexpr int kConvNC = 8 * kConvNR;
 // depend on the OpenMP setting at planning time; more threads are not used.
 constexpr int kConvMaxThreads = 8;
 // Gap between two threads' scratch regions. Measured on the 2-core Zen 5 VM
-// (BENCHMARKS.md, "Conv thread scaling"): with the regions back to back, or
+// (BENCHMARKS.md, Peers, "Session 3"; commit 3ed2ba1): with the regions back to back, or
 // up to ~256 KiB apart, each of two threads ran 25-35% slower than alone, and
 // 2 threads gained only 1.2-1.4x; from 384 KiB on they gained 1.7-1.9x, as
 // much as two separate allocations. The cause is not identified (no hardware

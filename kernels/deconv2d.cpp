@@ -142,7 +142,10 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
   float* band_in = scratch;                 // (in_c, rows, W) when there are several bands
   float* taps = scratch + plan.band_in;     // (out_c*k*k, rows, W)
   float* gemm_scratch = taps + plan.taps;
-  if (!(k == 2 * st && (st == 2 || st == 4))) std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
+  // Kernel = 2 x stride (the blur net's 4/2 and 8/4): col2im_k2s writes every
+  // output element itself; other shapes accumulate into a cleared output.
+  const bool k2s = k == 2 * st && (st == 2 || st == 4);
+  if (!k2s) std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
   for (int r0 = 0; r0 < H; r0 += nb) {
     const int rows = std::min(nb, H - r0);
     const std::size_t n = std::size_t(rows) * W;
@@ -154,7 +157,7 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
       xb = band_in;
     }
     conv2d_f32(p.taps, xb, rows, W, Activation::None, taps, gemm_scratch);  // (out_c*k*k, rows, W)
-    if (k == 2 * st && (st == 2 || st == 4)) {
+    if (k2s) {
       if (st == 2)
         col2im_k2s<2>(taps, s.out_c, r0, rows, H, W, Wo, out);
       else

@@ -5,13 +5,12 @@
 // corr.py and utils/utils.py (InputPadder, upflow8).
 #include "models/raft.h"
 
-#include "kernels/kernel_path.h"
-
 #include <algorithm>
 #include <cmath>
 #include <cstring>
 
 #include "kernels/correlation.h"
+#include "kernels/kernel_path.h"
 #include "kernels/sampling.h"
 #include "nn/error.h"
 #include "nn/profiler.h"
