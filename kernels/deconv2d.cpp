@@ -31,95 +31,121 @@ PackedDeconv2d deconv2d_pack(const Deconv2dShape& s, const float* w) {
   if (s.in_c <= 0 || s.out_c <= 0 || s.k <= 0 || s.stride <= 0) throw Error(ErrorKind::Internal, "deconv2d_pack: bad shape");
   PackedDeconv2d p;
   p.shape = s;
-  const std::size_t kk = std::size_t(s.k) * s.k, n = std::size_t(s.in_c) * s.out_c * kk;
+  const int k = s.k, st = s.stride;
+  const std::size_t kk = std::size_t(k) * k, n = std::size_t(s.in_c) * s.out_c * kk;
   p.weight_iokk.assign(w, w + n);
+  auto wio = [&](int i, int o, int ky, int kx) { return w[(std::size_t(i) * s.out_c + o) * kk + ky * k + kx]; };
+  Conv2dShape g;
+  g.in_c = s.in_c;
+  p.phase_form = k == 2 * st;
+  if (p.phase_form) {
+    // Phase (py, px) of output block (by, bx) = sum over a, b in {0,1} of
+    // in[by - 1 + a][bx - 1 + b] * w[.][.][py + st*(1-a)][px + st*(1-b)]:
+    // a 2x2 convolution over the input padded by one pixel.
+    const int ss = st * st;
+    g.out_c = s.out_c * ss;
+    g.kh = g.kw = 2;
+    g.pad_w = 1;  // rows are padded by the band copy, which needs a copy anyway
+    std::vector<float> wt(std::size_t(g.out_c) * s.in_c * 4);  // (out_c*s*s, in_c, 2, 2)
+    for (int o = 0; o < s.out_c; ++o)
+      for (int py = 0; py < st; ++py)
+        for (int px = 0; px < st; ++px)
+          for (int i = 0; i < s.in_c; ++i)
+            for (int a = 0; a < 2; ++a)
+              for (int b = 0; b < 2; ++b)
+                wt[((std::size_t(o * ss + py * st + px) * s.in_c + i) * 2 + a) * 2 + b] =
+                    wio(i, o, py + st * (1 - a), px + st * (1 - b));
+    p.gemm = conv2d_pack(g, wt.data(), nullptr);
+    return p;
+  }
   // wt[(o*k*k + t), i] = w[i][o][t]: output channel r of the 1x1 conv is one (o, ky, kx) tap.
+  g.out_c = int(std::size_t(s.out_c) * kk);
   std::vector<float> wt(n);  // (out_c*k*k, in_c, 1, 1)
   for (int i = 0; i < s.in_c; ++i)
     for (int o = 0; o < s.out_c; ++o)
-      for (std::size_t t = 0; t < kk; ++t) wt[(o * kk + t) * s.in_c + i] = w[(std::size_t(i) * s.out_c + o) * kk + t];
-  Conv2dShape g;
-  g.in_c = s.in_c;
-  g.out_c = int(std::size_t(s.out_c) * kk);
-  p.taps = conv2d_pack(g, wt.data(), nullptr);
+      for (int ky = 0; ky < k; ++ky)
+        for (int kx = 0; kx < k; ++kx) wt[(o * kk + ky * k + kx) * s.in_c + i] = wio(i, o, ky, kx);
+  p.gemm = conv2d_pack(g, wt.data(), nullptr);
   return p;
 }
 
 namespace {
 
-// Input rows per band: the taps of a band take at most ~8 MB (a band is one
-// GEMM; bigger ones amortise its packing), and at least one row.
-int band_rows(const Deconv2dShape& s, int H, int W) {
-  const std::size_t okk = std::size_t(s.out_c) * s.k * s.k;
-  const int nb = int(std::size_t(2) * 1024 * 1024 / std::max<std::size_t>(1, okk * std::size_t(W)));
-  return std::clamp(nb, 1, std::max(H, 1));
+// GEMM output rows per band (output block rows in the phase form, input rows
+// in the taps form): the band's GEMM output takes at most ~8 MB (a band is
+// one GEMM; bigger ones amortise its packing), and at least one row.
+int band_rows(std::size_t gemm_out_c, int row_len, int rows_total) {
+  const int nb = int(std::size_t(2) * 1024 * 1024 / std::max<std::size_t>(1, gemm_out_c * std::size_t(row_len)));
+  return std::clamp(nb, 1, std::max(rows_total, 1));
 }
 
 struct DeconvScratch {
-  int rows = 0;  // input rows per band
-  std::size_t band_in = 0, taps = 0, gemm = 0;
-  std::size_t total() const { return band_in + taps + gemm; }
+  int rows = 0;  // GEMM output rows per band
+  std::size_t band_in = 0, gemm_out = 0, gemm = 0;
+  std::size_t total() const { return band_in + gemm_out + gemm; }
 };
 
 DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
   const Deconv2dShape& s = p.shape;
-  const int nb = band_rows(s, H, W);
+  const std::size_t gemm_out_c = std::size_t(p.gemm.shape.out_c);
   DeconvScratch d;
-  d.rows = nb;
+  if (p.phase_form) {
+    // H + 1 block rows; block row by reads input rows by - 1 and by, so a
+    // band of `rows` block rows copies rows + 1 input rows (zero outside).
+    d.rows = band_rows(gemm_out_c, W + 1, H + 1);
+    d.band_in = std::size_t(s.in_c) * (d.rows + 1) * W;
+    d.gemm_out = gemm_out_c * d.rows * (W + 1);
+    d.gemm = conv2d_scratch_floats(p.gemm, d.rows + 1, W);
+    return d;
+  }
+  d.rows = band_rows(gemm_out_c, W, H);
   // A single band reads the input in place; several need a contiguous copy
   // (channel planes of a band are H*W apart in the input).
-  d.band_in = nb < H ? std::size_t(s.in_c) * nb * W : 0;
-  d.taps = std::size_t(s.out_c) * s.k * s.k * nb * W;
-  d.gemm = conv2d_scratch_floats(p.taps, nb, W);
+  d.band_in = d.rows < H ? std::size_t(s.in_c) * d.rows * W : 0;
+  d.gemm_out = gemm_out_c * d.rows * W;
+  d.gemm = conv2d_scratch_floats(p.gemm, d.rows, W);
   return d;
 }
 
-// col2im for kernel = 2 x stride (Caffe's bilinear-style upsampling deconvs,
-// 4/2 and 8/4), output-centric: output (ST*by + py, ST*bx + px) sums exactly
-// the taps (py [+ST], px [+ST]) of input pixels (by [-1], bx [-1]). Each
-// output row is written in one pass over a contiguous run: stored by the
-// first input row that reaches it (iy - 1's lower taps), completed by the
-// second (iy's upper taps), so the output needs no clearing and no strided
-// read-modify-write. Bands arrive in input-row order, so a row's two input
-// rows are always seen in that order.
-template <int ST>
-void col2im_k2s(const float* taps /* (out_c*K*K, rows, W) */, int out_c, int r0, int rows, int H, int W, int Wo,
-                float* out) {
-  constexpr int K = 2 * ST;
-  const std::size_t n = std::size_t(rows) * W;
-  const int Ho = (H - 1) * ST + K;
+// Phase form, one band of block rows [b0, b0 + rows): 2x2 conv over input
+// rows b0 - 1 .. b0 + rows - 1, then each output row s*by + py is written
+// in one pass, interleaving the s phases px (every output element is
+// written exactly once, so the output needs no clearing).
+void deconv_phase_band(const PackedDeconv2d& p, const float* in, int H, int W, int b0, int rows, float* out,
+                       float* band_in, float* phases, float* gemm_scratch) {
+  const Deconv2dShape& s = p.shape;
+  const int st = s.stride, ss = st * st, Wb = W + 1, Wo = s.out_w(W), Ho = s.out_h(H);
+  const std::size_t plane = std::size_t(rows + 1) * W;
 #pragma omp parallel for schedule(static)
-  for (int o = 0; o < out_c; ++o) {
-    float* op = out + std::size_t(o) * Ho * Wo;
-    const float* t = taps + std::size_t(o) * K * K * n;
-    for (int iy = 0; iy < rows; ++iy) {
-      const int gy = r0 + iy;
-      for (int half = 0; half < 2; ++half)  // 0: taps ky < ST onto row ST*gy+py; 1: ky >= ST onto ST*(gy+1)+py
-        for (int py = 0; py < ST; ++py) {
-          const int ky = py + half * ST;
-          float* orow = op + std::size_t(ST * (gy + half) + py) * Wo;
-          // Rows ST*gy+py for gy > 0 were stored by input row gy-1's lower
-          // taps; everything else is reached here first.
-          const bool accumulate = half == 0 && gy > 0;
-          const float* a[ST];  // tap (ky, px) of input column j lands at ST*j + px
-          const float* b[ST];  // tap (ky, px+ST) of input column j-1
-          for (int px = 0; px < ST; ++px) {
-            a[px] = t + std::size_t(ky * K + px) * n + std::size_t(iy) * W;
-            b[px] = t + std::size_t(ky * K + px + ST) * n + std::size_t(iy) * W;
-          }
-          // j = 0: only a; j = W: only b.
-          for (int px = 0; px < ST; ++px) orow[px] = (accumulate ? orow[px] : 0.f) + a[px][0];
-          if (accumulate) {
-            for (int j = 1; j < W; ++j)
-              for (int px = 0; px < ST; ++px) orow[ST * j + px] += a[px][j] + b[px][j - 1];
-          } else {
-            for (int j = 1; j < W; ++j)
-              for (int px = 0; px < ST; ++px) orow[ST * j + px] = a[px][j] + b[px][j - 1];
-          }
-          for (int px = 0; px < ST; ++px) orow[ST * W + px] = (accumulate ? orow[ST * W + px] : 0.f) + b[px][W - 1];
-        }
+  for (int i = 0; i < s.in_c; ++i)
+    for (int j = 0; j <= rows; ++j) {
+      const int iy = b0 - 1 + j;
+      float* dst = band_in + i * plane + std::size_t(j) * W;
+      if (iy < 0 || iy >= H)
+        std::memset(dst, 0, sizeof(float) * W);
+      else
+        std::memcpy(dst, in + (std::size_t(i) * H + iy) * W, sizeof(float) * W);
     }
-  }
+  conv2d_f32(p.gemm, band_in, rows + 1, W, Activation::None, phases, gemm_scratch);  // (out_c*s*s, rows, W+1)
+  const std::size_t pplane = std::size_t(rows) * Wb;
+#pragma omp parallel for schedule(static)
+  for (int o = 0; o < s.out_c; ++o)
+    for (int r = 0; r < rows; ++r)
+      for (int py = 0; py < st; ++py) {
+        float* orow = out + (std::size_t(o) * Ho + std::size_t(st) * (b0 + r) + py) * Wo;
+        const float* ph = phases + std::size_t(o * ss + py * st) * pplane + std::size_t(r) * Wb;
+        if (st == 2) {
+          const float *p0 = ph, *p1 = ph + pplane;
+          for (int bx = 0; bx < Wb; ++bx) orow[2 * bx] = p0[bx], orow[2 * bx + 1] = p1[bx];
+        } else if (st == 4) {
+          const float *p0 = ph, *p1 = ph + pplane, *p2 = ph + 2 * pplane, *p3 = ph + 3 * pplane;
+          for (int bx = 0; bx < Wb; ++bx)
+            orow[4 * bx] = p0[bx], orow[4 * bx + 1] = p1[bx], orow[4 * bx + 2] = p2[bx], orow[4 * bx + 3] = p3[bx];
+        } else {
+          for (int bx = 0; bx < Wb; ++bx)
+            for (int px = 0; px < st; ++px) orow[st * bx + px] = ph[px * pplane + bx];
+        }
+      }
 }
 
 }  // namespace
@@ -139,13 +165,15 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
   if (!scratch || scratch_floats < plan.total())
     throw Error(ErrorKind::Internal, "deconv2d_f32: scratch smaller than deconv2d_scratch_floats()");
   const int Ho = s.out_h(H), Wo = s.out_w(W), k = s.k, st = s.stride, nb = plan.rows;
-  float* band_in = scratch;                 // (in_c, rows, W) when there are several bands
-  float* taps = scratch + plan.band_in;     // (out_c*k*k, rows, W)
-  float* gemm_scratch = taps + plan.taps;
-  // Kernel = 2 x stride (the blur net's 4/2 and 8/4): col2im_k2s writes every
-  // output element itself; other shapes accumulate into a cleared output.
-  const bool k2s = k == 2 * st && (st == 2 || st == 4);
-  if (!k2s) std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
+  float* band_in = scratch;                        // phase form (in_c, rows+1, W); taps form (in_c, rows, W)
+  float* gemm_out = scratch + plan.band_in;        // phase form (out_c*s*s, rows, W+1); taps form (out_c*k*k, rows, W)
+  float* gemm_scratch = gemm_out + plan.gemm_out;
+  if (p.phase_form) {
+    for (int b0 = 0; b0 <= H; b0 += nb)
+      deconv_phase_band(p, in, H, W, b0, std::min(nb, H + 1 - b0), out, band_in, gemm_out, gemm_scratch);
+    return;
+  }
+  std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
   for (int r0 = 0; r0 < H; r0 += nb) {
     const int rows = std::min(nb, H - r0);
     const std::size_t n = std::size_t(rows) * W;
@@ -156,14 +184,7 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
         std::memcpy(band_in + i * n, in + (std::size_t(i) * H + r0) * W, n * sizeof(float));
       xb = band_in;
     }
-    conv2d_f32(p.taps, xb, rows, W, Activation::None, taps, gemm_scratch);  // (out_c*k*k, rows, W)
-    if (k2s) {
-      if (st == 2)
-        col2im_k2s<2>(taps, s.out_c, r0, rows, H, W, Wo, out);
-      else
-        col2im_k2s<4>(taps, s.out_c, r0, rows, H, W, Wo, out);
-      continue;
-    }
+    conv2d_f32(p.gemm, xb, rows, W, Activation::None, gemm_out, gemm_scratch);  // (out_c*k*k, rows, W)
     // col2im: tap (o, ky, kx) of input pixel (iy, ix) lands at (s*iy+ky, s*ix+kx).
     // One output channel per thread: taps of one channel overlap (k > s), of
     // different channels never.
@@ -172,7 +193,7 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
       float* op = out + std::size_t(o) * Ho * Wo;
       for (int ky = 0; ky < k; ++ky)
         for (int kx = 0; kx < k; ++kx) {
-          const float* cr = taps + std::size_t((o * k + ky) * k + kx) * n;
+          const float* cr = gemm_out + std::size_t((o * k + ky) * k + kx) * n;
           for (int iy = 0; iy < rows; ++iy) {
             float* orow = op + std::size_t(st * (r0 + iy) + ky) * Wo + kx;
             const float* crow = cr + std::size_t(iy) * W;

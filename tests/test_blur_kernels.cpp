@@ -85,10 +85,12 @@ TEST(BlurKernels, DeconvReferenceMatchesGather) {
   }
 }
 
-// On every ISA copy this machine runs, and with 1-3 threads. The 80->80 k8 s4
-// case (the blur net's last layer at a small size) needs several bands of
-// input rows, so the band copy and the per-band GEMM are covered as well as
-// the single band read in place.
+// On every ISA copy this machine runs, and with 1-3 threads, in both forms:
+// kernel = 2 x stride (4/2, 8/4: the phase form) and other shapes (the taps
+// form). The 80->80 k8 s4 cases (the blur net's last layer at small sizes)
+// run as one band (33x41) and as three bands of block rows, the last one
+// short (60x61), so the band copy with its zero rows and the per-band GEMM
+// are covered; 13x11 k4 s2 at 9x13 is one band of the 4/2 phase form.
 TEST(BlurKernels, DeconvOptimizedMatchesReference) {
   const int saved = omp_get_max_threads();
   for (const ss::kernels::Isa isa : ss::test::test_isas()) {
@@ -97,7 +99,8 @@ TEST(BlurKernels, DeconvOptimizedMatchesReference) {
     for (int threads : {1, 2, 3}) {
       omp_set_num_threads(threads);
       for (Case c : {Case{13, 11, 4, 2, 9, 13}, Case{12, 12, 8, 4, 17, 23}, Case{7, 5, 3, 1, 11, 6},
-                     Case{5, 9, 5, 3, 7, 10}, Case{80, 80, 8, 4, 33, 41}, Case{3, 4, 4, 2, 1, 1}}) {
+                     Case{5, 9, 5, 3, 7, 10}, Case{80, 80, 8, 4, 33, 41}, Case{80, 80, 8, 4, 60, 61},
+                     Case{3, 4, 4, 2, 1, 1}, Case{6, 5, 6, 3, 4, 5}}) {
         Deconv2dShape s{c.in_c, c.out_c, c.k, c.stride};
         const auto in = randv(std::size_t(c.in_c) * c.H * c.W, 3 + c.k),
                    w = randv(std::size_t(c.in_c) * c.out_c * c.k * c.k, 4 + c.k);
