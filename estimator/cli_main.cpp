@@ -11,6 +11,7 @@
 #include "kernels/peak.h"
 #include "kernels/kernel_path.h"
 #include "nn/error.h"
+#include "nn/heap.h"
 #include "nn/profiler.h"
 
 namespace ss::cli {
@@ -62,6 +63,7 @@ void finish_common_options(const CommonOptions& o) {
 }  // namespace ss::cli
 
 int main(int argc, char** argv) {
+  ss::nn::retain_freed_heap_memory();
   CLI::App app{
       "shutterscope: measure a video's shutter angle (exposure fraction alpha = exposure time x fps)\n"
       "from its pixels, with RAFT optical flow and a per-pixel linear-blur classifier."};

@@ -24,6 +24,7 @@
 
 #include "models/raft.h"
 #include "nn/error.h"
+#include "nn/heap.h"
 
 using namespace ss;
 
@@ -62,6 +63,7 @@ bool read_pair(const std::string& path, int w, int h, models::RgbImage& a, model
 }  // namespace
 
 int main(int argc, char** argv) {
+  ss::nn::retain_freed_heap_memory();  // as the shutterscope executable does
   if (argc < 7) {
     std::fprintf(stderr, "usage: %s WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate [PAIR.u8]]\n",
                  argv[0]);
