@@ -66,6 +66,8 @@ void BM_Kernels_Conv(benchmark::State& st) {
   s.pad_w = int(st.range(6));
   const int H = int(st.range(7)), W = int(st.range(8)), threads = int(st.range(9));
   const bool cold = st.range(10) != 0;
+  // algo 0: the product's choice (Winograd for eligible 3x3 shapes), 1: the direct form.
+  const ss::kernels::ScopedConvAlgo algo(st.range(11) ? ss::kernels::ConvAlgo::Direct : ss::kernels::ConvAlgo::Auto);
   omp_set_num_threads(threads);
   auto in = rnd(std::size_t(s.in_c) * H * W, 1);
   auto w = rnd(std::size_t(s.out_c) * s.in_c * s.kh * s.kw, 2, -0.1f, 0.1f);
@@ -88,11 +90,14 @@ void BM_Kernels_Conv(benchmark::State& st) {
     benchmark::ClobberMemory();
     wall += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
+  // FLOPs of the direct form in every case: for the Winograd form these are
+  // effective FLOPs (it does 4/9 of the multiplies), so pct_peak can pass 100.
   const double flops = 2.0 * s.macs(H, W);
   st.counters["GFLOPs"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
   st.counters["pct_peak"] = benchmark::Counter(flops * 100.0 / peak, benchmark::Counter::kIsIterationInvariantRate);
   st.counters["GFLOPs_wall"] = flops * 1e-9 * double(st.iterations()) / wall;
   st.counters["scratch_MiB"] = double(scratch.size() * 4) / (1 << 20);
+  st.counters["winograd"] = p.winograd ? 1 : 0;
 }
 
 void ConvShapes(benchmark::internal::Benchmark* b) {
@@ -115,17 +120,26 @@ void ConvShapes(benchmark::internal::Benchmark* b) {
       {512, 1024, 3, 3, 1, 0, 0, 32, 42},  // blur conv5
       {1024, 112, 1, 1, 1, 0, 0, 30, 40},  // blur score_fr 1x1
   };
-  for (const auto& s : shapes)
-    for (int threads : {1, 2}) {
-      auto a = s;
-      a.push_back(threads);
-      a.push_back(0);
-      b->Args(a);
-    }
+  for (const auto& s : shapes) {
+    Conv2dShape cs;
+    cs.in_c = int(s[0]), cs.out_c = int(s[1]), cs.kh = int(s[2]), cs.kw = int(s[3]);
+    cs.stride_h = cs.stride_w = int(s[4]), cs.pad_h = int(s[5]), cs.pad_w = int(s[6]);
+    const bool wino = ss::kernels::conv2d_winograd_eligible(cs);
+    for (int threads : {1, 2})
+      for (int direct : {1, 0}) {
+        if (!direct && !wino) continue;  // Auto is the direct form there: no second row
+        auto a = s;
+        a.push_back(threads);
+        a.push_back(0);
+        a.push_back(direct);
+        b->Args(a);
+      }
+  }
   // Cold-cache variants of two RAFT update-block layers.
-  b->Args({256, 192, 3, 3, 1, 1, 1, 55, 128, 1, 1});
-  b->Args({384, 128, 1, 5, 1, 0, 2, 55, 128, 1, 1});
-  b->ArgNames({"ic", "oc", "kh", "kw", "s", "ph", "pw", "H", "W", "thr", "cold"});
+  b->Args({256, 192, 3, 3, 1, 1, 1, 55, 128, 1, 1, 1});
+  b->Args({256, 192, 3, 3, 1, 1, 1, 55, 128, 1, 1, 0});
+  b->Args({384, 128, 1, 5, 1, 0, 2, 55, 128, 1, 1, 1});
+  b->ArgNames({"ic", "oc", "kh", "kw", "s", "ph", "pw", "H", "W", "thr", "cold", "direct"});
 }
 // RAFT-small's fused GRU gate convolutions at 1/8 resolution, with their
 // real activations (the epilogue's vector sigmoid/tanh): convz|convr -> Sigmoid

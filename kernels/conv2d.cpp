@@ -12,6 +12,31 @@
 
 namespace ss::kernels {
 
+namespace {
+
+ConvAlgo g_conv_algo = ConvAlgo::Auto;
+
+// U = G g G^T for one 3x3 filter g, in double (the transform is exact in
+// binary except the halvings, which are exact too).
+void winograd_filter(const float* g /* 3x3 */, double U[4][4]) {
+  static const double G[4][3] = {{1, 0, 0}, {0.5, 0.5, 0.5}, {0.5, -0.5, 0.5}, {0, 0, 1}};
+  double t[4][3];
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 3; ++j) t[i][j] = G[i][0] * g[0 * 3 + j] + G[i][1] * g[1 * 3 + j] + G[i][2] * g[2 * 3 + j];
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) U[i][j] = t[i][0] * G[j][0] + t[i][1] * G[j][1] + t[i][2] * G[j][2];
+}
+
+}  // namespace
+
+void set_conv_algo(ConvAlgo a) { g_conv_algo = a; }
+ConvAlgo conv_algo() { return g_conv_algo; }
+
+bool conv2d_winograd_eligible(const Conv2dShape& s) {
+  return s.kh == 3 && s.kw == 3 && s.stride_h == 1 && s.stride_w == 1 && s.pad_h == s.pad_w &&
+         (s.pad_h == 0 || s.pad_h == 1) && s.in_c >= 8 && s.out_c >= 8;
+}
+
 PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias) {
   if (s.in_c <= 0 || s.out_c <= 0 || s.kh <= 0 || s.kw <= 0 || s.stride_h <= 0 || s.stride_w <= 0 || s.pad_h < 0 ||
       s.pad_w < 0)
@@ -31,6 +56,21 @@ PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const f
   p.isa = kt.isa;
   p.mr = MR;
   const int nob = (s.out_c + MR - 1) / MR;
+  if (g_conv_algo == ConvAlgo::Auto && conv2d_winograd_eligible(s)) {
+    const std::size_t C = std::size_t(s.in_c);
+    p.winograd_floats = std::size_t(16) * nob * C * MR;
+    p.winograd = conv_alloc_aligned(p.winograd_floats);
+    float* u = p.winograd.get();
+    std::memset(u, 0, p.winograd_floats * sizeof(float));
+    double U[4][4];
+    for (int o = 0; o < s.out_c; ++o)
+      for (std::size_t c = 0; c < C; ++c) {
+        winograd_filter(weight_oihw + (std::size_t(o) * C + c) * 9, U);
+        for (int xi = 0; xi < 16; ++xi)
+          u[((std::size_t(xi) * nob + o / MR) * C + c) * MR + o % MR] = float(U[xi / 4][xi % 4]);
+      }
+    return p;
+  }
   p.packed_floats = std::size_t(nob) * K * MR;
   p.packed = conv_alloc_aligned(p.packed_floats);
   float* a = p.packed.get();
@@ -46,7 +86,8 @@ PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const f
 
 std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W) {
   if (H <= 0 || W <= 0 || p.shape.out_h(H) <= 0 || p.shape.out_w(W) <= 0) return 0;
-  return kernel_table(p.isa).conv2d_scratch_floats(p.shape, H, W);
+  const KernelTable& kt = kernel_table(p.isa);
+  return p.winograd ? kt.conv2d_winograd_scratch_floats(p.shape, H, W) : kt.conv2d_scratch_floats(p.shape, H, W);
 }
 
 void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch) {
@@ -54,7 +95,7 @@ void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation
     conv2d_f32_ref(p.shape, in, H, W, p.weight_oihw.data(), p.bias.data(), act, out);
     return;
   }
-  if (!p.packed) throw Error(ErrorKind::Internal, "conv2d_f32: layer was not packed with conv2d_pack");
+  if (!p.packed && !p.winograd) throw Error(ErrorKind::Internal, "conv2d_f32: layer was not packed with conv2d_pack");
   const Isa isa = active_isa();
   if (p.isa != isa)
     throw Error(ErrorKind::Internal, std::string("conv2d_f32: weights packed for ") + isa_name(p.isa) +
@@ -63,9 +104,12 @@ void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation
   if (p.mr != kt.conv_mr) throw Error(ErrorKind::Internal, "conv2d_f32: packed tile rows do not match the kernel");
   if (H <= 0 || W <= 0 || p.shape.out_h(H) <= 0 || p.shape.out_w(W) <= 0)
     throw Error(ErrorKind::BadInput, "conv2d_f32: input smaller than the kernel");
-  if (!scratch && kt.conv2d_scratch_floats(p.shape, H, W) > 0)
+  if (!scratch && conv2d_scratch_floats(p, H, W) > 0)
     throw Error(ErrorKind::Internal, "conv2d_f32: optimized path needs conv2d_scratch_floats() of scratch");
-  kt.conv2d(p, in, H, W, act, out, scratch);
+  if (p.winograd)
+    kt.conv2d_winograd(p, in, H, W, act, out, scratch);
+  else
+    kt.conv2d(p, in, H, W, act, out, scratch);
 }
 
 }  // namespace ss::kernels

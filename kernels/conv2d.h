@@ -39,7 +39,34 @@ struct PackedConv2d {
   std::size_t packed_floats = 0;
   Isa isa = Isa::Scalar;           // the ISA whose kernel reads `packed`
   int mr = 0;                      // that kernel's tile rows (kGemmMR of its ISA copy)
+  // Winograd F(2x2,3x3) form (conv2d_winograd_isa.cpp), packed instead of
+  // `packed` for eligible shapes: U = G g G^T of every (out, in) pair, per
+  // position xi, in the same MR panels: [xi][out block][in_c][mr].
+  std::shared_ptr<float> winograd;
+  std::size_t winograd_floats = 0;
 };
+
+// How conv2d_pack lays out a convolution: Auto takes the Winograd form for
+// every shape conv2d_winograd_eligible() accepts and the direct (im2col +
+// GEMM) form otherwise; Direct always takes the direct form (for A/B
+// measurements and audits of the two forms; both match the reference).
+enum class ConvAlgo { Auto, Direct };
+void set_conv_algo(ConvAlgo a);
+ConvAlgo conv_algo();
+class ScopedConvAlgo {
+ public:
+  explicit ScopedConvAlgo(ConvAlgo a) : saved_(conv_algo()) { set_conv_algo(a); }
+  ~ScopedConvAlgo() { set_conv_algo(saved_); }
+  ScopedConvAlgo(const ScopedConvAlgo&) = delete;
+  ScopedConvAlgo& operator=(const ScopedConvAlgo&) = delete;
+
+ private:
+  ConvAlgo saved_;
+};
+
+// 3x3, stride 1, the same padding of 0 or 1 on both axes, and at least 8
+// input and 8 output channels (below that the transforms outweigh the saving).
+bool conv2d_winograd_eligible(const Conv2dShape& s);
 
 // Packs for active_isa().
 PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias /* nullable */);

@@ -17,6 +17,9 @@ inline namespace SS_KERNEL_NS {
 
 std::size_t conv2d_scratch_floats_opt(const Conv2dShape& s, int H, int W);
 void conv2d_f32_opt(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch);
+std::size_t conv2d_winograd_scratch_floats_opt(const Conv2dShape& s, int H, int W);
+void conv2d_winograd_f32_opt(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out,
+                             float* scratch);
 
 void corr_all_pairs_f32_opt(const float* f1, const float* f2, int C, int H, int W, float* corr);
 void corr_lookup_f32_opt(const CorrPyramid& pyr, int H1, int W1, const float* coords, int radius, float* out);

@@ -20,6 +20,10 @@ struct KernelTable {
   // Arguments validated: the output is at least 1x1, scratch holds
   // conv2d_scratch_floats(), p was packed with conv_mr.
   void (*conv2d)(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch);
+  // The Winograd form of an eligible shape (p.winograd set), same contract.
+  std::size_t (*conv2d_winograd_scratch_floats)(const Conv2dShape& s, int H, int W);
+  void (*conv2d_winograd)(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out,
+                          float* scratch);
   void (*corr_all_pairs)(const float* f1, const float* f2, int C, int H, int W, float* corr);
   // radius in [0, 7], levels in [0, 8].
   void (*corr_lookup)(const CorrPyramid& pyr, int H1, int W1, const float* coords, int radius, float* out);

@@ -23,6 +23,8 @@ const KernelTable kTable = {
     kGemmMR,
     conv2d_scratch_floats_opt,
     conv2d_f32_opt,
+    conv2d_winograd_scratch_floats_opt,
+    conv2d_winograd_f32_opt,
     corr_all_pairs_f32_opt,
     corr_lookup_f32_opt,
     corr_lookup_alt_f32_opt,

@@ -107,14 +107,21 @@ TEST_P(KernelsConvOpt, MatchesReferenceIntoChannelSliceOnOneAndTwoThreads) {
   conv2d_f32_ref(s, ain.data(), c.H, c.W, aw.data(), ab.data(), Activation::None, abs_sum.data());
 
   const Activation acts[4] = {Activation::None, Activation::ReLU, Activation::Sigmoid, Activation::Tanh};
+  // Both forms an eligible shape can take: Auto packs the Winograd form
+  // (3x3 stride 1), Direct the im2col + GEMM form.
+  for (const ss::kernels::ConvAlgo algo : {ss::kernels::ConvAlgo::Auto, ss::kernels::ConvAlgo::Direct})
   for (int threads = 1; threads <= 2; ++threads)
     for (int ai = 0; ai < 4; ++ai)
       for (int with_bias = 0; with_bias <= 1; ++with_bias) {
         if ((ai + with_bias + threads) % 2 && ai != 1) continue;  // a spread of combinations, ReLU always
+        if (algo == ss::kernels::ConvAlgo::Direct && !ss::kernels::conv2d_winograd_eligible(s)) continue;
         test::ScopedThreads th(threads);
         const Activation act = acts[ai];
+        ss::kernels::ScopedConvAlgo scoped_algo(algo);
         PackedConv2d pk = conv2d_pack(s, w.data(), with_bias ? b.data() : nullptr);
         ASSERT_EQ(pk.isa, std::get<1>(GetParam()));
+        ASSERT_EQ(bool(pk.winograd), algo == ss::kernels::ConvAlgo::Auto && ss::kernels::conv2d_winograd_eligible(s))
+            << c.name;
         std::vector<float> ref(c.oc * P);  // (oc,Ho,Wo)
         conv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), with_bias ? b.data() : nullptr, act, ref.data());
         // Output into channels [2, 2+oc) of a larger tensor; the rest must stay untouched.
@@ -133,7 +140,7 @@ TEST_P(KernelsConvOpt, MatchesReferenceIntoChannelSliceOnOneAndTwoThreads) {
           const float tol = test::reduction_tol(K, abs_sum[i], ref[i]);
           if (!(std::fabs(got[i] - ref[i]) <= tol)) {
             ++bad;
-            ADD_FAILURE() << c.name << " threads=" << threads << " act=" << ai << " bias=" << with_bias << " o="
+            ADD_FAILURE() << c.name << (pk.winograd ? " winograd" : " direct") << " threads=" << threads << " act=" << ai << " bias=" << with_bias << " o="
                           << i / P << " p=" << i % P << " got " << got[i] << " ref " << ref[i] << " tol " << tol;
           }
         }
@@ -158,7 +165,12 @@ INSTANTIATE_TEST_SUITE_P(
         ConvCase{"enc7x7s2_wide", 3, 20, 7, 7, 2, 2, 3, 3, 21, 150},
         ConvCase{"c3x3s2_wide", 16, 24, 3, 3, 2, 2, 1, 1, 9, 140},
         ConvCase{"gru1x5_wide", 40, 13, 1, 5, 1, 1, 0, 2, 3, 130},
-        ConvCase{"c3x3_wide", 10, 14, 3, 3, 1, 1, 1, 1, 4, 97}, ConvCase{"pw_wide", 20, 14, 1, 1, 1, 1, 0, 0, 3, 100}),
+        ConvCase{"c3x3_wide", 10, 14, 3, 3, 1, 1, 1, 1, 4, 97}, ConvCase{"pw_wide", 20, 14, 1, 1, 1, 1, 0, 0, 3, 100},
+        // Winograd F(2x2,3x3): odd output sizes (partial 2x2 tiles), chunks
+        // that start mid tile row, several K blocks, RAFT's GRU width.
+        ConvCase{"wino_odd", 9, 13, 3, 3, 1, 1, 1, 1, 11, 37}, ConvCase{"wino_p0_odd", 16, 8, 3, 3, 1, 1, 0, 0, 14, 21},
+        ConvCase{"wino_kblocks", 270, 20, 3, 3, 1, 1, 1, 1, 7, 9},
+        ConvCase{"wino_gru", 242, 192, 3, 3, 1, 1, 1, 1, 12, 16}),
                        ::testing::ValuesIn(test::test_isas())),
     [](const auto& info) {
       return std::string(std::get<0>(info.param).name) + test::isa_suffix(std::get<1>(info.param));
