@@ -2,6 +2,7 @@
 #include "kernels/conv2d.h"
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 
@@ -14,7 +15,14 @@ namespace ss::kernels {
 
 namespace {
 
-ConvAlgo g_conv_algo = ConvAlgo::Auto;
+// SHUTTERSCOPE_CONV=direct starts the process with the direct form (A/B
+// timings and audits of the CLI); anything else, or unset, is Auto.
+ConvAlgo initial_conv_algo() {
+  const char* e = std::getenv("SHUTTERSCOPE_CONV");
+  return e && std::string(e) == "direct" ? ConvAlgo::Direct : ConvAlgo::Auto;
+}
+
+ConvAlgo g_conv_algo = initial_conv_algo();
 
 // U = G g G^T for one 3x3 filter g, in double (the transform is exact in
 // binary except the halvings, which are exact too).
@@ -27,14 +35,31 @@ void winograd_filter(const float* g /* 3x3 */, double U[4][4]) {
     for (int j = 0; j < 4; ++j) U[i][j] = t[i][0] * G[j][0] + t[i][1] * G[j][1] + t[i][2] * G[j][2];
 }
 
+// U = G g for one 5-tap filter of F(2, 5) (conv2d_winograd_isa.cpp), in double.
+void winograd_filter5(const float* g /* 5 */, double U[6]) {
+  static const double G[6][5] = {{1.0 / 4, 0, 0, 0, 0},
+                                 {-1.0 / 6, -1.0 / 6, -1.0 / 6, -1.0 / 6, -1.0 / 6},
+                                 {-1.0 / 6, 1.0 / 6, -1.0 / 6, 1.0 / 6, -1.0 / 6},
+                                 {1.0 / 24, 1.0 / 12, 1.0 / 6, 1.0 / 3, 2.0 / 3},
+                                 {1.0 / 24, -1.0 / 12, 1.0 / 6, -1.0 / 3, 2.0 / 3},
+                                 {0, 0, 0, 0, 1}};
+  for (int i = 0; i < 6; ++i) {
+    U[i] = 0;
+    for (int k = 0; k < 5; ++k) U[i] += G[i][k] * g[k];
+  }
+}
+
 }  // namespace
 
 void set_conv_algo(ConvAlgo a) { g_conv_algo = a; }
 ConvAlgo conv_algo() { return g_conv_algo; }
 
 bool conv2d_winograd_eligible(const Conv2dShape& s) {
-  return s.kh == 3 && s.kw == 3 && s.stride_h == 1 && s.stride_w == 1 && s.pad_h == s.pad_w &&
-         (s.pad_h == 0 || s.pad_h == 1) && s.in_c >= 8 && s.out_c >= 8;
+  if (s.stride_h != 1 || s.stride_w != 1 || s.in_c < 8 || s.out_c < 8) return false;
+  const bool k3x3 = s.kh == 3 && s.kw == 3 && s.pad_h == s.pad_w && s.pad_h <= 1;
+  const bool row5 = s.kh == 1 && s.kw == 5 && s.pad_h == 0 && s.pad_w <= 2;
+  const bool col5 = s.kh == 5 && s.kw == 1 && s.pad_w == 0 && s.pad_h <= 2;
+  return k3x3 || row5 || col5;
 }
 
 PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias) {
@@ -58,16 +83,22 @@ PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const f
   const int nob = (s.out_c + MR - 1) / MR;
   if (g_conv_algo == ConvAlgo::Auto && conv2d_winograd_eligible(s)) {
     const std::size_t C = std::size_t(s.in_c);
-    p.winograd_floats = std::size_t(16) * nob * C * MR;
+    const bool k3x3 = s.kh == 3;
+    const int positions = k3x3 ? 16 : 6;
+    p.winograd_floats = std::size_t(positions) * nob * C * MR;
     p.winograd = conv_alloc_aligned(p.winograd_floats);
     float* u = p.winograd.get();
     std::memset(u, 0, p.winograd_floats * sizeof(float));
-    double U[4][4];
+    double U[16];
     for (int o = 0; o < s.out_c; ++o)
       for (std::size_t c = 0; c < C; ++c) {
-        winograd_filter(weight_oihw + (std::size_t(o) * C + c) * 9, U);
-        for (int xi = 0; xi < 16; ++xi)
-          u[((std::size_t(xi) * nob + o / MR) * C + c) * MR + o % MR] = float(U[xi / 4][xi % 4]);
+        const float* g = weight_oihw + (std::size_t(o) * C + c) * (k3x3 ? 9 : 5);
+        if (k3x3)
+          winograd_filter(g, reinterpret_cast<double(*)[4]>(U));
+        else
+          winograd_filter5(g, U);
+        for (int xi = 0; xi < positions; ++xi)
+          u[((std::size_t(xi) * nob + o / MR) * C + c) * MR + o % MR] = float(U[xi]);
       }
     return p;
   }

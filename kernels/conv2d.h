@@ -39,9 +39,10 @@ struct PackedConv2d {
   std::size_t packed_floats = 0;
   Isa isa = Isa::Scalar;           // the ISA whose kernel reads `packed`
   int mr = 0;                      // that kernel's tile rows (kGemmMR of its ISA copy)
-  // Winograd F(2x2,3x3) form (conv2d_winograd_isa.cpp), packed instead of
-  // `packed` for eligible shapes: U = G g G^T of every (out, in) pair, per
-  // position xi, in the same MR panels: [xi][out block][in_c][mr].
+  // Winograd form (conv2d_winograd_isa.cpp), packed instead of `packed` for
+  // eligible shapes: U = G g G^T (F(2x2,3x3), 16 positions) or G g (F(2,5),
+  // 6) of every (out, in) pair, per position xi, in the same MR panels:
+  // [xi][out block][in_c][mr].
   std::shared_ptr<float> winograd;
   std::size_t winograd_floats = 0;
 };
@@ -64,8 +65,10 @@ class ScopedConvAlgo {
   ConvAlgo saved_;
 };
 
-// 3x3, stride 1, the same padding of 0 or 1 on both axes, and at least 8
-// input and 8 output channels (below that the transforms outweigh the saving).
+// Stride 1, at least 8 input and 8 output channels (below that the
+// transforms outweigh the saving), and either 3x3 with the same padding of 0
+// or 1 on both axes, or 1x5 / 5x1 with padding <= 2 along the kernel and
+// none across it.
 bool conv2d_winograd_eligible(const Conv2dShape& s);
 
 // Packs for active_isa().

@@ -1,5 +1,6 @@
-// 3x3 stride-1 convolution by Winograd F(2x2, 3x3) (Lavin & Gray, 2016), on
-// this ISA copy's GEMM micro-kernel. Compiled once per ISA.
+// Winograd convolutions (Lavin & Gray, 2016) on this ISA copy's GEMM
+// micro-kernel, compiled once per ISA: F(2x2, 3x3) for 3x3 stride-1 layers,
+// and the one-dimensional F(2, 5) for RAFT-large's 1x5 / 5x1 SepConvGRU.
 //
 // Each 2x2 output tile t reads a 4x4 input tile d_t. With
 //   U = G g G^T      (4x4, per output/input channel pair; packed once)
@@ -14,6 +15,17 @@
 // F(2x2, 3x3) is the variant whose fp32 error stays at the direct form's
 // level (its transforms only add, subtract and halve); the tests hold it to
 // the scalar reference at the same tolerance as the direct kernels.
+//
+// F(2, 5) along one axis (points 0, 1, -1, 2, -2, inf; 6 products per 2
+// outputs instead of 10, so 1.67x fewer):
+//   B^T = [4 0 -5 0 1 0; 0 -4 -4 1 1 0; 0 4 -4 -1 1 0; 0 -2 -1 2 1 0; 0 2 -1 -2 1 0; 0 4 0 -5 0 1]
+//   G   = [1/4 0 0 0 0; -1/6 -1/6 -1/6 -1/6 -1/6; -1/6 1/6 -1/6 1/6 -1/6;
+//          1/24 1/12 1/6 1/3 2/3; 1/24 -1/12 1/6 -1/3 2/3; 0 0 0 0 1]
+//   A^T = [1 1 1 1 1 0; 0 1 -1 2 -2 1]
+// (B^T solved exactly from A^T and G with sympy; the derivation is in the
+// commit message; its entries up to 5 cost about one more decimal digit of
+// rounding than F(2x2, 3x3), still inside the tests' reduction tolerance.)
+// Its tiles are 1x2 outputs for 1x5 and 2x1 for 5x1.
 //
 // Work is split into chunks of kWinoTiles tiles (a multiple of the tile's NR
 // columns), one chunk per task: input transform into the packed B layout of
@@ -35,7 +47,16 @@ namespace {
 
 constexpr int kWinoTiles = 2 * kConvNR;  // tiles per chunk: two B panels (NR and 4 NR measured the same within noise)
 
+enum class WinoKind { K3x3, Row5, Col5 };  // F(2x2,3x3); F(2,5) along x (1x5); along y (5x1)
+
+WinoKind wino_kind(const Conv2dShape& s) {
+  if (s.kh == 3) return WinoKind::K3x3;
+  return s.kh == 1 ? WinoKind::Row5 : WinoKind::Col5;
+}
+
 struct WinoPlan {
+  WinoKind kind = WinoKind::K3x3;
+  int positions = 16;                  // 4x4, or 6 for F(2, 5)
   int ho = 0, wo = 0, th = 0, tw = 0;  // output size, tile grid
   std::size_t tiles = 0;
   int chunks = 0;
@@ -45,18 +66,21 @@ struct WinoPlan {
 
 WinoPlan wino_plan(const Conv2dShape& s, int H, int W) {
   WinoPlan p;
+  p.kind = wino_kind(s);
+  p.positions = p.kind == WinoKind::K3x3 ? 16 : 6;
   p.ho = s.out_h(H);
   p.wo = s.out_w(W);
   if (p.ho <= 0 || p.wo <= 0) return p;
-  p.th = (p.ho + 1) / 2;
-  p.tw = (p.wo + 1) / 2;
+  p.th = p.kind == WinoKind::Row5 ? p.ho : (p.ho + 1) / 2;
+  p.tw = p.kind == WinoKind::Col5 ? p.wo : (p.wo + 1) / 2;
   p.tiles = std::size_t(p.th) * p.tw;
   p.chunks = int((p.tiles + kWinoTiles - 1) / kWinoTiles);
   p.mpad = (s.out_c + kConvMR - 1) / kConvMR * kConvMR;
-  p.v_floats = std::size_t(16) * s.in_c * kWinoTiles;  // [xi][panel][c][NR]
-  p.m_floats = std::size_t(16) * p.mpad * kWinoTiles;  // [xi][o][tile]
+  p.v_floats = std::size_t(p.positions) * s.in_c * kWinoTiles;  // [xi][panel][c][NR]
+  p.m_floats = std::size_t(p.positions) * p.mpad * kWinoTiles;  // [xi][o][tile]
   // Transform rows: 4 x (even, odd) input-row combinations of up to
-  // kWinoTiles + 1 entries each, and 4 output rows of kWinoTiles.
+  // kWinoTiles + 1 entries each (F(2,5): 2 x kWinoTiles + 3, or a zero row),
+  // and 4 output rows of kWinoTiles.
   p.row_floats = std::size_t(8) * (kWinoTiles + 2) + 4 * kWinoTiles;
   p.per_thread = (p.v_floats + p.m_floats + p.row_floats + 15) / 16 * 16;
   const int t = std::min(p.chunks, kConvMaxThreads);
@@ -149,12 +173,12 @@ void input_transform(const Conv2dShape& s, const WinoPlan& pl, const float* in, 
         const int run = std::min(n - k0, kConvNR - lane % kConvNR);
         float* v = V + std::size_t(lane / kConvNR) * s.in_c * kConvNR + std::size_t(c) * kConvNR + lane % kConvNR;
         for (int a = 0; a < 4; ++a) {
-          const float* E = ev[a] + k0;
-          const float* O = od[a] + k0;
-          float* v0 = v + std::size_t(4 * a) * xi_stride;
-          float* v1 = v0 + xi_stride;
-          float* v2 = v1 + xi_stride;
-          float* v3 = v2 + xi_stride;
+          const float* __restrict E = ev[a] + k0;
+          const float* __restrict O = od[a] + k0;
+          float* __restrict v0 = v + std::size_t(4 * a) * xi_stride;
+          float* __restrict v1 = v0 + xi_stride;
+          float* __restrict v2 = v1 + xi_stride;
+          float* __restrict v3 = v2 + xi_stride;
           for (int k = 0; k < run; ++k) {
             v0[k] = E[k] - E[k + 1];
             v1[k] = O[k] + E[k + 1];
@@ -169,40 +193,174 @@ void input_transform(const Conv2dShape& s, const WinoPlan& pl, const float* in, 
   }
 }
 
+// Where each tile of a chunk lands in an output plane: the offset of its
+// first output and whether its second column / row is inside (odd sizes).
+struct TileSpots {
+  int off[kWinoTiles];
+  bool right[kWinoTiles], below[kWinoTiles];
+};
+
+// tile_w, tile_h: output pixels a tile covers along x and y (2 or 1).
+void tile_spots(const WinoPlan& pl, std::size_t t0, int nt, int tile_w, int tile_h, TileSpots& ts) {
+  int ty = int(t0 / pl.tw), tx = int(t0 % pl.tw);
+  for (int k = 0; k < nt; ++k) {
+    const int oy = tile_h * ty, ox = tile_w * tx;
+    ts.off[k] = oy * pl.wo + ox;
+    ts.right[k] = tile_w == 2 && ox + 1 < pl.wo;
+    ts.below[k] = tile_h == 2 && oy + 1 < pl.ho;
+    if (++tx == pl.tw) tx = 0, ++ty;
+  }
+}
+
 // Y = A^T M A + bias, activated, into out for the tiles [t0, t0 + nt).
 void output_transform(const PackedConv2d& p, const WinoPlan& pl, const float* M, std::size_t t0, int nt, Activation act,
                       float* out, float* rows) {
   const Conv2dShape& s = p.shape;
-  const std::size_t xi_stride = std::size_t(pl.mpad) * kWinoTiles;
-  float* y[4] = {rows, rows + kWinoTiles, rows + 2 * kWinoTiles, rows + 3 * kWinoTiles};  // y00 y01 y10 y11
+  const std::size_t xs = std::size_t(pl.mpad) * kWinoTiles;
+  TileSpots ts;
+  tile_spots(pl, t0, nt, 2, 2, ts);
+  float* __restrict y00 = rows;
+  float* __restrict y01 = rows + kWinoTiles;
+  float* __restrict y10 = rows + 2 * kWinoTiles;
+  float* __restrict y11 = rows + 3 * kWinoTiles;
   for (int o = 0; o < s.out_c; ++o) {
-    const float* m = M + std::size_t(o) * kWinoTiles;
+    const float* __restrict m = M + std::size_t(o) * kWinoTiles;
     const float b = p.bias[o];
     for (int k = 0; k < nt; ++k) {
       float t0r[4], t1r[4];  // A^T M: rows 0 and 1, per column j
       for (int j = 0; j < 4; ++j) {
-        const float m0 = m[(0 + j) * xi_stride + k], m1 = m[(4 + j) * xi_stride + k];
-        const float m2 = m[(8 + j) * xi_stride + k], m3 = m[(12 + j) * xi_stride + k];
+        const float m0 = m[(0 + j) * xs + k], m1 = m[(4 + j) * xs + k];
+        const float m2 = m[(8 + j) * xs + k], m3 = m[(12 + j) * xs + k];
         t0r[j] = m0 + m1 + m2;
         t1r[j] = m1 - m2 - m3;
       }
-      y[0][k] = t0r[0] + t0r[1] + t0r[2] + b;
-      y[1][k] = t0r[1] - t0r[2] - t0r[3] + b;
-      y[2][k] = t1r[0] + t1r[1] + t1r[2] + b;
-      y[3][k] = t1r[1] - t1r[2] - t1r[3] + b;
+      y00[k] = t0r[0] + t0r[1] + t0r[2] + b;
+      y01[k] = t0r[1] - t0r[2] - t0r[3] + b;
+      y10[k] = t1r[0] + t1r[1] + t1r[2] + b;
+      y11[k] = t1r[1] - t1r[2] - t1r[3] + b;
     }
-    for (int q = 0; q < 4; ++q) activate_run(act, y[q], nt);
+    activate_run(act, y00, nt);
+    activate_run(act, y01, nt);
+    activate_run(act, y10, nt);
+    activate_run(act, y11, nt);
     float* op = out + std::size_t(o) * pl.ho * pl.wo;
     for (int k = 0; k < nt; ++k) {
-      const std::size_t t = t0 + k;
-      const int oy = 2 * int(t / pl.tw), ox = 2 * int(t % pl.tw);
-      float* r0 = op + std::size_t(oy) * pl.wo + ox;
-      const bool right = ox + 1 < pl.wo, below = oy + 1 < pl.ho;
-      r0[0] = y[0][k];
-      if (right) r0[1] = y[1][k];
-      if (below) {
-        r0[pl.wo] = y[2][k];
-        if (right) r0[pl.wo + 1] = y[3][k];
+      float* r0 = op + ts.off[k];
+      r0[0] = y00[k];
+      if (ts.right[k]) r0[1] = y01[k];
+      if (ts.below[k]) {
+        r0[pl.wo] = y10[k];
+        if (ts.right[k]) r0[pl.wo + 1] = y11[k];
+      }
+    }
+  }
+}
+
+// F(2, 5): V of the tiles [t0, t0 + nt) in the B layout, as input_transform.
+// Row5 (1x5): tile (y, tx) reads columns 2tx - pad + q, q = 0..5, of row y:
+// even[tx + q/2] or odd[tx + q/2] of the row split by column parity. Col5
+// (5x1): tile (ty, x) reads rows 2ty - pad + q of column x: whole input rows,
+// unit stride along the run of tiles.
+void input_transform_f25(const Conv2dShape& s, const WinoPlan& pl, const float* in, int H, int W, std::size_t t0,
+                         int nt, float* V, float* rows) {
+  const bool row5 = pl.kind == WinoKind::Row5;
+  const int pad = row5 ? s.pad_w : s.pad_h;
+  const std::size_t HW = std::size_t(H) * W;
+  const std::size_t xs = std::size_t(s.in_c) * kWinoTiles;  // floats per position
+  float* E = rows;                       // Row5: even columns, n + 3
+  float* O = rows + (kWinoTiles + 3);    // Row5: odd columns, n + 3
+  float* zero = rows;                    // Col5: a zero row of kWinoTiles
+  if (!row5) std::memset(zero, 0, sizeof(float) * kWinoTiles);
+  for (std::size_t t = t0; t < t0 + nt;) {
+    const int ty = int(t / pl.tw), tx0 = int(t % pl.tw);
+    const int n = int(std::min<std::size_t>(pl.tw - tx0, t0 + nt - t));
+    const int lane0 = int(t - t0);
+    for (int c = 0; c < s.in_c; ++c) {
+      const float* plane = in + c * HW;
+      const float* d[6];
+      if (row5) {
+        const float* row = plane + std::size_t(ty) * W;
+        const int x0 = 2 * tx0 - pad;
+        // Interior columns without bounds checks; only the two ends pad.
+        const int jlo = std::min(n + 3, std::max(0, (-x0 + 1) / 2));              // first j with x0 + 2j >= 0
+        const int jhi = std::max(jlo, std::min(n + 3, (W - 1 - x0) / 2));       // first j with x0 + 2j + 1 >= W
+        for (int j = 0; j < jlo; ++j) {
+          const int xe = x0 + 2 * j, xo = xe + 1;
+          E[j] = xe >= 0 && xe < W ? row[xe] : 0.f;
+          O[j] = xo >= 0 && xo < W ? row[xo] : 0.f;
+        }
+        const float* rr = row + x0;
+        for (int j = jlo; j < jhi; ++j) E[j] = rr[2 * j], O[j] = rr[2 * j + 1];
+        for (int j = jhi; j < n + 3; ++j) {
+          const int xe = x0 + 2 * j, xo = xe + 1;
+          E[j] = xe >= 0 && xe < W ? row[xe] : 0.f;
+          O[j] = xo >= 0 && xo < W ? row[xo] : 0.f;
+        }
+        d[0] = E, d[1] = O, d[2] = E + 1, d[3] = O + 1, d[4] = E + 2, d[5] = O + 2;
+      } else {
+        for (int q = 0; q < 6; ++q) {
+          const int y = 2 * ty - pad + q;
+          d[q] = y >= 0 && y < H ? plane + std::size_t(y) * W + tx0 : zero;
+        }
+      }
+      for (int k0 = 0; k0 < n;) {
+        const int lane = lane0 + k0;
+        const int run = std::min(n - k0, kConvNR - lane % kConvNR);
+        float* v = V + std::size_t(lane / kConvNR) * s.in_c * kConvNR + std::size_t(c) * kConvNR + lane % kConvNR;
+        // __restrict: the six outputs never alias the inputs, which lets the
+        // compiler vectorise the run (without it this loop cost 0.7x the GEMM).
+        const float *__restrict d0 = d[0] + k0, *__restrict d1 = d[1] + k0, *__restrict d2 = d[2] + k0,
+                                *__restrict d3 = d[3] + k0, *__restrict d4 = d[4] + k0, *__restrict d5 = d[5] + k0;
+        float *__restrict v0 = v, *__restrict v1 = v + xs, *__restrict v2 = v + 2 * xs, *__restrict v3 = v + 3 * xs,
+                         *__restrict v4 = v + 4 * xs, *__restrict v5 = v + 5 * xs;
+        for (int k = 0; k < run; ++k) {
+          v0[k] = 4.f * d0[k] - 5.f * d2[k] + d4[k];
+          v1[k] = -4.f * (d1[k] + d2[k]) + d3[k] + d4[k];
+          v2[k] = 4.f * (d1[k] - d2[k]) - d3[k] + d4[k];
+          v3[k] = 2.f * (d3[k] - d1[k]) - d2[k] + d4[k];
+          v4[k] = 2.f * (d1[k] - d3[k]) - d2[k] + d4[k];
+          v5[k] = 4.f * d1[k] - 5.f * d3[k] + d5[k];
+        }
+        k0 += run;
+      }
+    }
+    t += n;
+  }
+}
+
+// F(2, 5): Y = A^T M + bias, activated, into out.
+void output_transform_f25(const PackedConv2d& p, const WinoPlan& pl, const float* M, std::size_t t0, int nt,
+                          Activation act, float* out, float* rows) {
+  const Conv2dShape& s = p.shape;
+  const bool row5 = pl.kind == WinoKind::Row5;
+  const std::size_t xs = std::size_t(pl.mpad) * kWinoTiles;
+  TileSpots ts;
+  tile_spots(pl, t0, nt, row5 ? 2 : 1, row5 ? 1 : 2, ts);
+  float* __restrict y0 = rows;
+  float* __restrict y1 = rows + kWinoTiles;
+  for (int o = 0; o < s.out_c; ++o) {
+    const float* __restrict m = M + std::size_t(o) * kWinoTiles;
+    const float b = p.bias[o];
+    for (int k = 0; k < nt; ++k) {
+      const float m0 = m[k], m1 = m[xs + k], m2 = m[2 * xs + k], m3 = m[3 * xs + k], m4 = m[4 * xs + k],
+                  m5 = m[5 * xs + k];
+      y0[k] = m0 + m1 + m2 + m3 + m4 + b;
+      y1[k] = m1 - m2 + 2.f * (m3 - m4) + m5 + b;
+    }
+    activate_run(act, y0, nt);
+    activate_run(act, y1, nt);
+    float* op = out + std::size_t(o) * pl.ho * pl.wo;
+    if (row5) {
+      for (int k = 0; k < nt; ++k) {
+        float* r = op + ts.off[k];
+        r[0] = y0[k];
+        if (ts.right[k]) r[1] = y1[k];
+      }
+    } else {
+      for (int k = 0; k < nt; ++k) {
+        float* r = op + ts.off[k];
+        r[0] = y0[k];
+        if (ts.below[k]) r[pl.wo] = y1[k];
       }
     }
   }
@@ -232,8 +390,11 @@ void conv2d_winograd_f32_opt(const PackedConv2d& p, const float* in, int H, int 
       const std::size_t t0 = std::size_t(ch) * kWinoTiles;
       const int nt = int(std::min<std::size_t>(kWinoTiles, pl.tiles - t0));
       const int panels = (nt + kConvNR - 1) / kConvNR;
-      input_transform(s, pl, in, H, W, t0, nt, V, rows);
-      for (int xi = 0; xi < 16; ++xi) {
+      if (pl.kind == WinoKind::K3x3)
+        input_transform(s, pl, in, H, W, t0, nt, V, rows);
+      else
+        input_transform_f25(s, pl, in, H, W, t0, nt, V, rows);
+      for (int xi = 0; xi < pl.positions; ++xi) {
         const float* Vx = V + std::size_t(xi) * K * kWinoTiles;
         float* Mx = M + std::size_t(xi) * pl.mpad * kWinoTiles;
         for (std::size_t k0 = 0; k0 < K; k0 += kConvKC) {
@@ -255,7 +416,10 @@ void conv2d_winograd_f32_opt(const PackedConv2d& p, const float* in, int H, int 
           }
         }
       }
-      output_transform(p, pl, M, t0, nt, act, out, rows);
+      if (pl.kind == WinoKind::K3x3)
+        output_transform(p, pl, M, t0, nt, act, out, rows);
+      else
+        output_transform_f25(p, pl, M, t0, nt, act, out, rows);
     }
   }
 }

@@ -2,6 +2,7 @@
 
 #include <cstdio>
 
+#include "kernels/conv2d.h"
 #include "kernels/isa.h"
 #include "kernels/kernel_path.h"
 
@@ -46,6 +47,9 @@ std::string Profiler::table(double peak_gflops) const {
   }
   std::snprintf(line, sizeof line, "%-18s %10.1f\n", "total", total * 1e3);
   out += line;
+  if (!kernels::reference_mode() && kernels::conv_algo() == kernels::ConvAlgo::Auto)
+    out += "GFLOP/s counts direct-convolution FLOPs; Winograd layers (3x3, 1x5, 5x1) do 4/9 or 3/5 of the\n"
+           "multiplies, so their stages can show more than 100% of the FMA peak\n";
   return out;
 }
 

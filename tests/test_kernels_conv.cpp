@@ -170,7 +170,11 @@ INSTANTIATE_TEST_SUITE_P(
         // that start mid tile row, several K blocks, RAFT's GRU width.
         ConvCase{"wino_odd", 9, 13, 3, 3, 1, 1, 1, 1, 11, 37}, ConvCase{"wino_p0_odd", 16, 8, 3, 3, 1, 1, 0, 0, 14, 21},
         ConvCase{"wino_kblocks", 270, 20, 3, 3, 1, 1, 1, 1, 7, 9},
-        ConvCase{"wino_gru", 242, 192, 3, 3, 1, 1, 1, 1, 12, 16}),
+        ConvCase{"wino_gru", 242, 192, 3, 3, 1, 1, 1, 1, 12, 16},
+        // F(2,5): odd lengths along the kernel, pads 0 and 1, RAFT-large's z|r width.
+        ConvCase{"wino1x5_odd", 12, 9, 1, 5, 1, 1, 0, 2, 5, 31}, ConvCase{"wino5x1_odd", 12, 9, 5, 1, 1, 1, 2, 0, 31, 5},
+        ConvCase{"wino1x5_p1", 10, 16, 1, 5, 1, 1, 0, 1, 4, 20}, ConvCase{"wino5x1_p0", 10, 16, 5, 1, 1, 1, 0, 0, 21, 6},
+        ConvCase{"wino1x5_sepgru", 384, 256, 1, 5, 1, 1, 0, 2, 6, 17}),
                        ::testing::ValuesIn(test::test_isas())),
     [](const auto& info) {
       return std::string(std::get<0>(info.param).name) + test::isa_suffix(std::get<1>(info.param));
