@@ -81,7 +81,8 @@ WinoPlan wino_plan(const Conv2dShape& s, int H, int W) {
   // Transform rows: 4 x (even, odd) input-row combinations of up to
   // kWinoTiles + 1 entries each (F(2,5): 2 x kWinoTiles + 3, or a zero row),
   // and 4 output rows of kWinoTiles.
-  p.row_floats = std::size_t(8) * (kWinoTiles + 2) + 4 * kWinoTiles;
+  // F(2x2,3x3) also keeps its four padded input rows of 2 kWinoTiles + 2.
+  p.row_floats = std::size_t(8) * (kWinoTiles + 2) + 4 * (2 * kWinoTiles + 2);
   p.per_thread = (p.v_floats + p.m_floats + p.row_floats + 15) / 16 * 16;
   const int t = std::min(p.chunks, kConvMaxThreads);
   p.thread_stride = p.per_thread + kConvThreadGapFloats;  // the same gap as the direct path (conv2d_internal.h)
@@ -114,6 +115,92 @@ void activate_run(Activation act, float* x, int n) {
   for (; i < n; ++i) x[i] = apply_activation(act, x[i]);
 }
 
+// The element loops of the transforms, as functions of __restrict
+// parameters: GCC honours restrict on parameters, not on block-scope
+// pointers, and without it every one of these loops stayed scalar (perf:
+// vmovss stores, the transforms at 0.5-0.7x of the GEMM's time).
+
+// B^T d along y for a run of column pairs: rows r0..r3 -> even/odd parts e*, o*.
+void wino_rows_y(int n, const float* __restrict r0, const float* __restrict r1, const float* __restrict r2,
+                 const float* __restrict r3, float* __restrict e0, float* __restrict e1, float* __restrict e2,
+                 float* __restrict e3, float* __restrict o0, float* __restrict o1, float* __restrict o2,
+                 float* __restrict o3) {
+  for (int j = 0; j < n; ++j) {
+    const float a0 = r0[2 * j], a1 = r1[2 * j], a2 = r2[2 * j], a3 = r3[2 * j];
+    const float b0 = r0[2 * j + 1], b1 = r1[2 * j + 1], b2 = r2[2 * j + 1], b3 = r3[2 * j + 1];
+    e0[j] = a0 - a2, e1[j] = a1 + a2, e2[j] = a2 - a1, e3[j] = a1 - a3;
+    o0[j] = b0 - b2, o1[j] = b1 + b2, o2[j] = b2 - b1, o3[j] = b1 - b3;
+  }
+}
+
+// .. B along x: four positions of one row a of the 4x4 V.
+void wino_cols_x(int n, const float* __restrict E, const float* __restrict O, float* __restrict v0,
+                 float* __restrict v1, float* __restrict v2, float* __restrict v3) {
+  for (int k = 0; k < n; ++k) {
+    v0[k] = E[k] - E[k + 1];
+    v1[k] = O[k] + E[k + 1];
+    v2[k] = E[k + 1] - O[k];
+    v3[k] = O[k] - O[k + 1];
+  }
+}
+
+// A^T M A + b for a run of tiles; m holds position xi at m + xi * xs.
+void wino_out_2x2(int n, const float* __restrict m, std::size_t xs, float b, float* __restrict y00,
+                  float* __restrict y01, float* __restrict y10, float* __restrict y11) {
+  for (int k = 0; k < n; ++k) {
+    float t0r[4], t1r[4];  // A^T M: rows 0 and 1, per column j
+    for (int j = 0; j < 4; ++j) {
+      const float m0 = m[(0 + j) * xs + k], m1 = m[(4 + j) * xs + k];
+      const float m2 = m[(8 + j) * xs + k], m3 = m[(12 + j) * xs + k];
+      t0r[j] = m0 + m1 + m2;
+      t1r[j] = m1 - m2 - m3;
+    }
+    y00[k] = t0r[0] + t0r[1] + t0r[2] + b;
+    y01[k] = t0r[1] - t0r[2] - t0r[3] + b;
+    y10[k] = t1r[0] + t1r[1] + t1r[2] + b;
+    y11[k] = t1r[1] - t1r[2] - t1r[3] + b;
+  }
+}
+
+// Two output rows of whole 2x2 tiles: interleaves (a, b) into r0 and (c, d) into r1.
+void wino_store_2x2(int n, const float* __restrict a, const float* __restrict b, const float* __restrict c,
+                    const float* __restrict d, float* __restrict r0, float* __restrict r1) {
+  for (int j = 0; j < n; ++j) {
+    r0[2 * j] = a[j], r0[2 * j + 1] = b[j];
+    r1[2 * j] = c[j], r1[2 * j + 1] = d[j];
+  }
+}
+
+void wino_store_pairs(int n, const float* __restrict a, const float* __restrict b, float* __restrict r) {
+  for (int j = 0; j < n; ++j) r[2 * j] = a[j], r[2 * j + 1] = b[j];
+}
+
+// F(2, 5): B^T d for a run of tiles.
+void wino_in_f25(int n, const float* __restrict d0, const float* __restrict d1, const float* __restrict d2,
+                 const float* __restrict d3, const float* __restrict d4, const float* __restrict d5,
+                 float* __restrict v0, float* __restrict v1, float* __restrict v2, float* __restrict v3,
+                 float* __restrict v4, float* __restrict v5) {
+  for (int k = 0; k < n; ++k) {
+    v0[k] = 4.f * d0[k] - 5.f * d2[k] + d4[k];
+    v1[k] = -4.f * (d1[k] + d2[k]) + d3[k] + d4[k];
+    v2[k] = 4.f * (d1[k] - d2[k]) - d3[k] + d4[k];
+    v3[k] = 2.f * (d3[k] - d1[k]) - d2[k] + d4[k];
+    v4[k] = 2.f * (d1[k] - d3[k]) - d2[k] + d4[k];
+    v5[k] = 4.f * d1[k] - 5.f * d3[k] + d5[k];
+  }
+}
+
+// F(2, 5): A^T M + b for a run of tiles.
+void wino_out_f25(int n, const float* __restrict m, std::size_t xs, float b, float* __restrict y0,
+                  float* __restrict y1) {
+  for (int k = 0; k < n; ++k) {
+    const float m0 = m[k], m1 = m[xs + k], m2 = m[2 * xs + k], m3 = m[3 * xs + k], m4 = m[4 * xs + k],
+                m5 = m[5 * xs + k];
+    y0[k] = m0 + m1 + m2 + m3 + m4 + b;
+    y1[k] = m1 - m2 + 2.f * (m3 - m4) + m5 + b;
+  }
+}
+
 // V of the tiles [t0, t0 + nt) for every input channel, in the micro-kernel's
 // B layout: position xi, panel j = (t - t0) / NR, row c, lane (t - t0) % NR.
 // Per channel and tile row, the four input rows are combined along y (B^T d)
@@ -137,54 +224,35 @@ void input_transform(const Conv2dShape& s, const WinoPlan& pl, const float* in, 
     const int n = tx1 - tx0;
     const int lane0 = int(t - t0);
     const int y0 = 2 * ty - pad;
+    // Columns [x0, x0 + span) of the run: tile tx0 + k reads 2k .. 2k + 3.
+    const int x0 = 2 * tx0 - pad, span = 2 * n + 2;
+    const int lo = std::clamp(-x0, 0, span), hi = std::clamp(W - x0, lo, span);  // in-image part [lo, hi)
     for (int c = 0; c < s.in_c; ++c) {
       const float* plane = in + c * HW;
-      // Column q of the run = input column 2*tx0 - pad + q, q in [0, 2n + 2).
-      const int x0 = 2 * tx0 - pad;
-      auto at = [&](int y, int x) -> float {
-        return (y >= 0 && y < H && x >= 0 && x < W) ? plane[std::size_t(y) * W + x] : 0.f;
-      };
-      const bool inside = y0 >= 0 && y0 + 3 < H && x0 >= 0 && x0 + 2 * n + 1 < W;
-      for (int j = 0; j <= n; ++j) {  // columns 2j (even) and 2j + 1 (odd) of the run
-        float d[4][2];
-        if (inside) {
-          for (int q = 0; q < 4; ++q) {
-            const float* r = plane + std::size_t(y0 + q) * W + x0 + 2 * j;
-            d[q][0] = r[0];
-            d[q][1] = r[1];
-          }
-        } else {
-          for (int q = 0; q < 4; ++q) {
-            d[q][0] = at(y0 + q, x0 + 2 * j);
-            d[q][1] = at(y0 + q, x0 + 2 * j + 1);
-          }
+      // The four input rows over the run, zero outside the image, so the
+      // loops below have no branches.
+      float* R[4];
+      for (int q = 0; q < 4; ++q) {
+        R[q] = rows + std::size_t(8) * (kWinoTiles + 2) + std::size_t(q) * (2 * kWinoTiles + 2);
+        const int y = y0 + q;
+        if (y < 0 || y >= H) {
+          std::memset(R[q], 0, sizeof(float) * span);
+          continue;
         }
-        for (int e = 0; e < 2; ++e) {
-          float* dst[4] = {e ? od[0] : ev[0], e ? od[1] : ev[1], e ? od[2] : ev[2], e ? od[3] : ev[3]};
-          dst[0][j] = d[0][e] - d[2][e];
-          dst[1][j] = d[1][e] + d[2][e];
-          dst[2][j] = d[2][e] - d[1][e];
-          dst[3][j] = d[1][e] - d[3][e];
-        }
+        const float* src = plane + std::size_t(y) * W + x0;
+        for (int i = 0; i < lo; ++i) R[q][i] = 0.f;
+        std::memcpy(R[q] + lo, src + lo, sizeof(float) * (hi - lo));
+        for (int i = hi; i < span; ++i) R[q][i] = 0.f;
       }
+      wino_rows_y(n + 1, R[0], R[1], R[2], R[3], ev[0], ev[1], ev[2], ev[3], od[0], od[1], od[2], od[3]);
       // Runs of tiles inside one B panel: there the lanes are contiguous.
       for (int k0 = 0; k0 < n;) {
         const int lane = lane0 + k0;
         const int run = std::min(n - k0, kConvNR - lane % kConvNR);
         float* v = V + std::size_t(lane / kConvNR) * s.in_c * kConvNR + std::size_t(c) * kConvNR + lane % kConvNR;
         for (int a = 0; a < 4; ++a) {
-          const float* __restrict E = ev[a] + k0;
-          const float* __restrict O = od[a] + k0;
-          float* __restrict v0 = v + std::size_t(4 * a) * xi_stride;
-          float* __restrict v1 = v0 + xi_stride;
-          float* __restrict v2 = v1 + xi_stride;
-          float* __restrict v3 = v2 + xi_stride;
-          for (int k = 0; k < run; ++k) {
-            v0[k] = E[k] - E[k + 1];
-            v1[k] = O[k] + E[k + 1];
-            v2[k] = E[k + 1] - O[k];
-            v3[k] = O[k] - O[k + 1];
-          }
+          float* v0 = v + std::size_t(4 * a) * xi_stride;
+          wino_cols_x(run, ev[a] + k0, od[a] + k0, v0, v0 + xi_stride, v0 + 2 * xi_stride, v0 + 3 * xi_stride);
         }
         k0 += run;
       }
@@ -217,41 +285,38 @@ void output_transform(const PackedConv2d& p, const WinoPlan& pl, const float* M,
                       float* out, float* rows) {
   const Conv2dShape& s = p.shape;
   const std::size_t xs = std::size_t(pl.mpad) * kWinoTiles;
-  TileSpots ts;
-  tile_spots(pl, t0, nt, 2, 2, ts);
-  float* __restrict y00 = rows;
-  float* __restrict y01 = rows + kWinoTiles;
-  float* __restrict y10 = rows + 2 * kWinoTiles;
-  float* __restrict y11 = rows + 3 * kWinoTiles;
+  float* y00 = rows;
+  float* y01 = rows + kWinoTiles;
+  float* y10 = rows + 2 * kWinoTiles;
+  float* y11 = rows + 3 * kWinoTiles;
   for (int o = 0; o < s.out_c; ++o) {
-    const float* __restrict m = M + std::size_t(o) * kWinoTiles;
+    const float* m = M + std::size_t(o) * kWinoTiles;
     const float b = p.bias[o];
-    for (int k = 0; k < nt; ++k) {
-      float t0r[4], t1r[4];  // A^T M: rows 0 and 1, per column j
-      for (int j = 0; j < 4; ++j) {
-        const float m0 = m[(0 + j) * xs + k], m1 = m[(4 + j) * xs + k];
-        const float m2 = m[(8 + j) * xs + k], m3 = m[(12 + j) * xs + k];
-        t0r[j] = m0 + m1 + m2;
-        t1r[j] = m1 - m2 - m3;
-      }
-      y00[k] = t0r[0] + t0r[1] + t0r[2] + b;
-      y01[k] = t0r[1] - t0r[2] - t0r[3] + b;
-      y10[k] = t1r[0] + t1r[1] + t1r[2] + b;
-      y11[k] = t1r[1] - t1r[2] - t1r[3] + b;
-    }
+    wino_out_2x2(nt, m, xs, b, y00, y01, y10, y11);
     activate_run(act, y00, nt);
     activate_run(act, y01, nt);
     activate_run(act, y10, nt);
     activate_run(act, y11, nt);
     float* op = out + std::size_t(o) * pl.ho * pl.wo;
-    for (int k = 0; k < nt; ++k) {
-      float* r0 = op + ts.off[k];
-      r0[0] = y00[k];
-      if (ts.right[k]) r0[1] = y01[k];
-      if (ts.below[k]) {
-        r0[pl.wo] = y10[k];
-        if (ts.right[k]) r0[pl.wo + 1] = y11[k];
+    // Per tile row of the chunk: whole 2x2 tiles are two interleaving
+    // stores without branches; only a last column or row of an odd size
+    // takes the checked path.
+    for (int k0 = 0; k0 < nt;) {
+      const std::size_t t = t0 + k0;
+      const int ty = int(t / pl.tw), tx0 = int(t % pl.tw);
+      const int n = std::min(nt - k0, pl.tw - tx0);
+      float* r0 = op + std::size_t(2 * ty) * pl.wo + 2 * tx0;
+      const bool below = 2 * ty + 1 < pl.ho;
+      const int whole = std::min(n, (pl.wo - 2 * tx0) / 2);  // tiles with both columns inside
+      if (below)
+        wino_store_2x2(whole, y00 + k0, y01 + k0, y10 + k0, y11 + k0, r0, r0 + pl.wo);
+      else
+        wino_store_pairs(whole, y00 + k0, y01 + k0, r0);
+      for (int j = whole; j < n; ++j) {  // the odd last column: its left output only
+        r0[2 * j] = y00[k0 + j];
+        if (below) r0[pl.wo + 2 * j] = y10[k0 + j];
       }
+      k0 += n;
     }
   }
 }
@@ -307,20 +372,9 @@ void input_transform_f25(const Conv2dShape& s, const WinoPlan& pl, const float* 
         const int lane = lane0 + k0;
         const int run = std::min(n - k0, kConvNR - lane % kConvNR);
         float* v = V + std::size_t(lane / kConvNR) * s.in_c * kConvNR + std::size_t(c) * kConvNR + lane % kConvNR;
-        // __restrict: the six outputs never alias the inputs, which lets the
-        // compiler vectorise the run (without it this loop cost 0.7x the GEMM).
-        const float *__restrict d0 = d[0] + k0, *__restrict d1 = d[1] + k0, *__restrict d2 = d[2] + k0,
-                                *__restrict d3 = d[3] + k0, *__restrict d4 = d[4] + k0, *__restrict d5 = d[5] + k0;
-        float *__restrict v0 = v, *__restrict v1 = v + xs, *__restrict v2 = v + 2 * xs, *__restrict v3 = v + 3 * xs,
-                         *__restrict v4 = v + 4 * xs, *__restrict v5 = v + 5 * xs;
-        for (int k = 0; k < run; ++k) {
-          v0[k] = 4.f * d0[k] - 5.f * d2[k] + d4[k];
-          v1[k] = -4.f * (d1[k] + d2[k]) + d3[k] + d4[k];
-          v2[k] = 4.f * (d1[k] - d2[k]) - d3[k] + d4[k];
-          v3[k] = 2.f * (d3[k] - d1[k]) - d2[k] + d4[k];
-          v4[k] = 2.f * (d1[k] - d3[k]) - d2[k] + d4[k];
-          v5[k] = 4.f * d1[k] - 5.f * d3[k] + d5[k];
-        }
+        float* v0 = v;
+        wino_in_f25(run, d[0] + k0, d[1] + k0, d[2] + k0, d[3] + k0, d[4] + k0, d[5] + k0, v0, v0 + xs, v0 + 2 * xs,
+                    v0 + 3 * xs, v0 + 4 * xs, v0 + 5 * xs);
         k0 += run;
       }
     }
@@ -336,17 +390,12 @@ void output_transform_f25(const PackedConv2d& p, const WinoPlan& pl, const float
   const std::size_t xs = std::size_t(pl.mpad) * kWinoTiles;
   TileSpots ts;
   tile_spots(pl, t0, nt, row5 ? 2 : 1, row5 ? 1 : 2, ts);
-  float* __restrict y0 = rows;
-  float* __restrict y1 = rows + kWinoTiles;
+  float* y0 = rows;
+  float* y1 = rows + kWinoTiles;
   for (int o = 0; o < s.out_c; ++o) {
-    const float* __restrict m = M + std::size_t(o) * kWinoTiles;
+    const float* m = M + std::size_t(o) * kWinoTiles;
     const float b = p.bias[o];
-    for (int k = 0; k < nt; ++k) {
-      const float m0 = m[k], m1 = m[xs + k], m2 = m[2 * xs + k], m3 = m[3 * xs + k], m4 = m[4 * xs + k],
-                  m5 = m[5 * xs + k];
-      y0[k] = m0 + m1 + m2 + m3 + m4 + b;
-      y1[k] = m1 - m2 + 2.f * (m3 - m4) + m5 + b;
-    }
+    wino_out_f25(nt, m, xs, b, y0, y1);
     activate_run(act, y0, nt);
     activate_run(act, y1, nt);
     float* op = out + std::size_t(o) * pl.ho * pl.wo;
