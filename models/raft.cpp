@@ -545,7 +545,10 @@ void Raft::update_step(int k, bool last) {
     conv(conv_, b.cor_flo.data(), Activation::ReLU, motion);  // (motion_dim, h, w); flow follows it in hx
 
     // GRU on hx = [net | inp | motion | flow]; rhx shares the x part.
-    std::memcpy(b.rhx.channel(hd), b.hx.channel(hd), sizeof(float) * (b.hx.c() - hd) * hw);
+    // Split over the threads: 4 MB per iteration at 440x1024 for RAFT-small,
+    // 1% of its 2-thread time when one thread copied it alone.
+#pragma omp parallel for schedule(static)
+    for (int ci = hd; ci < b.hx.c(); ++ci) std::memcpy(b.rhx.channel(ci), b.hx.channel(ci), sizeof(float) * hw);
     const int stages = c.small ? 1 : 2;
     for (int s = 0; s < stages; ++s) {
       conv(convzr_[s], b.hx.data(), Activation::Sigmoid, b.zr.data());  // (2*hidden, h, w) = [z | r]
