@@ -22,14 +22,16 @@
 //   G   = [1/4 0 0 0 0; -1/6 -1/6 -1/6 -1/6 -1/6; -1/6 1/6 -1/6 1/6 -1/6;
 //          1/24 1/12 1/6 1/3 2/3; 1/24 -1/12 1/6 -1/3 2/3; 0 0 0 0 1]
 //   A^T = [1 1 1 1 1 0; 0 1 -1 2 -2 1]
-// (B^T solved exactly from A^T and G with sympy; the derivation is in the
-// commit message; its entries up to 5 cost about one more decimal digit of
-// rounding than F(2x2, 3x3), still inside the tests' reduction tolerance.)
+// (A^T and G as the Toom-Cook construction gives them for these points; B^T
+// solved in rational arithmetic from the exactness conditions
+// sum_t A^T[i][t] G[t][k] B^T[t][j] = [j == i + k]. Its larger entries round
+// more than F(2x2, 3x3)'s; the kernel tests hold both forms to the same
+// reduction tolerance against the scalar reference.)
 // Its tiles are 1x2 outputs for 1x5 and 2x1 for 5x1.
 //
 // Work is split into chunks of kWinoTiles tiles (a multiple of the tile's NR
 // columns), one chunk per task: input transform into the packed B layout of
-// the micro-kernel, the 16 GEMMs, then the output transform with bias and
+// the micro-kernel, the 16 (or 6) GEMMs, then the output transform with bias and
 // activation straight into the output tensor. A chunk's V and M stay in L2.
 #include <omp.h>
 
