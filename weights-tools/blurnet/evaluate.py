@@ -32,13 +32,7 @@ ANGLES = [i * 22.5 for i in range(8)]
 
 def load(path):
     if path.endswith(".h5"):
-        import h5py
-        with h5py.File(path, "r") as f:
-            widths = tuple(int(x) for x in str(f.attrs["widths"]).split(","))
-            u, v = f["classes.u"][()], f["classes.v"][()]
-            sd = {k: torch.from_numpy(f[k][()]) for k in f.keys() if not k.startswith("classes.")}
-        net = M.BlurNet(widths, len(u), len(v))
-        net.load_state_dict_caffe(sd)
+        net, u, v, _ = M.load_h5(path)
         return net, u, v, {"source": path}
     ck = torch.load(path, map_location="cpu")
     c = ck["config"]

@@ -242,6 +242,21 @@ class BlurNet(nn.Module):
         self.load_state_dict(sd)
 
 
+
+def load_h5(path):
+    """A shutterscope blur-net HDF5 file (Caffe form) -> (BlurNet, u table,
+    v table, file attributes). Needs h5py (python3-h5py)."""
+    import h5py
+    import numpy as np
+    with h5py.File(path, "r") as f:
+        widths = tuple(int(x) for x in str(f.attrs["widths"]).split(","))
+        u, v = np.asarray(f["classes.u"][()], np.float32), np.asarray(f["classes.v"][()], np.float32)
+        sd = {k: torch.from_numpy(f[k][()]) for k in f.keys() if not k.startswith("classes.")}
+        attrs = {k: (val.decode() if isinstance(val, bytes) else val) for k, val in f.attrs.items()}
+    net = BlurNet(widths, len(u), len(v))
+    net.load_state_dict_caffe(sd)
+    return net, u, v, attrs
+
 def rgb_to_input(rgb_uint8):
     """(N,H,W,3) uint8 RGB numpy/tensor -> (N,3,H,W) float BGR minus mean."""
     t = torch.as_tensor(rgb_uint8).float()

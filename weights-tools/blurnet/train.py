@@ -93,11 +93,14 @@ def learning_rate(args, step):
     so a resumed run continues it exactly."""
     def halving(s):
         return args.lr * min(1.0, (s + 1) / 300.0) * (0.5 ** (s // 40000))
+    # A run started from shipped weights has a fresh Adam state: its first
+    # updates are sign-like at the full rate, so they ramp up again.
+    rewarm = 1.0 if args.init_step is None else min(1.0, (step - args.init_step + 1) / 300.0)
     if args.cosine_from is None or step < args.cosine_from:
-        return halving(step)
+        return halving(step) * rewarm
     base = halving(args.cosine_from)
     t = min(1.0, (step - args.cosine_from) / float(args.cosine_steps))
-    return base * (args.lr_min_ratio + (1 - args.lr_min_ratio) * 0.5 * (1 + np.cos(np.pi * t)))
+    return rewarm * base * (args.lr_min_ratio + (1 - args.lr_min_ratio) * 0.5 * (1 + np.cos(np.pi * t)))
 
 
 def main():
@@ -121,7 +124,13 @@ def main():
     ap.add_argument("--lr-min-ratio", type=float, default=0.05, help="rate at the end of the decay, as a fraction")
     ap.add_argument("--phases", type=int, default=4,
                     help="output phases (of 16) supervised per step; 16 = every pixel")
+    ap.add_argument("--init-weights", default=None,
+                    help="start a new run (no ckpt.pt in --out yet) from shipped HDF5 weights, e.g. "
+                         "weights/blurnet.h5: the step count and the best validation EPE continue from the "
+                         "file's attributes, the optimizer starts fresh with a 300-step warm-up. This is the "
+                         "resume path when the checkpoint folder was lost with its machine.")
     args = ap.parse_args()
+    args.init_step = None
 
     torch.set_num_threads(args.threads)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -148,9 +157,25 @@ def main():
         opt.load_state_dict(ck["opt"])
         step, best, samples = ck["step"], ck["best"], ck["samples"]
         train_seconds = ck.get("train_seconds", 0.0)
+        args.init_step = ck["config"].get("init_step")
+        config.update({k: ck["config"][k] for k in ("init_step", "init_from") if k in ck["config"]})
         rng.bit_generator.state = ck["np_rng"]
         torch.set_rng_state(ck["torch_rng"])
         print("resumed from step", step, flush=True)
+    elif args.init_weights:
+        init_net, iu, iv, attrs = M.load_h5(args.init_weights)
+        if tuple(int(x) for x in str(attrs["widths"]).split(",")) != widths or iu.tolist() != config["u_classes"] \
+                or iv.tolist() != config["v_classes"]:
+            sys.exit("train.py: %s has other widths or class tables than this run" % args.init_weights)
+        net.load_state_dict(init_net.state_dict())
+        step = int(attrs.get("train_step", 0))
+        samples = step * args.batch
+        if "val_metrics" in attrs:
+            best = json.loads(attrs["val_metrics"])["epe_subpixel_mean"]
+        args.init_step = step
+        config["init_step"] = step
+        config["init_from"] = {"path": args.init_weights, "source_sha256": attrs.get("source_sha256")}
+        print("started from %s at step %d (best val EPE %.3f)" % (args.init_weights, step, best), flush=True)
 
     imgs = synth.load_images("train")
     val = make_val(args.val_size, args.patch)
