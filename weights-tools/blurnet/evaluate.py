@@ -72,6 +72,26 @@ def evaluate(net, u, v, n_images, P, seed=7):
     return res
 
 
+STILL_SCALES = [1.0, 1.64]
+
+
+def false_blur(net, u, v, n_patches, P, seed=8):
+    """Share of pixels reported blurred by more than 1 px on motionless
+    held-out patches, at native scale and upscaled 1.64x (the BSD-like
+    benchmark's 481x321 -> 640x480 photos)."""
+    net.eval()
+    imgs = synth.load_images("val")
+    out = {}
+    for scale in STILL_SCALES:
+        rng = np.random.default_rng(seed)
+        xs = np.stack([synth.render_still_upscaled(rng, imgs, P, scale) for _ in range(n_patches)])
+        with torch.no_grad():
+            Kh, _ = labels.decode(net(M.rgb_to_input(xs)), u, v, "subpixel")
+        m = Kh.norm(dim=1)[:, 16:-16, 16:-16]
+        out[str(scale)] = {"frac_gt_1px": float((m > 1).float().mean()), "median_px": float(m.median())}
+    return out
+
+
 def table(res):
     lines = ["| d (px) | decoder | median abs err \\|K\\| (px) | mean abs err \\|K\\| (px) | median dir err (deg) | mean dir err (deg) |",
              "|---|---|---|---|---|---|"]
@@ -95,9 +115,14 @@ def main():
     net, u, v, meta = load(a.weights)
     res = evaluate(net, u, v, a.images, a.patch)
     print(table(res))
+    still = false_blur(net, u, v, 3 * a.images, a.patch)
+    print("\nMotionless patches (%d, subpixel decoder): false blur > 1 px" % (3 * a.images))
+    for scale, r in still.items():
+        print("  photo scale %sx: %.1f%% of pixels, median |K| %.2f px" % (scale, 100 * r["frac_gt_1px"], r["median_px"]))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"meta": meta, "images": a.images, "patch": a.patch, "results": res}, f, indent=1)
+            json.dump({"meta": meta, "images": a.images, "patch": a.patch, "results": res,
+                       "false_blur_still": still}, f, indent=1)
 
 
 if __name__ == "__main__":

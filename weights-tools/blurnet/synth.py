@@ -144,14 +144,28 @@ class Source:
     """A sharp photo placed under the patch: pixel q of the patch reads the
     (rescaled) photo at q + origin."""
 
-    def __init__(self, rng, imgs, P):
+    def __init__(self, rng, imgs, P, soft_prob=0.0):
         img = imgs[rng.integers(len(imgs))]
         # Downscaling by 0.5-1 removes residual camera blur from the photos.
         s = rng.uniform(0.5, 1.0)
+        optical_sigma = 0.0
+        # Real footage is rarely that sharp: upscaled frames and lens blur are
+        # soft in every direction. Without such sources the net reads softness
+        # as 1-3 px of linear blur (18% of the pixels of a sharp photo
+        # upscaled 1.64x did, against 2% at native scale), which the estimator
+        # then takes for exposure. The label stays the motion alone.
+        # (No draw at soft_prob 0, so the validation set renders as before.)
+        if soft_prob > 0 and rng.random() < soft_prob:
+            if rng.random() < 0.6:
+                s = rng.uniform(1.1, 2.2)
+            else:
+                optical_sigma = rng.uniform(0.4, 1.2)
         need = P + 2 * (MAX_DISP + 4)
         s = max(s, need / min(img.shape[:2]))
         if abs(s - 1) > 1e-3:
             img = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR)
+        if optical_sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), optical_sigma)
         if rng.random() < 0.5:
             img = img[:, ::-1]
         if rng.random() < 0.5:
@@ -219,10 +233,11 @@ def render_layer_samples(src, D, P, ts):
 
 
 def render(rng, imgs, P=128, fg_prob=0.45, uniform_only=False, disp=None, angle=None, noise=True,
-           compress=True):
+           compress=True, soft_prob=0.0):
     """One training sample: rgb uint8 (P,P,3), K float32 (2,P,P) with kx >= 0.
 
-    disp/angle (px, rad) force a uniform blur (evaluation)."""
+    disp/angle (px, rad) force a uniform blur (evaluation); soft_prob is the
+    share of sources made soft (upscaled or optically blurred, see Source)."""
     if disp is not None:
         D = np.stack([np.full((P, P), disp * np.cos(angle), np.float32),
                       np.full((P, P), disp * np.sin(angle), np.float32)])
@@ -230,11 +245,11 @@ def render(rng, imgs, P=128, fg_prob=0.45, uniform_only=False, disp=None, angle=
     else:
         D = motion_field(rng, P, "uniform" if uniform_only else None)
         fg = (not uniform_only) and rng.random() < fg_prob
-    bg = Source(rng, imgs, P)
+    bg = Source(rng, imgs, P, soft_prob)
     yy, xx = np.mgrid[0:P, 0:P].astype(np.float32)
     if fg:
         Df = motion_field(rng, P)
-        fsrc = Source(rng, imgs, P)
+        fsrc = Source(rng, imgs, P, soft_prob)
         mask = _random_mask(rng, P)
         # The mask moves with the foreground: it is sampled in patch coordinates.
         fsrc_mask = mask[:, :, None]
@@ -262,6 +277,17 @@ def render(rng, imgs, P=128, fg_prob=0.45, uniform_only=False, disp=None, angle=
     z = (K[0] == 0) & (K[1] < 0)
     K[1, z] *= -1
     return finish(lin, rng, noise, compress), K.astype(np.float32)
+
+
+def render_still_upscaled(rng, imgs, P, scale):
+    """A motionless patch of a photo upscaled bilinearly by `scale`, with
+    sensor noise: its true blur is zero everywhere, so every pixel the net
+    reports as blurred by more than 1 px is a false blur."""
+    img = imgs[rng.integers(len(imgs))]
+    img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+    h, w = img.shape[:2]
+    y0, x0 = int(rng.integers(0, h - P + 1)), int(rng.integers(0, w - P + 1))
+    return finish(np.ascontiguousarray(img[y0:y0 + P, x0:x0 + P]), rng, True, False)
 
 
 if __name__ == "__main__":

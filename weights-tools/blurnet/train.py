@@ -1,9 +1,11 @@
 """Trains the blur classifier on synthetic blur rendered on the fly (synth.py).
 
 Resumable: every --ckpt-every seconds (and on SIGTERM/SIGINT) it writes
-<out>/ckpt.pt atomically with the model, optimizer, step, and the numpy and
-torch RNG states; starting it again with the same command continues from
-there. Validation (a fixed, seeded set rendered from the held-out
+<out>/ckpt.pt atomically with the model, optimizer, step and the torch RNG
+state; starting it again with the same command continues from there. The
+data of step s is a pure function of (--seed, s). (Rendering it ahead in a
+second process was measured: 0.25-0.29 s/step either way on the 2-core
+machine, where torch already keeps both cores busy, so it was dropped.) Validation (a fixed, seeded set rendered from the held-out
 bsds500-test photos) runs every --val-every steps; results are appended to
 <out>/log.jsonl, and the best model so far (lowest validation end-point
 error, subpixel decoder) is kept in <out>/best.pt for convert_ckpt.py.
@@ -35,15 +37,22 @@ def atomic_save(obj, path):
     os.replace(tmp, path)
 
 
-def make_batch(rng, imgs, B, P, device):
+def batch_for_step(seed, step, imgs, B, P, soft_prob, n_phases):
+    """The training batch of one step, a pure function of (seed, step): a
+    resumed run renders exactly the data it would have seen, and no
+    generator state has to be checkpointed. Returns rgb uint8 (B,P,P,3),
+    K float32 (B,2,P,P) and the supervised output phases."""
+    rng = np.random.default_rng([seed, step])
     xs, ks = [], []
     for _ in range(B):
-        rgb, K = synth.render(rng, imgs, P)
+        rgb, K = synth.render(rng, imgs, P, soft_prob=soft_prob)
         xs.append(rgb)
         ks.append(K)
-    x = M.rgb_to_input(np.stack(xs)).to(device)
-    K = torch.from_numpy(np.stack(ks)).to(device)
-    return x, K
+    # A random subset of the 16 stride-4 output phases each step: the loss
+    # sees 1/4 of the pixels (neighbours carry nearly the same label) at 1/4
+    # of the cost of the last, full-resolution layer.
+    sel = rng.choice(16, size=min(16, n_phases), replace=False)
+    return np.stack(xs), np.stack(ks), [(int(p) // 4, int(p) % 4) for p in sel]
 
 
 def make_val(n, P, seed=12345):
@@ -57,8 +66,16 @@ def make_val(n, P, seed=12345):
     return np.stack(xs), np.stack(ks)
 
 
+def make_false_blur_probe(n, P, scale=1.64, seed=777):
+    """Motionless held-out patches upscaled like the 640x480 BSDS clips of
+    the BSD-like benchmark (481x321 photos, 1.64x)."""
+    rng = np.random.default_rng(seed)
+    imgs = synth.load_images("val")
+    return np.stack([synth.render_still_upscaled(rng, imgs, P, scale) for _ in range(n)])
+
+
 @torch.no_grad()
-def validate(net, val, u_cls, v_cls, device, bs=8):
+def validate(net, val, u_cls, v_cls, device, probe, bs=8):
     net.eval()
     xs, ks = val
     res = {"epe_subpixel": [], "epe_argmax": [], "ang": [], "mag_abs": []}
@@ -77,8 +94,12 @@ def validate(net, val, u_cls, v_cls, device, bs=8):
                 big = K.norm(dim=1) >= 4
                 res["ang"].append(ang[big].cpu())
                 res["mag_abs"].append(mag.abs().flatten().cpu())
+    false_blur = []
+    for i in range(0, len(probe), bs):
+        Kh, _ = labels.decode(net(M.rgb_to_input(probe[i:i + bs]).to(device)), u_cls, v_cls, "subpixel")
+        false_blur.append((Kh.norm(dim=1)[:, 16:-16, 16:-16] > 1).float().flatten().cpu())
     net.train()
-    out = {"val_loss": loss / len(xs)}
+    out = {"val_loss": loss / len(xs), "false_blur_upscaled_still": float(torch.cat(false_blur).mean())}
     for k, v in res.items():
         v = torch.cat(v)
         out[k + "_mean"] = float(v.mean())
@@ -124,6 +145,9 @@ def main():
     ap.add_argument("--lr-min-ratio", type=float, default=0.05, help="rate at the end of the decay, as a fraction")
     ap.add_argument("--phases", type=int, default=4,
                     help="output phases (of 16) supervised per step; 16 = every pixel")
+    ap.add_argument("--soft-prob", type=float, default=0.0,
+                    help="share of training sources made soft (upscaled 1.1-2.2x or lens-blurred); the "
+                         "validation set stays sharp so its EPE compares across runs")
     ap.add_argument("--init-weights", default=None,
                     help="start a new run (no ckpt.pt in --out yet) from shipped HDF5 weights, e.g. "
                          "weights/blurnet.h5: the step count and the best validation EPE continue from the "
@@ -142,12 +166,12 @@ def main():
     widths = tuple(int(w) for w in args.widths.split(","))
     u_cls, v_cls = labels.default_tables(args.u_max, args.v_max)
     config = {"widths": widths, "u_classes": u_cls.tolist(), "v_classes": v_cls.tolist(),
-              "patch": args.patch, "batch": args.batch, "lr": args.lr}
+              "patch": args.patch, "batch": args.batch, "lr": args.lr, "soft_prob": args.soft_prob}
     net = M.BlurNet(widths, len(u_cls), len(v_cls)).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
-    rng = np.random.default_rng(args.seed)
     torch.manual_seed(args.seed)
     step, best, samples, train_seconds = 0, float("inf"), 0, 0.0
+    start_from_weights = False
     if os.path.exists(ckpt_path):
         ck = torch.load(ckpt_path, map_location=device)
         if tuple(ck["config"]["widths"]) != widths or ck["config"]["u_classes"] != config["u_classes"] \
@@ -159,7 +183,6 @@ def main():
         train_seconds = ck.get("train_seconds", 0.0)
         args.init_step = ck["config"].get("init_step")
         config.update({k: ck["config"][k] for k in ("init_step", "init_from") if k in ck["config"]})
-        rng.bit_generator.state = ck["np_rng"]
         torch.set_rng_state(ck["torch_rng"])
         print("resumed from step", step, flush=True)
     elif args.init_weights:
@@ -176,15 +199,24 @@ def main():
         config["init_step"] = step
         config["init_from"] = {"path": args.init_weights, "source_sha256": attrs.get("source_sha256")}
         print("started from %s at step %d (best val EPE %.3f)" % (args.init_weights, step, best), flush=True)
+        start_from_weights = True
 
     imgs = synth.load_images("train")
     val = make_val(args.val_size, args.patch)
+    probe = make_false_blur_probe(16, args.patch)
     print("train images %d, val patches %d, device %s" % (len(imgs), len(val[0]), device), flush=True)
+    if start_from_weights:
+        # The starting point's own figures, on this run's validation and probe.
+        m = validate(net, val, u_cls, v_cls, device, probe)
+        m.update({"step": step, "samples": samples, "time": time.time(), "train_seconds": 0.0, "start": True})
+        with open(log_path, "a") as f:
+            f.write(json.dumps(m) + "\n")
+        print("val", json.dumps(m), flush=True)
 
     def checkpoint():
         atomic_save({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "best": best,
                      "samples": samples, "train_seconds": train_seconds, "config": config,
-                     "np_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, ckpt_path)
+                     "torch_rng": torch.get_rng_state()}, ckpt_path)
 
     stop = {"flag": False}
 
@@ -201,12 +233,9 @@ def main():
         lr = learning_rate(args, step)
         for g in opt.param_groups:
             g["lr"] = lr
-        x, K = make_batch(rng, imgs, args.batch, args.patch, device)
-        # A random subset of the 16 stride-4 output phases each step: the
-        # loss sees 1/4 of the pixels (neighbours carry nearly the same label)
-        # at 1/4 of the cost of the last, full-resolution layer.
-        sel = rng.choice(16, size=min(16, args.phases), replace=False)
-        phases = [(int(p) // 4, int(p) % 4) for p in sel]
+        rgb, K, phases = batch_for_step(args.seed, step, imgs, args.batch, args.patch, args.soft_prob, args.phases)
+        x = M.rgb_to_input(rgb).to(device)
+        K = torch.from_numpy(K).to(device)
         outs = net.forward_phases(x, phases)
         loss = sum(labels.soft_ce_gather(o, K[:, :, py::4, px::4], u_cls, v_cls) for o, (py, px) in zip(outs, phases))
         loss = loss / len(phases)
@@ -228,7 +257,7 @@ def main():
                                     "train_seconds": train_seconds, "time": time.time()}) + "\n")
             run_loss, run_n, t_window = 0.0, 0, time.time()
         if step % args.val_every == 0:
-            m = validate(net, val, u_cls, v_cls, device)
+            m = validate(net, val, u_cls, v_cls, device, probe)
             m.update({"step": step, "samples": samples, "time": time.time(), "train_seconds": train_seconds})
             with open(log_path, "a") as f:
                 f.write(json.dumps(m) + "\n")
