@@ -303,4 +303,24 @@ TEST(BlurNet, TrainCheckpointConvertsToTheSameNet) {
   expect_close(net.logits(g.get("rgb").rgb()), g.get("logits").tensor(), 1e-3, "converted checkpoint");
 }
 
+TEST(BlurNetTraining, ResumesBitExactAndContinuesFromShippedWeights) {
+  // A session can end at any time: train.py stopped halfway and resumed must
+  // equal the uninterrupted run (weights and Adam state, bit for bit), and a
+  // run whose checkpoint folder is lost continues from the exported HDF5.
+  // The script also checks that another seed changes the result, so the
+  // comparison is able to fail.
+  std::string why;
+  const std::string py = ss::test::torch_python(&why);
+  if (py.empty()) GTEST_SKIP() << why;
+  if (ss::test::run_command(py + " -c 'import cv2' 2> /dev/null") != 0)
+    GTEST_SKIP() << "needs python3-opencv for the training data (scripts/setup.sh installs it)";
+  const std::string shared = ss::test::shared_dir();
+  if (shared.empty() || !ss::test::file_exists(shared + "/data/images"))
+    GTEST_SKIP() << "needs ../shared/data/images (the training photos)";
+  const std::string cmd = "SHUTTERSCOPE_SHARED=" + shared + " OMP_WAIT_POLICY=PASSIVE " + py + " " +
+                          ss::test::source_dir() + "/weights-tools/blurnet/train_resume_check.py " +
+                          ss::test::cache_dir() + "/blurnet_train_resume";
+  EXPECT_EQ(ss::test::run_command(cmd), 0) << cmd;
+}
+
 }  // namespace

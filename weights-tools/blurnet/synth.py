@@ -75,10 +75,13 @@ def linear_to_srgb(x):
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055).astype(np.float32)
 
 
-def load_images(split, min_side=160):
-    """Linear-light float32 RGB images (H,W,3); tiny or unreadable files skipped."""
+def load_images(split, min_side=160, limit=0):
+    """Linear-light float32 RGB images (H,W,3); tiny or unreadable files
+    skipped; with limit > 0 the first `limit` usable ones (tests)."""
     imgs = []
     for p in image_paths(split):
+        if limit and len(imgs) >= limit:
+            break
         bgr = cv2.imread(p, cv2.IMREAD_COLOR)
         if bgr is None or min(bgr.shape[:2]) < min_side:
             continue

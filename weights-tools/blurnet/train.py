@@ -55,9 +55,9 @@ def batch_for_step(seed, step, imgs, B, P, soft_prob, n_phases):
     return np.stack(xs), np.stack(ks), [(int(p) // 4, int(p) % 4) for p in sel]
 
 
-def make_val(n, P, seed=12345):
+def make_val(n, P, seed=12345, max_images=0):
     rng = np.random.default_rng(seed)
-    imgs = synth.load_images("val")
+    imgs = synth.load_images("val", limit=max_images)
     xs, ks = [], []
     for _ in range(n):
         rgb, K = synth.render(rng, imgs, P)
@@ -66,11 +66,11 @@ def make_val(n, P, seed=12345):
     return np.stack(xs), np.stack(ks)
 
 
-def make_false_blur_probe(n, P, scale=1.64, seed=777):
+def make_false_blur_probe(n, P, scale=1.64, seed=777, max_images=0):
     """Motionless held-out patches upscaled like the 640x480 BSDS clips of
     the BSD-like benchmark (481x321 photos, 1.64x)."""
     rng = np.random.default_rng(seed)
-    imgs = synth.load_images("val")
+    imgs = synth.load_images("val", limit=max_images)
     return np.stack([synth.render_still_upscaled(rng, imgs, P, scale) for _ in range(n)])
 
 
@@ -145,6 +145,8 @@ def main():
     ap.add_argument("--lr-min-ratio", type=float, default=0.05, help="rate at the end of the decay, as a fraction")
     ap.add_argument("--phases", type=int, default=4,
                     help="output phases (of 16) supervised per step; 16 = every pixel")
+    ap.add_argument("--max-images", type=int, default=0,
+                    help="use only the first N training and validation photos (0: all; for tests)")
     ap.add_argument("--soft-prob", type=float, default=0.0,
                     help="share of training sources made soft (upscaled 1.1-2.2x or lens-blurred); the "
                          "validation set stays sharp so its EPE compares across runs")
@@ -167,9 +169,9 @@ def main():
     u_cls, v_cls = labels.default_tables(args.u_max, args.v_max)
     config = {"widths": widths, "u_classes": u_cls.tolist(), "v_classes": v_cls.tolist(),
               "patch": args.patch, "batch": args.batch, "lr": args.lr, "soft_prob": args.soft_prob}
+    torch.manual_seed(args.seed)  # before the net: its initial weights come from this generator
     net = M.BlurNet(widths, len(u_cls), len(v_cls)).to(device)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
-    torch.manual_seed(args.seed)
     step, best, samples, train_seconds = 0, float("inf"), 0, 0.0
     start_from_weights = False
     if os.path.exists(ckpt_path):
@@ -201,9 +203,9 @@ def main():
         print("started from %s at step %d (best val EPE %.3f)" % (args.init_weights, step, best), flush=True)
         start_from_weights = True
 
-    imgs = synth.load_images("train")
-    val = make_val(args.val_size, args.patch)
-    probe = make_false_blur_probe(16, args.patch)
+    imgs = synth.load_images("train", limit=args.max_images)
+    val = make_val(args.val_size, args.patch, max_images=args.max_images)
+    probe = make_false_blur_probe(max(2, args.val_size // 3), args.patch, max_images=args.max_images)
     print("train images %d, val patches %d, device %s" % (len(imgs), len(val[0]), device), flush=True)
     if start_from_weights:
         # The starting point's own figures, on this run's validation and probe.
