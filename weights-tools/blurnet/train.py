@@ -5,10 +5,13 @@ Resumable: every --ckpt-every seconds (and on SIGTERM/SIGINT) it writes
 state; starting it again with the same command continues from there. The
 data of step s is a pure function of (--seed, s). (Rendering it ahead in a
 second process was measured: 0.25-0.29 s/step either way on the 2-core
-machine, where torch already keeps both cores busy, so it was dropped.) Validation (a fixed, seeded set rendered from the held-out
-bsds500-test photos) runs every --val-every steps; results are appended to
-<out>/log.jsonl, and the best model so far (lowest validation end-point
-error, subpixel decoder) is kept in <out>/best.pt for convert_ckpt.py.
+machine, where torch already keeps both cores busy, so it was dropped.)
+Validation (a fixed, seeded set rendered from the held-out bsds500-test
+photos, plus a false-blur probe of motionless upscaled patches) runs every
+--val-every steps; results are appended to <out>/log.jsonl, the best model
+so far (lowest validation end-point error, subpixel decoder) is kept in
+<out>/best.pt and the latest validated one in <out>/last-validated.pt, both
+for convert_ckpt.py.
 
 Usage (CPU, niced, in the background):
   nohup nice -n 10 /usr/bin/python3 weights-tools/blurnet/train.py --out build-blur/train \
@@ -163,6 +166,7 @@ def main():
     os.makedirs(args.out, exist_ok=True)
     ckpt_path = os.path.join(args.out, "ckpt.pt")
     best_path = os.path.join(args.out, "best.pt")
+    last_path = os.path.join(args.out, "last-validated.pt")
     log_path = os.path.join(args.out, "log.jsonl")
 
     widths = tuple(int(w) for w in args.widths.split(","))
@@ -264,6 +268,10 @@ def main():
             with open(log_path, "a") as f:
                 f.write(json.dumps(m) + "\n")
             print("val", json.dumps(m), flush=True)
+            # The latest validated model, exportable like best.pt: a run whose
+            # selection metric stalls (a fine-tune on another data mix) is
+            # judged on other figures, and ckpt.pt is not readable without torch.
+            atomic_save({"model": net.state_dict(), "config": config, "step": step, "val": m}, last_path)
             if m["epe_subpixel_mean"] < best:
                 best = m["epe_subpixel_mean"]
                 atomic_save({"model": net.state_dict(), "config": config, "step": step, "val": m}, best_path)
