@@ -42,9 +42,8 @@ def load(path):
         {"source": path, "step": ck.get("step")}
 
 
-def evaluate(net, u, v, n_images, P, seed=7):
+def evaluate(net, u, v, imgs, n_images, P, seed=7):
     net.eval()
-    imgs = synth.load_images("val")
     rng = np.random.default_rng(seed)
     pick = rng.choice(len(imgs), size=min(n_images, len(imgs)), replace=False)
     m = 16
@@ -73,21 +72,32 @@ def evaluate(net, u, v, n_images, P, seed=7):
 
 
 STILL_SCALES = [1.0, 1.64]
+BORDER = 16  # px: pixels this close to a patch edge are not scored
 
 
-def false_blur(net, u, v, n_patches, P, seed=8):
+@torch.no_grad()
+def still_blur_lengths(net, rgb, u, v, device="cpu", bs=8):
+    """|K| (px, subpixel decoder) the net reports on motionless patches
+    rgb (n,P,P,3), over the pixels BORDER px inside, flattened. Every one
+    above 1 px is a false blur (train.py logs its share at each validation)."""
+    was_training = net.training
+    net.eval()
+    out = []
+    for i in range(0, len(rgb), bs):
+        Kh, _ = labels.decode(net(M.rgb_to_input(rgb[i:i + bs]).to(device)), u, v, "subpixel")
+        out.append(Kh.norm(dim=1)[:, BORDER:-BORDER, BORDER:-BORDER].flatten().cpu())
+    net.train(was_training)
+    return torch.cat(out)
+
+
+def false_blur(net, u, v, imgs, n_patches, P, seed=8):
     """Share of pixels reported blurred by more than 1 px on motionless
     held-out patches, at native scale and upscaled 1.64x (the BSD-like
     benchmark's 481x321 -> 640x480 photos)."""
-    net.eval()
-    imgs = synth.load_images("val")
     out = {}
     for scale in STILL_SCALES:
-        rng = np.random.default_rng(seed)
-        xs = np.stack([synth.render_still_upscaled(rng, imgs, P, scale) for _ in range(n_patches)])
-        with torch.no_grad():
-            Kh, _ = labels.decode(net(M.rgb_to_input(xs)), u, v, "subpixel")
-        m = Kh.norm(dim=1)[:, 16:-16, 16:-16]
+        m = still_blur_lengths(net, synth.render_stills_upscaled(imgs, n_patches, P, scale, seed), u, v,
+                               bs=n_patches)
         out[str(scale)] = {"frac_gt_1px": float((m > 1).float().mean()), "median_px": float(m.median())}
     return out
 
@@ -113,9 +123,10 @@ def main():
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     net, u, v, meta = load(a.weights)
-    res = evaluate(net, u, v, a.images, a.patch)
+    imgs = synth.load_images("val")
+    res = evaluate(net, u, v, imgs, a.images, a.patch)
     print(table(res))
-    still = false_blur(net, u, v, 3 * a.images, a.patch)
+    still = false_blur(net, u, v, imgs, 3 * a.images, a.patch)
     print("\nMotionless patches (%d, subpixel decoder): false blur > 1 px" % (3 * a.images))
     for scale, r in still.items():
         print("  photo scale %sx: %.1f%% of pixels, median |K| %.2f px" % (scale, 100 * r["frac_gt_1px"], r["median_px"]))

@@ -242,7 +242,6 @@ class BlurNet(nn.Module):
         self.load_state_dict(sd)
 
 
-
 def load_h5(path):
     """A shutterscope blur-net HDF5 file (Caffe form) -> (BlurNet, u table,
     v table, file attributes). Needs h5py (python3-h5py)."""
@@ -256,6 +255,7 @@ def load_h5(path):
     net = BlurNet(widths, len(u), len(v))
     net.load_state_dict_caffe(sd)
     return net, u, v, attrs
+
 
 def rgb_to_input(rgb_uint8):
     """(N,H,W,3) uint8 RGB numpy/tensor -> (N,3,H,W) float BGR minus mean."""

@@ -282,15 +282,20 @@ def render(rng, imgs, P=128, fg_prob=0.45, uniform_only=False, disp=None, angle=
     return finish(lin, rng, noise, compress), K.astype(np.float32)
 
 
-def render_still_upscaled(rng, imgs, P, scale):
-    """A motionless patch of a photo upscaled bilinearly by `scale`, with
-    sensor noise: its true blur is zero everywhere, so every pixel the net
-    reports as blurred by more than 1 px is a false blur."""
-    img = imgs[rng.integers(len(imgs))]
-    img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
-    h, w = img.shape[:2]
-    y0, x0 = int(rng.integers(0, h - P + 1)), int(rng.integers(0, w - P + 1))
-    return finish(np.ascontiguousarray(img[y0:y0 + P, x0:x0 + P]), rng, True, False)
+def render_stills_upscaled(imgs, n, P, scale, seed):
+    """n motionless patches (n,P,P,3) uint8 of photos upscaled bilinearly by
+    `scale`, with sensor noise, from a generator seeded with `seed`: their
+    true blur is zero everywhere, so every pixel the net reports as blurred
+    by more than 1 px is a false blur."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        img = imgs[rng.integers(len(imgs))]
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+        h, w = img.shape[:2]
+        y0, x0 = int(rng.integers(0, h - P + 1)), int(rng.integers(0, w - P + 1))
+        out.append(finish(np.ascontiguousarray(img[y0:y0 + P, x0:x0 + P]), rng, True, False))
+    return np.stack(out)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import evaluate  # noqa: E402
 import labels  # noqa: E402
 import model as M  # noqa: E402
 import synth  # noqa: E402
@@ -58,9 +59,8 @@ def batch_for_step(seed, step, imgs, B, P, soft_prob, n_phases):
     return np.stack(xs), np.stack(ks), [(int(p) // 4, int(p) % 4) for p in sel]
 
 
-def make_val(n, P, seed=12345, max_images=0):
+def make_val(imgs, n, P, seed=12345):
     rng = np.random.default_rng(seed)
-    imgs = synth.load_images("val", limit=max_images)
     xs, ks = [], []
     for _ in range(n):
         rgb, K = synth.render(rng, imgs, P)
@@ -69,12 +69,10 @@ def make_val(n, P, seed=12345, max_images=0):
     return np.stack(xs), np.stack(ks)
 
 
-def make_false_blur_probe(n, P, scale=1.64, seed=777, max_images=0):
+def make_false_blur_probe(imgs, n, P, scale=1.64, seed=777):
     """Motionless held-out patches upscaled like the 640x480 BSDS clips of
     the BSD-like benchmark (481x321 photos, 1.64x)."""
-    rng = np.random.default_rng(seed)
-    imgs = synth.load_images("val", limit=max_images)
-    return np.stack([synth.render_still_upscaled(rng, imgs, P, scale) for _ in range(n)])
+    return synth.render_stills_upscaled(imgs, n, P, scale, seed)
 
 
 @torch.no_grad()
@@ -97,12 +95,9 @@ def validate(net, val, u_cls, v_cls, device, probe, bs=8):
                 big = K.norm(dim=1) >= 4
                 res["ang"].append(ang[big].cpu())
                 res["mag_abs"].append(mag.abs().flatten().cpu())
-    false_blur = []
-    for i in range(0, len(probe), bs):
-        Kh, _ = labels.decode(net(M.rgb_to_input(probe[i:i + bs]).to(device)), u_cls, v_cls, "subpixel")
-        false_blur.append((Kh.norm(dim=1)[:, 16:-16, 16:-16] > 1).float().flatten().cpu())
+    false_blur = (evaluate.still_blur_lengths(net, probe, u_cls, v_cls, device, bs) > 1).float().mean()
     net.train()
-    out = {"val_loss": loss / len(xs), "false_blur_upscaled_still": float(torch.cat(false_blur).mean())}
+    out = {"val_loss": loss / len(xs), "false_blur_upscaled_still": float(false_blur)}
     for k, v in res.items():
         v = torch.cat(v)
         out[k + "_mean"] = float(v.mean())
@@ -193,8 +188,7 @@ def main():
         print("resumed from step", step, flush=True)
     elif args.init_weights:
         init_net, iu, iv, attrs = M.load_h5(args.init_weights)
-        if tuple(int(x) for x in str(attrs["widths"]).split(",")) != widths or iu.tolist() != config["u_classes"] \
-                or iv.tolist() != config["v_classes"]:
+        if init_net.widths != widths or iu.tolist() != config["u_classes"] or iv.tolist() != config["v_classes"]:
             sys.exit("train.py: %s has other widths or class tables than this run" % args.init_weights)
         net.load_state_dict(init_net.state_dict())
         step = int(attrs.get("train_step", 0))
@@ -208,8 +202,9 @@ def main():
         start_from_weights = True
 
     imgs = synth.load_images("train", limit=args.max_images)
-    val = make_val(args.val_size, args.patch, max_images=args.max_images)
-    probe = make_false_blur_probe(max(2, args.val_size // 3), args.patch, max_images=args.max_images)
+    val_imgs = synth.load_images("val", limit=args.max_images)  # held out: validation and probe only
+    val = make_val(val_imgs, args.val_size, args.patch)
+    probe = make_false_blur_probe(val_imgs, max(2, args.val_size // 3), args.patch)
     print("train images %d, val patches %d, device %s" % (len(imgs), len(val[0]), device), flush=True)
     if start_from_weights:
         # The starting point's own figures, on this run's validation and probe.

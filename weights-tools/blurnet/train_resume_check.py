@@ -8,7 +8,7 @@ a few photos (seconds, CPU, 2 threads) four ways, under OUT_DIR:
   straight/   N steps in one go                      (the reference)
   resumed/    N/2 steps, the process ends, then resumed to N
   other-seed/ N steps with another --seed             (the comparison must see it)
-  from-h5/    --init-weights of straight/'s converted checkpoint, 0 steps
+  from-h5/    --init-weights of straight/'s exported last-validated.pt, 0 steps
 
 and requires: resumed == straight bit for bit (weights and Adam state);
 other-seed != straight; from-h5 starts at straight's step with its weights
@@ -25,7 +25,7 @@ import torch
 HERE = os.path.dirname(os.path.abspath(__file__))
 STEPS = 6
 COMMON = ["--widths", "8,8,8,8,16", "--patch", "64", "--batch", "2", "--max-images", "3", "--val-size", "2",
-          "--val-every", "4", "--soft-prob", "0.5", "--threads", "2"]
+          "--val-every", "3", "--soft-prob", "0.5", "--threads", "2"]
 
 
 def train(out, *extra):
@@ -68,13 +68,12 @@ def main():
     train(d["resumed"], "--max-steps", str(STEPS // 2))
     train(d["resumed"], "--max-steps", str(STEPS))
     train(d["other-seed"], "--max-steps", str(STEPS), "--seed", "2")
-    # Exported as best.pt is (the model alone; ckpt.pt also holds the torch
-    # RNG state, which the torch-free reader of convert_ckpt.py refuses).
+    # Exported the documented way: last-validated.pt (validated at the last
+    # step, since STEPS is a multiple of --val-every) through convert_ckpt.py.
     s = load(d["straight"])
-    model_only = os.path.join(root, "straight-model.pt")
-    torch.save({"model": s["model"], "config": s["config"], "step": s["step"], "val": None}, model_only)
     h5 = os.path.join(root, "straight.h5")
-    r = subprocess.run([sys.executable, os.path.join(HERE, "convert_ckpt.py"), model_only, h5],
+    r = subprocess.run([sys.executable, os.path.join(HERE, "convert_ckpt.py"),
+                        os.path.join(d["straight"], "last-validated.pt"), h5],
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     if r.returncode != 0:
         sys.exit("train_resume_check: convert_ckpt.py failed: " + r.stdout)
