@@ -3,8 +3,9 @@
 // crops of held-out bsds500-test photos (../shared; skipped when absent),
 // blurred in linear light by averaging ceil(1.5 d) + 1 bilinear samples along
 // the motion, back to 8-bit sRGB, no noise. For d in {1,2,4,8,12,16} px at
-// 0/45/90/135 deg: median and mean absolute |K| error and direction error
-// (modulo 180 deg), both decoders, printed as a table.
+// 0/45/90/135 deg: median and mean absolute |K| error, the median signed
+// |K| error (a bias and a scatter call for different fixes) and the
+// direction error (modulo 180 deg), both decoders, printed as a table.
 //
 // The gate (d >= 4: median |K| error <= 1 px and median direction error
 // <= 10 deg) runs only with SHUTTERSCOPE_BLUR_GATE=1: the weights trained so
@@ -106,12 +107,13 @@ TEST(BlurAccuracy, UniformBlurTable) {
   std::vector<RgbImage> photos;
   for (std::size_t i = 0; i < 3; ++i) photos.push_back(ss::io::load_rgb(paths[i * paths.size() / 3]));
 
-  std::printf("| d (px) | decoder | median abs length err (px) | mean abs length err (px) | median dir err (deg) | mean dir err (deg) |\n");
-  std::printf("|---|---|---|---|---|---|\n");
+  std::printf("| d (px) | decoder | median abs length err (px) | mean abs length err (px) | median signed length err (px) "
+              "| median dir err (deg) | mean dir err (deg) |\n");
+  std::printf("|---|---|---|---|---|---|---|\n");
   for (auto mode : {ss::models::BlurDecode::Argmax, ss::models::BlurDecode::Subpixel}) {
     auto model = ss::models::load_blur_model(weights, {mode, 0});
     for (float d : {1.f, 2.f, 4.f, 8.f, 12.f, 16.f}) {
-      std::vector<double> mag, dir;
+      std::vector<double> mag, signed_mag, dir;  // per scored pixel
       for (float deg : {0.f, 45.f, 90.f, 135.f}) {
         const float a = deg * float(M_PI) / 180;
         for (const RgbImage& p : photos) {
@@ -121,15 +123,16 @@ TEST(BlurAccuracy, UniformBlurTable) {
             for (int x = margin; x < S - margin; ++x) {
               const float kx = f.blur.at(0, y, x), ky = f.blur.at(1, y, x), c = f.confidence.at(0, y, x);
               ASSERT_TRUE(std::isfinite(kx) && std::isfinite(ky) && kx >= 0 && c >= 0 && c <= 1.0001f);
-              mag.push_back(std::fabs(std::hypot(kx, ky) - d));
+              signed_mag.push_back(std::hypot(kx, ky) - d);
+              mag.push_back(std::fabs(signed_mag.back()));
               double e = std::fmod(std::atan2(ky, kx) - a + 4 * M_PI, M_PI);
               dir.push_back(std::min(e, M_PI - e) * 180 / M_PI);
             }
         }
       }
       const char* m = mode == ss::models::BlurDecode::Argmax ? "argmax" : "subpixel";
-      std::printf("| %2.0f | %-8s | %6.2f | %6.2f | %6.1f | %6.1f |\n", d, m, median(mag), mean(mag), median(dir),
-                  mean(dir));
+      std::printf("| %2.0f | %-8s | %6.2f | %6.2f | %+6.2f | %6.1f | %6.1f |\n", d, m, median(mag), mean(mag),
+                  median(signed_mag), median(dir), mean(dir));
       if (gate && d >= 4) {
         EXPECT_LE(median(mag), 1.0) << m << " d=" << d;
         EXPECT_LE(median(dir), 10.0) << m << " d=" << d;

@@ -5,7 +5,8 @@ Accuracy of the blur classifier on UNIFORM linear blur rendered by synth.py
 from held-out photos (bsds500-test): lengths d in {1, 2, 4, 8, 12, 16} px,
 directions 0, 22.5, ..., 157.5 deg, with sensor noise and 8-bit
 quantisation but no compression. For each d and each decoder: the median
-and mean absolute error of the decoded |K| (px) and the median and mean
+and mean absolute error of the decoded |K| (px), its median signed error
+(positive: too long; it tells a bias from scatter) and the median and mean
 direction error (deg, modulo 180), over all pixels at least 16 px inside
 each patch. Prints a markdown table (the training card's) and writes JSON.
 
@@ -62,11 +63,12 @@ def evaluate(net, u, v, imgs, n_images, P, seed=7):
             for mode in acc:
                 Kh, _ = labels.decode(lg, u, v, mode)
                 _, mag, ang = labels.errors(Kh, K)
-                acc[mode]["mag"].append(mag[:, m:-m, m:-m].abs().flatten())
+                acc[mode]["mag"].append(mag[:, m:-m, m:-m].flatten())
                 acc[mode]["ang"].append(ang[:, m:-m, m:-m].flatten())
         for mode in acc:
             mg, an = torch.cat(acc[mode]["mag"]), torch.cat(acc[mode]["ang"])
-            res.setdefault(mode, {})[d] = {"mag_median": float(mg.median()), "mag_mean": float(mg.mean()),
+            res.setdefault(mode, {})[d] = {"mag_median": float(mg.abs().median()), "mag_mean": float(mg.abs().mean()),
+                                           "mag_signed_median": float(mg.median()),
                                            "ang_median": float(an.median()), "ang_mean": float(an.mean())}
     return res
 
@@ -103,13 +105,14 @@ def false_blur(net, u, v, imgs, n_patches, P, seed=8):
 
 
 def table(res):
-    lines = ["| d (px) | decoder | median abs err \\|K\\| (px) | mean abs err \\|K\\| (px) | median dir err (deg) | mean dir err (deg) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| d (px) | decoder | median abs err \\|K\\| (px) | mean abs err \\|K\\| (px) | median signed err (px) "
+             "| median dir err (deg) | mean dir err (deg) |",
+             "|---|---|---|---|---|---|---|"]
     for d in DISPS:
         for mode in ["argmax", "subpixel"]:
             r = res[mode][d]
-            lines.append("| %d | %s | %.2f | %.2f | %.1f | %.1f |" % (d, mode, r["mag_median"], r["mag_mean"],
-                                                                     r["ang_median"], r["ang_mean"]))
+            lines.append("| %d | %s | %.2f | %.2f | %+.2f | %.1f | %.1f |" % (
+                d, mode, r["mag_median"], r["mag_mean"], r["mag_signed_median"], r["ang_median"], r["ang_mean"]))
     return "\n".join(lines)
 
 
