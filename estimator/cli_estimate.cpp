@@ -25,6 +25,7 @@
 #include "estimator/charts.h"
 #include "estimator/cli.h"
 #include "estimator/flow_viz.h"
+#include "estimator/format.h"
 #include "estimator/io.h"
 #include "estimator/method.h"
 #include "estimator/pipeline.h"
@@ -84,11 +85,7 @@ json weight_identity(const std::string& path, const std::string& role) {
   return j;
 }
 
-std::string fmt(const char* f, double v) {
-  char b[64];
-  std::snprintf(b, sizeof b, f, v);
-  return b;
-}
+std::string fmt(const char* f, double v) { return est::format_number(f, v); }
 
 std::string exposure_str(double seconds) {
   return "1/" + fmt("%.0f", 1 / seconds) + " s (" + fmt("%.2f", seconds * 1000) + " ms)";
@@ -302,6 +299,7 @@ void run_estimate(EstimateArgs& a) {
     std::cout << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
   std::cout << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
             << (agg.frames_skipped ? " (" + skip_summary(recs) + ")" : std::string()) << "\n";
+  for (const auto& w : agg.warnings) std::cout << "warning: " << w << "\n";
 
   if (!a.json_out.empty()) {
     json j;
@@ -317,6 +315,7 @@ void run_estimate(EstimateArgs& a) {
                      {"exposure_s", fps ? json{agg.interval.lo / *fps, agg.interval.hi / *fps} : json()}};
     j["frames_used"] = agg.frames_used;
     j["frames_skipped"] = agg.frames_skipped;
+    j["warnings"] = agg.warnings;
     j["input"] = {{"path", a.input}, {"description", info.description}, {"width", info.width},
                   {"height", info.height}, {"announced_frames", info.announced_frames}};
     j["settings"] = {{"patch", a.method.patch},   {"max_angle_deg", a.method.max_angle_deg},

@@ -5,6 +5,7 @@
 #include <random>
 #include <sstream>
 
+#include "estimator/format.h"
 #include "nn/error.h"
 
 namespace ss::est {
@@ -248,6 +249,35 @@ Interval bootstrap_median_interval(const std::vector<double>& values, double lev
   return iv;
 }
 
+namespace {
+
+std::vector<std::string> evidence_warnings(const std::vector<FrameRecord>& records, const Aggregate& a) {
+  std::vector<double> valid_share, blur_px;  // per frame with an estimate
+  for (const auto& r : records) {
+    if (!r.alpha) continue;
+    int64_t area = 0;
+    for (const auto& p : r.patches) area += int64_t(p.size) * p.size;
+    valid_share.push_back(area ? double(r.patch_valid) / double(area) : 0.0);
+    blur_px.push_back(r.mean_blur_px);
+  }
+  std::vector<std::string> w;
+  if (valid_share.empty()) return w;
+  const double share = *median(valid_share), blur = *median(blur_px);
+  if (share < kFewValidFraction)
+    w.push_back("few pixels: a median " + format_number("%.1f", 100 * share) +
+                "% of the selected patch passes the method's tests, so each frame's ratio rests on a handful of pixels");
+  if (blur < kNearCutoffBlurPx)
+    w.push_back("blur near the cutoff: the selected patches' blur is " + format_number("%.2f", blur) +
+                " px (median), close to the 1 px below which the method drops pixels; alpha is unreliable "
+                "(more motion per frame would be measured better)");
+  if (a.frames_skipped > a.frames_used)
+    w.push_back("most frames without estimate: " + std::to_string(a.frames_skipped) + " of " +
+                std::to_string(a.frames_skipped + a.frames_used) + " frame pairs had no valid pixel");
+  return w;
+}
+
+}  // namespace
+
 Aggregate aggregate(const std::vector<FrameRecord>& records) {
   Aggregate a;
   std::vector<double> v;
@@ -261,6 +291,7 @@ Aggregate aggregate(const std::vector<FrameRecord>& records) {
   }
   a.alpha = median(v);
   if (a.alpha) a.interval = bootstrap_median_interval(v);
+  a.warnings = evidence_warnings(records, a);
   return a;
 }
 

@@ -102,11 +102,26 @@ struct Interval {
 Interval bootstrap_median_interval(const std::vector<double>& values, double level = 0.95, int resamples = 2000,
                                    uint64_t seed = 12345);
 
+// When an estimate exists but rests on evidence the method reads badly, the
+// aggregate says so in plain words (the CLI prints them and writes them to
+// the JSON report). Each rule looks at the medians over the frames with an
+// estimate:
+//  * few pixels: fewer than kFewValidFraction of the selected patch area is
+//    valid, so alpha_patch is the ratio of a handful of pixels;
+//  * blur near the cutoff: the patches' ||mean K'|| is below kNearCutoffBlurPx.
+//    The |K| > 1 px test drops every pixel whose blur reads below 1 px, so
+//    with true blur of 1-2 px only the pixels that happen to read long
+//    survive, or only those just above 1 px: alpha is biased either way;
+//  * most frames without an estimate: more frame pairs were skipped than used.
+inline constexpr double kFewValidFraction = 0.10;
+inline constexpr double kNearCutoffBlurPx = 2.0;
+
 struct Aggregate {
   std::optional<double> alpha;  // median of the frames' alpha_patch
   Interval interval;            // 95% bootstrap interval (valid when alpha)
   int frames_used = 0;
   int frames_skipped = 0;
+  std::vector<std::string> warnings;  // the rules above that fired (empty without an estimate)
 };
 Aggregate aggregate(const std::vector<FrameRecord>& records);
 

@@ -231,6 +231,11 @@ TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
     EXPECT_LE(a, 1.0) << name;
     EXPECT_TRUE(res["fps"].is_number()) << name << ": the container has a frame rate";
     EXPECT_NE(r.out.find("exposure time"), std::string::npos);
+    // Every warning of the report is printed once, and the JSON holds the same list.
+    ASSERT_TRUE(res["warnings"].is_array()) << name;
+    std::size_t printed = 0;
+    for (std::size_t p = r.out.find("warning: "); p != std::string::npos; p = r.out.find("warning: ", p + 1)) ++printed;
+    EXPECT_EQ(printed, res["warnings"].size()) << name << ": " << r.out;
     for (const char* png : {"alpha_histogram.png", "alpha_boxplot.png", "alpha_timeline.png", "patch_on_frame.png",
                             "patch_fields.png", "flow.png", "blur.png"})
       EXPECT_TRUE(fs::exists(o / "viz" / png)) << name << " " << png;

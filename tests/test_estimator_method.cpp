@@ -237,3 +237,51 @@ TEST(EstimatorMethod, AggregateSkipsMissingFramesAndBootstrapIsSeededAndBrackets
   EXPECT_LT(ib.lo, 0.24);
   EXPECT_GT(ib.hi, 0.24);
 }
+
+TEST(EstimatorMethod, WarningsSayWhenTheEvidenceIsWeak) {
+  // A well-supported clip: the whole 40x40 frame moves 10 px with 2.4 px of
+  // blur along the flow. No warning.
+  nn::Tensor f = field(40, 40, 10, 0);   // (2,40,40)
+  nn::Tensor k = field(40, 40, 2.4f, 0);  // (2,40,40)
+  std::vector<FrameRecord> good;
+  for (int i = 0; i < 3; ++i) good.push_back(estimate_frame(f, k, MethodParams{}, i));
+  const Aggregate ag = aggregate(good);
+  ASSERT_TRUE(ag.alpha.has_value());
+  EXPECT_NEAR(*ag.alpha, 0.24, 1e-6);
+  EXPECT_TRUE(ag.warnings.empty()) << ag.warnings[0];
+
+  // Blur of 1.5 px: still an estimate, but the blur sits near the cutoff.
+  nn::Tensor k_short = field(40, 40, 1.5f, 0);  // (2,40,40)
+  const Aggregate as = aggregate({estimate_frame(f, k_short, MethodParams{}, 0)});
+  ASSERT_EQ(as.warnings.size(), 1u);
+  EXPECT_NE(as.warnings[0].find("blur near the cutoff"), std::string::npos) << as.warnings[0];
+  EXPECT_NE(as.warnings[0].find("1.50 px"), std::string::npos) << as.warnings[0];
+
+  // Only 50 of the 900 pixels of the 30x30 patch are valid (5.6% < 10%),
+  // and in two of three frames none is: both rules fire, the cutoff one not.
+  nn::Tensor k_sparse = field(40, 40, 0, 0);  // (2,40,40)
+  for (int i = 0; i < 50; ++i) set(k_sparse, 5 + i / 10, 5 + i % 10, 3.0, 0.0);
+  const nn::Tensor k_none = field(40, 40, 0, 0);  // (2,40,40)
+  const Aggregate aw = aggregate({estimate_frame(f, k_sparse, MethodParams{}, 0),
+                                  estimate_frame(f, k_none, MethodParams{}, 1),
+                                  estimate_frame(f, k_none, MethodParams{}, 2)});
+  ASSERT_TRUE(aw.alpha.has_value());
+  EXPECT_NEAR(*aw.alpha, 0.3, 1e-6);
+  ASSERT_EQ(aw.warnings.size(), 2u);
+  EXPECT_NE(aw.warnings[0].find("few pixels: a median 5.6%"), std::string::npos) << aw.warnings[0];
+  EXPECT_NE(aw.warnings[1].find("2 of 3 frame pairs"), std::string::npos) << aw.warnings[1];
+
+  // Pooled patches count their whole area: 3 patches of 10x10 at 40% valid each.
+  MethodParams pooled;
+  pooled.patch = 10;
+  pooled.patches = 3;
+  nn::Tensor k_blocks = field(40, 40, 0, 0);  // (2,40,40)
+  for (int b = 0; b < 3; ++b)
+    for (int i = 0; i < 40; ++i) set(k_blocks, 12 * b + i / 10, 12 * b + i % 10, 3.0, 0.0);
+  const FrameRecord rp = estimate_frame(f, k_blocks, pooled, 0);
+  ASSERT_EQ(rp.patches.size(), 3u);
+  EXPECT_EQ(rp.patch_valid, 120);
+  EXPECT_TRUE(aggregate({rp}).warnings.empty());
+  // Without an estimate there is nothing to warn about: the CLI reports "no estimate".
+  EXPECT_TRUE(aggregate({estimate_frame(f, k_none, MethodParams{}, 0)}).warnings.empty());
+}
