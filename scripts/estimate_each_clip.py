@@ -26,7 +26,6 @@ def clips(root):
             yield dirpath
 
 
-
 def main():
     ap = argparse.ArgumentParser(usage=__doc__)
     ap.add_argument("dir")

@@ -73,7 +73,7 @@ def evaluate(net, u, v, imgs, n_images, P, seed=7):
     return res
 
 
-STILL_SCALES = [1.0, 1.64]
+STILL_SCALES = [1.0, synth.BSD_LIKE_UPSCALE]
 BORDER = 16  # px: pixels this close to a patch edge are not scored
 
 

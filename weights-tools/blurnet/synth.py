@@ -282,6 +282,10 @@ def render(rng, imgs, P=128, fg_prob=0.45, uniform_only=False, disp=None, angle=
     return finish(lin, rng, noise, compress), K.astype(np.float32)
 
 
+# The BSD-like benchmark fills 640x480 from 481x321 BSDS photos: 1.64x.
+BSD_LIKE_UPSCALE = 1.64
+
+
 def render_stills_upscaled(imgs, n, P, scale, seed):
     """n motionless patches (n,P,P,3) uint8 of photos upscaled bilinearly by
     `scale`, with sensor noise, from a generator seeded with `seed`: their

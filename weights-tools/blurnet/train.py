@@ -69,10 +69,10 @@ def make_val(imgs, n, P, seed=12345):
     return np.stack(xs), np.stack(ks)
 
 
-def make_false_blur_probe(imgs, n, P, scale=1.64, seed=777):
+def make_false_blur_probe(imgs, n, P, seed=777):
     """Motionless held-out patches upscaled like the 640x480 BSDS clips of
-    the BSD-like benchmark (481x321 photos, 1.64x)."""
-    return synth.render_stills_upscaled(imgs, n, P, scale, seed)
+    the BSD-like benchmark (481x321 photos)."""
+    return synth.render_stills_upscaled(imgs, n, P, synth.BSD_LIKE_UPSCALE, seed)
 
 
 @torch.no_grad()
@@ -206,13 +206,18 @@ def main():
     val = make_val(val_imgs, args.val_size, args.patch)
     probe = make_false_blur_probe(val_imgs, max(2, args.val_size // 3), args.patch)
     print("train images %d, val patches %d, device %s" % (len(imgs), len(val[0]), device), flush=True)
-    if start_from_weights:
-        # The starting point's own figures, on this run's validation and probe.
+
+    def validate_and_log(**extra):
         m = validate(net, val, u_cls, v_cls, device, probe)
-        m.update({"step": step, "samples": samples, "time": time.time(), "train_seconds": 0.0, "start": True})
+        m.update({"step": step, "samples": samples, "time": time.time(), "train_seconds": train_seconds}, **extra)
         with open(log_path, "a") as f:
             f.write(json.dumps(m) + "\n")
         print("val", json.dumps(m), flush=True)
+        return m
+
+    if start_from_weights:
+        # The starting point's own figures, on this run's validation and probe.
+        validate_and_log(start=True)
 
     def checkpoint():
         atomic_save({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "best": best,
@@ -258,18 +263,15 @@ def main():
                                     "train_seconds": train_seconds, "time": time.time()}) + "\n")
             run_loss, run_n, t_window = 0.0, 0, time.time()
         if step % args.val_every == 0:
-            m = validate(net, val, u_cls, v_cls, device, probe)
-            m.update({"step": step, "samples": samples, "time": time.time(), "train_seconds": train_seconds})
-            with open(log_path, "a") as f:
-                f.write(json.dumps(m) + "\n")
-            print("val", json.dumps(m), flush=True)
+            m = validate_and_log()
             # The latest validated model, exportable like best.pt: a run whose
             # selection metric stalls (a fine-tune on another data mix) is
             # judged on other figures, and ckpt.pt is not readable without torch.
-            atomic_save({"model": net.state_dict(), "config": config, "step": step, "val": m}, last_path)
+            validated = {"model": net.state_dict(), "config": config, "step": step, "val": m}
+            atomic_save(validated, last_path)
             if m["epe_subpixel_mean"] < best:
                 best = m["epe_subpixel_mean"]
-                atomic_save({"model": net.state_dict(), "config": config, "step": step, "val": m}, best_path)
+                atomic_save(validated, best_path)
             checkpoint()
             last_ckpt = time.time()
         if time.time() - last_ckpt > args.ckpt_every:
