@@ -108,6 +108,13 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   target_compile_definitions(ss_tests PRIVATE SS_BUILD_DIR="${CMAKE_BINARY_DIR}"
                                               SS_CLI_PATH="$<TARGET_FILE:shutterscope>")
   add_dependencies(ss_tests shutterscope)
+  # What "a blur of L px" means, for the training renderer and the clip
+  # renderer, against an interpolation-free box (issue: flow-guided length).
+  add_test(NAME BlurLengthConvention
+           COMMAND /usr/bin/python3 ${CMAKE_SOURCE_DIR}/weights-tools/blurlength/check_convention.py
+                   $<TARGET_FILE:shutterscope>)
+  set_tests_properties(BlurLengthConvention PROPERTIES ENVIRONMENT "SHUTTERSCOPE_SHARED=${CMAKE_SOURCE_DIR}/../shared"
+                       SKIP_RETURN_CODE 77)
   gtest_discover_tests(ss_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
   # Only the ISA copies may contain AVX/AVX-512/BMI instructions: a portable
   # binary whose baseline code picked up one (an inline function merged from

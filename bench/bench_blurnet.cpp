@@ -10,29 +10,20 @@
 #include <omp.h>
 #include <sys/resource.h>
 
-#include <random>
+#include "bench_util.h"
 
 #include "models/blurnet.h"
 #include "nn/weights.h"
 
 namespace {
 
-ss::models::RgbImage frame(int w, int h) {
-  ss::models::RgbImage img;
-  img.width = w;
-  img.height = h;
-  img.rgb.resize(std::size_t(w) * h * 3);
-  std::mt19937 g(3);
-  for (auto& v : img.rgb) v = uint8_t(g() & 255);
-  return img;
-}
 
 void BM_BlurNet(benchmark::State& st) {
   const int threads = int(st.range(0)), tile = int(st.range(1));
   const std::string path = std::string(SS_SOURCE_DIR) + "/weights/blurnet.h5";
   const ss::nn::WeightStore ws = ss::nn::WeightStore::load(path);
   ss::models::BlurNet net(ws, {ss::models::BlurDecode::Subpixel, tile});
-  const ss::models::RgbImage img = frame(640, 480);
+  const ss::models::RgbImage img = ss::bench::random_frame(640, 480, 3);
   const int saved = omp_get_max_threads();
   omp_set_num_threads(threads);
   net.blur(img);  // warm-up: first-touch of the arena

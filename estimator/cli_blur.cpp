@@ -1,10 +1,18 @@
 // `shutterscope blur IMG -o OUT.h5`: the per-pixel linear blur field of one
-// image (Gong et al. blur classifier), as HDF5 and optionally a colour PNG.
+// image, as HDF5 and optionally a colour PNG, by one of two sources:
+//   * the paper's classifier (Gong et al.), direction and length from IMG alone;
+//   * with --direction DEG or --along FLOW.flo, the flow-guided length model:
+//     the blur's direction is given (DEG in image axes, x to the right, y
+//     down, degrees from +x towards +y; or the flow's direction per pixel)
+//     and its length along that direction is measured on a grid of samples
+//     (estimator/flow_guided.h).
 //
-// OUT.h5: dataset `blur` (H, W, 2) float32 = (kx, ky) px, kx >= 0 (modulo pi),
-// dataset `confidence` (H, W) float32 in [0, 1], root attributes naming the
-// image, the weights (path, model name, variant, source_sha256,
-// converter_version), the decoder and the tile size.
+// OUT.h5: dataset `blur` (H, W, 2) float32 = (kx, ky) px (paper: kx >= 0,
+// modulo pi; flow-guided: along the given direction), dataset `confidence`
+// (H, W) float32 in [0, 1]; flow-guided also `length` (H, W) px. Pixels the
+// flow-guided source could not measure are NaN in `blur` and `length`. Root
+// attributes name the image, the weights (path, model name, variant,
+// source_sha256, converter_version) and the settings.
 #include <hdf5.h>
 #include <omp.h>
 
@@ -19,6 +27,7 @@
 
 #include "estimator/blur_viz.h"
 #include "estimator/cli.h"
+#include "estimator/flow_guided.h"
 #include "estimator/io.h"
 #include "estimator/weights_locator.h"
 #include "models/interfaces.h"
@@ -30,9 +39,10 @@ namespace ss::cli {
 namespace {
 
 struct BlurArgs {
-  std::string img, out, png, weights, decode = "subpixel";
+  std::string img, out, png, weights, decode = "subpixel", direction, along;
   bool arrows = false;
   int tile = 0;
+  int stride = est::FlowGuidedParams{}.stride;
   CommonOptions common;
 };
 
@@ -61,7 +71,7 @@ void put_dataset(hid_t f, const char* name, const std::vector<hsize_t>& dims, co
     throw Error(ErrorKind::OutputFailed, std::string("cannot write dataset ") + name);
 }
 
-void write_blur_h5(const std::string& path, const models::BlurField& f,
+void write_blur_h5(const std::string& path, const models::BlurField& f, const nn::Tensor* length,
                    const std::vector<std::pair<std::string, std::string>>& attrs) {
   const int H = f.blur.h(), W = f.blur.w();
   std::vector<float> hw2(std::size_t(H) * W * 2);  // (H, W, 2): the layout readers expect
@@ -82,6 +92,7 @@ void write_blur_h5(const std::string& path, const models::BlurField& f,
     try {
       put_dataset(file, "blur", {hsize_t(H), hsize_t(W), 2}, hw2.data());
       put_dataset(file, "confidence", {hsize_t(H), hsize_t(W)}, f.confidence.data());
+      if (length) put_dataset(file, "length", {hsize_t(H), hsize_t(W)}, length->data());
       for (const auto& kv : attrs) put_attr(file, kv.first, kv.second);
     } catch (...) {
       H5Fclose(file);
@@ -94,12 +105,112 @@ void write_blur_h5(const std::string& path, const models::BlurField& f,
   });
 }
 
+// --direction DEG: a number of degrees, nothing else.
+double parse_degrees(const std::string& s) {
+  try {
+    std::size_t used = 0;
+    const double d = std::stod(s, &used);
+    if (used == s.size() && std::isfinite(d)) return d;
+  } catch (const std::exception&) {
+  }
+  throw Error(ErrorKind::Usage, "--direction must be a number of degrees, got '" + s + "'");
+}
+
+// The direction field of --direction / --along: (2,H,W) unit vectors.
+nn::Tensor direction_field(const BlurArgs& a, int W, int H) {
+  nn::Tensor f = nn::Tensor::zeros({2, H, W});  // (2,H,W)
+  if (!a.direction.empty()) {
+    const double rad = parse_degrees(a.direction) * M_PI / 180.0;
+    std::fill_n(f.channel(0), f.plane(), float(std::cos(rad)));
+    std::fill_n(f.channel(1), f.plane(), float(std::sin(rad)));
+    return f;
+  }
+  const nn::Tensor flow = io::read_flo(a.along);  // (2,h,w)
+  if (flow.h() != H || flow.w() != W)
+    throw Error(ErrorKind::BadInput, "--along flow is " + std::to_string(flow.w()) + "x" + std::to_string(flow.h()) +
+                                         ", the image is " + std::to_string(W) + "x" + std::to_string(H) + ": " + a.along);
+  for (std::size_t i = 0; i < f.plane(); ++i) {
+    const float u = flow.channel(0)[i], v = flow.channel(1)[i];
+    if (!std::isfinite(u) || !std::isfinite(v))
+      throw Error(ErrorKind::BadInput, "--along flow has a NaN or infinite value at pixel (" +
+                                           std::to_string(i % W) + ", " + std::to_string(i / W) + "): " + a.along);
+    const float m = std::hypot(u, v);
+    // A pixel without motion has no direction: the probe skips it.
+    f.channel(0)[i] = m > 0 ? u / m : 0.f;
+    f.channel(1)[i] = m > 0 ? v / m : 0.f;
+  }
+  return f;
+}
+
+void run_blur_flow_guided(BlurArgs& a, const models::RgbImage& img) {
+  if (a.stride < 1) throw Error(ErrorKind::Usage, "--stride must be >= 1");
+  const nn::Tensor dir = direction_field(a, img.width, img.height);  // (2,H,W)
+  const std::string weights = a.weights.empty() ? io::find_default_weights("blurlength.h5") : a.weights;
+  auto model = models::load_blur_length_model(weights);
+  const nn::WeightStore ws = nn::WeightStore::load(weights);
+  est::FlowGuidedParams p;
+  p.stride = a.stride;
+  p.min_flow_px = 0;  // a direction, not a motion: every pixel with one is measured
+  p.max_samples = 0;  // one image: the grid is as dense as --stride says
+  const auto t0 = std::chrono::steady_clock::now();
+  const est::FlowGuidedField g = est::flow_guided_blur(img, dir, *model, p);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  models::BlurField f{g.blur, g.confidence};
+  write_blur_h5(a.out, f, &g.length,
+                {{"format", "shutterscope-blur"},
+                 {"format_version", "1"},
+                 {"image", a.img},
+                 {"source", "flow-guided"},
+                 {"direction", a.direction.empty() ? std::string("per pixel from ") + a.along : a.direction + " deg"},
+                 {"weights", weights},
+                 {"weights_model", model->name()},
+                 {"weights_variant", ws.attr("variant")},
+                 {"weights_source_sha256", ws.attr("source_sha256")},
+                 {"weights_converter_version", ws.attr("converter_version")},
+                 {"stride", std::to_string(p.stride)},
+                 {"units", "px; length along the given direction (NaN: not measured); blur = length x direction"},
+                 {"shutterscope_version", SS_VERSION}});
+  if (!a.png.empty()) {
+    try {
+      nn::Tensor shown = g.blur.clone();  // unmeasured pixels drawn as no blur
+      for (std::size_t i = 0; i < shown.numel(); ++i)
+        if (std::isnan(shown.data()[i])) shown.data()[i] = 0.f;
+      io::save_rgb(viz::blur_to_rgb(shown, 0.f, a.arrows), a.png);
+    } catch (...) {
+      std::remove(a.out.c_str());  // all outputs or none
+      throw;
+    }
+  }
+  std::vector<float> len;
+  for (std::size_t i = 0; i < g.length.numel(); ++i)
+    if (!std::isnan(g.length.data()[i])) len.push_back(g.length.data()[i]);
+  const int64_t measured = g.fate_counts[size_t(est::SampleFate::Measured)];
+  char line[512];
+  if (len.empty()) {
+    std::snprintf(line, sizeof line, "%s %dx%d, %.2f s: no sample measurable (%zu samples) -> %s", model->name().c_str(),
+                  img.width, img.height, secs, g.samples.size(), a.out.c_str());
+  } else {
+    std::nth_element(len.begin(), len.begin() + len.size() / 2, len.end());
+    std::snprintf(line, sizeof line, "%s %dx%d, %.2f s, %d threads, %lld of %zu samples measured, median length %.2f px -> %s%s%s",
+                  model->name().c_str(), img.width, img.height, secs, omp_get_max_threads(), (long long)measured,
+                  g.samples.size(), len[len.size() / 2], a.out.c_str(), a.png.empty() ? "" : ", ", a.png.c_str());
+  }
+  std::cout << line << "\n";
+}
+
 void run_blur(BlurArgs& a) {
   apply_common_options(a.common);
   check_output_path(a.out);
   if (!a.png.empty()) check_output_path(a.png);
   if (a.tile < 0) throw Error(ErrorKind::Usage, "--tile must be >= 0");
+  if (!a.direction.empty() && !a.along.empty()) throw Error(ErrorKind::Usage, "give --direction or --along, not both");
+  if (!a.direction.empty()) parse_degrees(a.direction);  // before any file is read
   const models::RgbImage img = io::load_rgb(a.img);
+  if (!a.direction.empty() || !a.along.empty()) {
+    run_blur_flow_guided(a, img);
+    finish_common_options(a.common);
+    return;
+  }
   const std::string weights = a.weights.empty() ? io::find_default_weights("blurnet.h5") : a.weights;
   models::BlurOptions opt;
   opt.decode = a.decode == "argmax" ? models::BlurDecode::Argmax : models::BlurDecode::Subpixel;
@@ -112,7 +223,7 @@ void run_blur(BlurArgs& a) {
   const models::BlurField f = model->blur(img);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  write_blur_h5(a.out, f,
+  write_blur_h5(a.out, f, nullptr,
                 {{"format", "shutterscope-blur"},
                  {"format_version", "1"},
                  {"image", a.img},
@@ -156,7 +267,12 @@ SubcommandRegistrar reg(20, [](CLI::App& app) {
   c->add_option("-o,--output", a->out, "Output HDF5: blur (H,W,2) px and confidence (H,W)")->required();
   c->add_option("--png", a->png, "Also write a colour map: hue = direction modulo 180 deg, brightness = length");
   c->add_flag("--arrows", a->arrows, "Overlay the blur segments on the PNG");
-  c->add_option("--weights", a->weights, "Blur-net weight file (.h5); default blurnet.h5 from the weight search path");
+  c->add_option("--direction", a->direction,
+                "Measure the blur's length along this direction, degrees in image axes (x right, y down; 0 = +x, 90 = +y)");
+  c->add_option("--along", a->along, "Measure the blur's length along the direction of this flow (.flo, same size as IMG)");
+  c->add_option("--stride", a->stride, "With --direction/--along: px between length samples")->capture_default_str();
+  c->add_option("--weights", a->weights,
+                "Weight file (.h5); default blurnet.h5, or blurlength.h5 with --direction/--along, from the weight search path");
   c->add_option("--decode", a->decode, "argmax: class centres; subpixel: probability-weighted mean around the argmax")
       ->check(CLI::IsMember({"argmax", "subpixel"}))
       ->capture_default_str();

@@ -40,8 +40,15 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+// The sd of the flow-guided length model's clip-wide length error, for the
+// interval: the held-out gate bounds its median signed error at 0.15 px
+// (docs/RESULTS.md, "Blur length").
+constexpr double kFlowGuidedLengthBiasPx = 0.15;
+
 struct EstimateArgs {
   std::string input, json_out, csv_out, viz_dir, raft = "small", weights, blur_weights, ratio = "mean";
+  std::string blur_source, aggregate = "patch";
+  est::FlowGuidedParams guided;
   double fps = 0;
   est::MethodParams method;
   FlowCliOptions flow;
@@ -94,16 +101,16 @@ std::string exposure_str(double seconds) {
 // Text summary of why frames gave nothing.
 std::string skip_summary(const std::vector<est::FrameRecord>& recs) {
   std::map<std::string, int> why;
-  std::vector<int64_t> totals(6, 0);
+  std::vector<int64_t> totals(est::kPixelTests, 0);
   for (const auto& r : recs) {
     if (r.alpha) continue;
     for (size_t t = 1; t < r.test_counts.size(); ++t) totals[t] += r.test_counts[t];
   }
   std::ostringstream s;
   int64_t all = 0;
-  for (size_t t = 1; t < 6; ++t) all += totals[t];
+  for (size_t t = 1; t < totals.size(); ++t) all += totals[t];
   bool first = true;
-  for (size_t t = 1; t < 6; ++t)
+  for (size_t t = 1; t < totals.size(); ++t)
     if (totals[t]) {
       s << (first ? "" : ", ") << fmt("%.0f", 100.0 * totals[t] / std::max<int64_t>(1, all)) << "% "
         << est::pixel_test_name(est::PixelTest(t));
@@ -160,7 +167,7 @@ cv::Mat hconcat_padded(const std::vector<cv::Mat>& parts) {
 }
 
 void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs, const est::Aggregate& agg,
-               models::OpticalFlowModel& flow_model, models::BlurModel& blur_model) {
+               models::OpticalFlowModel& flow_model, est::BlurSource& blur_source) {
   fs::create_directories(a.viz_dir);
   const fs::path dir(a.viz_dir);
   std::vector<double> vals;
@@ -192,7 +199,10 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   int64_t j;
   if (!reader.next(j, f0, f1)) return;
   const nn::Tensor flow = flow_model.flow(f0, f1);  // (2,H,W)
-  const nn::Tensor blur = blur_model.blur(f0).blur;  // (2,H,W)
+  nn::Tensor blur = blur_source.blur(f0, flow);  // (2,H,W); NaN: not measured
+  // Drawn as no blur where the source could not measure.
+  for (std::size_t i = 0; i < blur.numel(); ++i)
+    if (std::isnan(blur.data()[i])) blur.data()[i] = 0.f;
   const est::Patch& p = pick->patches.front();
   // Whole frame with the patch.
   {
@@ -218,10 +228,11 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   const int scale = std::max(1, 288 / side);
   const nn::Tensor fc = crop(flow, x0, y0, side, side);  // (2,side,side)
   const nn::Tensor bc = crop(blur, x0, y0, side, side);  // (2,side,side)
-  const auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg);
+  const auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg, a.method.min_blur_px);
   const float blur_len = viz::blur_auto_max_len(bc);
   models::RgbImage mask = crop(f0, x0, y0, side, side);
-  static const uint8_t colors[6][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40}, {240, 170, 0}, {255, 0, 255}};
+  static const uint8_t colors[est::kPixelTests][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40},
+                                                       {240, 170, 0},  {255, 0, 255}, {60, 60, 60}};
   for (size_t i = 0; i < tests.size(); ++i)
     for (int c = 0; c < 3; ++c)
       mask.rgb[3 * i + c] = uint8_t((mask.rgb[3 * i + c] + 3 * colors[size_t(tests[i])][c]) / 4);
@@ -231,7 +242,8 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
       panel(viz::blur_field_rgb(bc, blur_len, true, 12), scale,
             "blur (mean " + fmt("%.1f", pick->mean_blur_px) + " px)", &p, x0, y0),
       panel(mask, scale, "pixel tests (phi = " + fmt("%.0f", a.method.max_angle_deg) + " deg)", &p, x0, y0,
-            {"green: valid", "dark/light grey: |f| <= 1 / |K| <= 1", "red: |K| > |f|", "orange: angle > phi"}),
+            {"green: valid", "dark/light grey: |f| <= 1 / |K| <= " + fmt("%.2f", a.method.min_blur_px),
+             "red: |K| > |f|", "orange: angle > phi"}),
       // The blur key at its own size: scaled with the close-ups it would be
       // wider than the field it explains.
       panel(viz::blur_key_rgb(blur_len, 150), 1, "blur key", nullptr, 0, 0)};
@@ -246,6 +258,10 @@ void run_estimate(EstimateArgs& a) {
   if (a.fps < 0) throw Error(ErrorKind::Usage, "--fps must be > 0");
   if (a.raft != "small" && a.raft != "large") throw Error(ErrorKind::Usage, "--raft must be small or large");
   a.method.ratio = a.ratio == "median" ? est::PatchRatio::MedianRatios : est::PatchRatio::MeanVectors;
+  a.method.whole_frame = a.aggregate == "frame";
+
+  if (!(a.method.min_blur_px >= 0)) throw Error(ErrorKind::Usage, "--min-blur must be >= 0 px");
+  if (a.guided.stride < 1) throw Error(ErrorKind::Usage, "--sample-stride must be >= 1");
   if (!a.json_out.empty()) check_file_target(a.json_out);
   if (!a.csv_out.empty()) check_file_target(a.csv_out);
   if (!a.viz_dir.empty()) check_dir_target(a.viz_dir);
@@ -253,17 +269,80 @@ void run_estimate(EstimateArgs& a) {
   est::InputInfo info;
   auto src = est::open_input(a.input, &info, a.sel);
   const std::string flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
-  const std::string blur_w = a.blur_weights.empty() ? io::find_default_weights("blurnet.h5") : a.blur_weights;
   auto flow_model = models::load_flow_model(flow_w, a.flow.to_flow_options());
-  auto blur_model = models::load_blur_model(blur_w);
+  est::BlurSourceChoice blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
+  const std::string& blur_w = blur.weights;
+  est::BlurSource* blur_source = blur.source.get();
+  a.blur_source = blur.kind;
+  const bool guided = blur.kind == "flow-guided";
+  a.method.short_blur_rule = guided;
 
+  const int sample_stride = est::effective_stride(info.width, info.height, a.guided);
+  if (guided) {
+    a.method.pixels_per_sample = sample_stride * sample_stride;
+    a.method.length_bias_px = kFlowGuidedLengthBiasPx;
+  }
   std::vector<est::FrameRecord> recs;
   est::Progress progress(!a.common.quiet, info.expected_pairs, "estimate");
-  est::run_pairs(*src, a.sel, *flow_model, *blur_model, progress, [&](est::PairFields&& p) {
+  est::run_pairs(*src, a.sel, *flow_model, *blur_source, progress, [&](est::PairFields&& p) {
     nn::ScopedStage st("estimator");
     recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame)));
   });
-  const est::Aggregate agg = est::aggregate(recs);
+  const est::Aggregate agg = est::aggregate(recs, a.method);
+  std::optional<double> fps;
+  std::string fps_source;
+  if (a.fps > 0) {
+    fps = a.fps;
+    fps_source = "--fps";
+  } else if (info.fps) {
+    fps = info.fps;
+    fps_source = "container";
+  }
+  const json settings = {{"blur", a.blur_source},          {"patch", a.method.patch},
+                         {"max_angle_deg", a.method.max_angle_deg}, {"patches", a.method.patches},
+                         {"ratio", a.ratio},               {"aggregate", a.aggregate},
+                         {"min_blur_px", a.method.min_blur_px}, {"sample_stride", guided ? json(sample_stride) : json()},
+                         {"iters", a.flow.iters},          {"raft", a.raft},
+                         {"corr", a.flow.corr},            {"corr_budget_mib", a.flow.corr_budget_mib},
+                         {"start", a.sel.start},           {"stride", a.sel.stride},
+                         {"max_frames", a.sel.max_pairs}};
+  if (agg.insufficient_blur) {
+    // A verdict, not a failure to run: it is reported (and written) in full,
+    // then the run exits with NoEstimate's code.
+    const std::string bound = fmt("%.4f", agg.alpha_upper_bound);
+    std::cout << "verdict                    insufficient blur: cannot tell alpha\n";
+    std::cout << "upper bound                alpha < " << bound << "   (shutter angle < "
+              << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
+              << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
+    std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
+              << "below " << fmt("%.2f", agg.cutoff_px) << " px in " << agg.frames_short_blur << " of " << recs.size()
+              << " frame pairs; blur under " << fmt("%.2f", agg.cutoff_px) << " + " << fmt("%.1f", est::kShortBlurMarginPx)
+              << " px at that motion means alpha < " << bound << "\n";
+    if (!a.json_out.empty()) {
+      json j;
+      j["verdict"] = "insufficient_blur";
+      j["alpha"] = json();
+      j["alpha_upper_bound"] = agg.alpha_upper_bound;
+      j["shutter_angle_upper_bound_deg"] = 360 * agg.alpha_upper_bound;
+      j["exposure_upper_bound_s"] = fps ? json(agg.alpha_upper_bound / *fps) : json();
+      j["motion_px"] = agg.motion_px;
+      j["cutoff_px"] = agg.cutoff_px;
+      j["length_margin_px"] = est::kShortBlurMarginPx;
+      j["frames_short_blur"] = agg.frames_short_blur;
+      j["frames_used"] = agg.frames_used;
+      j["frames_skipped"] = agg.frames_skipped;
+      j["fps"] = fps ? json(*fps) : json();
+      j["settings"] = settings;
+      j["input"] = {{"path", a.input}, {"width", info.width}, {"height", info.height}};
+      io::write_atomically(a.json_out, [&](const std::string& tmp) {
+        std::ofstream f(tmp);
+        f << j.dump(2) << "\n";
+        if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
+      });
+    }
+    throw Error(ErrorKind::NoEstimate, "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
+                                           " px per frame, blur below " + fmt("%.2f", agg.cutoff_px) + " px)");
+  }
   if (!agg.alpha) {
     // The hint follows the test that excluded most pixels.
     int64_t flow_small = 0, total = 0;
@@ -278,15 +357,6 @@ void run_estimate(EstimateArgs& a) {
                                            hint);
   }
 
-  std::optional<double> fps;
-  std::string fps_source;
-  if (a.fps > 0) {
-    fps = a.fps;
-    fps_source = "--fps";
-  } else if (info.fps) {
-    fps = info.fps;
-    fps_source = "container";
-  }
   const double al = *agg.alpha;
   std::cout << "alpha (exposure fraction)  " << fmt("%.4f", al) << "   95% interval " << fmt("%.4f", agg.interval.lo)
             << " - " << fmt("%.4f", agg.interval.hi) << "\n";
@@ -309,7 +379,11 @@ void run_estimate(EstimateArgs& a) {
     j["fps_source"] = fps ? json(fps_source) : json();
     j["exposure_s"] = fps ? json(al / *fps) : json();
     j["interval"] = {{"level", 0.95},
-                     {"method", "percentile bootstrap of the median over frames, 2000 resamples, seed 12345"},
+                     {"method", a.method.length_bias_px > 0
+                                    ? "bootstrap of the median over frames with each frame's statistical error and a "
+                                      "clip-wide blur-length error of sd " + fmt("%.2f", a.method.length_bias_px) +
+                                          " px, 2000 resamples, seed 12345"
+                                    : "percentile bootstrap of the median over frames, 2000 resamples, seed 12345"},
                      {"alpha", {agg.interval.lo, agg.interval.hi}},
                      {"shutter_angle_deg", {360 * agg.interval.lo, 360 * agg.interval.hi}},
                      {"exposure_s", fps ? json{agg.interval.lo / *fps, agg.interval.hi / *fps} : json()}};
@@ -318,14 +392,10 @@ void run_estimate(EstimateArgs& a) {
     j["warnings"] = agg.warnings;
     j["input"] = {{"path", a.input}, {"description", info.description}, {"width", info.width},
                   {"height", info.height}, {"announced_frames", info.announced_frames}};
-    j["settings"] = {{"patch", a.method.patch},   {"max_angle_deg", a.method.max_angle_deg},
-                     {"patches", a.method.patches}, {"ratio", a.ratio},
-                     {"iters", a.flow.iters},     {"raft", a.raft},
-                     {"corr", a.flow.corr},       {"corr_budget_mib", a.flow.corr_budget_mib},
-                     {"start", a.sel.start},      {"stride", a.sel.stride},
-                     {"max_frames", a.sel.max_pairs}};
+    j["verdict"] = "estimate";
+    j["settings"] = settings;
     j["weights"] = {{"flow", weight_identity(flow_w, flow_model->name())},
-                    {"blur", weight_identity(blur_w, blur_model->name())}};
+                    {"blur", weight_identity(blur_w, blur_source->name())}};
     json fr = json::array();
     for (const auto& r : recs) {
       json e;
@@ -337,6 +407,8 @@ void run_estimate(EstimateArgs& a) {
       e["valid_in_frame"] = r.valid_pixels;
       e["mean_flow_px"] = r.mean_flow_px;
       e["mean_blur_px"] = r.mean_blur_px;
+      e["measured_pixels"] = r.measured_pixels;
+      e["motion_q90_px"] = r.motion_q90_px;
       fr.push_back(e);
     }
     j["frames"] = fr;
@@ -363,7 +435,7 @@ void run_estimate(EstimateArgs& a) {
       if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.csv_out);
     });
   }
-  if (!a.viz_dir.empty()) write_viz(a, recs, agg, *flow_model, *blur_model);
+  if (!a.viz_dir.empty()) write_viz(a, recs, agg, *flow_model, *blur_source);
   finish_common_options(a.common);
 }
 
@@ -386,7 +458,23 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
   add_flow_options(c, a->flow);
   c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
   c->add_option("--weights", a->weights, "RAFT weight file (.h5); default: the search order in README.md");
-  c->add_option("--blur-weights", a->blur_weights, "Blur net weight file (.h5); default: weights/blurnet.h5");
+  c->add_option("--blur", a->blur_source,
+                "Blur source: flow-guided (the blur's length measured along the flow; the default) or paper "
+                "(Gong's classifier); without it, --blur-weights' model decides")
+      ->check(CLI::IsMember({"flow-guided", "paper"}));
+  c->add_option("--blur-weights", a->blur_weights,
+                "Blur weight file (.h5); default: blurlength.h5 (flow-guided) or blurnet.h5 (paper)");
+  c->add_option("--min-blur", a->method.min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
+      ->capture_default_str();
+  c->add_option("--aggregate", a->aggregate,
+                "Per frame: patch (the paper's best DxD patch) or frame (median |K|/|f| over every valid pixel)")
+      ->check(CLI::IsMember({"patch", "frame"}))
+      ->capture_default_str();
+  c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
+      ->capture_default_str();
+  c->add_option("--max-samples", a->guided.max_samples,
+                "Flow-guided: at most this many samples per frame (the stride grows to fit; 0: no limit)")
+      ->capture_default_str();
   c->add_option("--start", a->sel.start, "First frame")->check(CLI::NonNegativeNumber);
   c->add_option("--stride", a->sel.stride, "Estimate every S-th pair (each pair is still two consecutive frames)")
       ->check(CLI::PositiveNumber);

@@ -28,7 +28,9 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 struct EvalArgs {
-  std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights;
+  std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights, blur_source;
+  double min_blur_px = 1.0;
+  est::FlowGuidedParams guided;
   std::vector<int> patches{10, 20, 30};
   std::vector<double> angles{3, 5, 7};
   bool variants = false;
@@ -55,6 +57,10 @@ std::vector<est::GridCell> variant_cells() {
   c.params.patches = 3;
   c.params.ratio = est::PatchRatio::MedianRatios;
   v.push_back(c);
+  c = {};
+  c.label = "whole frame";
+  c.params.whole_frame = true;
+  v.push_back(c);
   return v;
 }
 
@@ -67,10 +73,11 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   for (const auto& w : {fw, bw})
     s << "|" << w << ":" << fs::file_size(w, ec) << ":" << fs::last_write_time(w, ec).time_since_epoch().count();
   s << "|" << a.flow.iters << "|" << a.flow.corr << "|" << a.flow.corr_budget_mib << "|" << a.blur_oracle << "|"
-    << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs;
+    << a.sel.start << "|" << a.sel.stride << "|" << a.sel.max_pairs << "|" << a.blur_source << "|" << a.guided.stride << "|" << a.guided.max_samples;
   for (const auto& c : cells)
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
-      << int(c.params.ratio);
+      << int(c.params.ratio) << ":" << c.params.min_blur_px << ":" << c.params.whole_frame << ":"
+      << c.params.short_blur_rule;
   char b[32];
   std::snprintf(b, sizeof b, "%016zx", std::hash<std::string>{}(s.str()));
   return b;
@@ -107,17 +114,27 @@ void run_eval(EvalArgs& a) {
   const size_t n_grid = cells.size();
   if (a.variants)
     for (auto& v : variant_cells()) cells.push_back(v);
+  bool guided = a.blur_source != "paper";  // settled when the source is opened below
+  if (!a.blur_oracle && a.blur_source.empty() && !a.blur_weights.empty()) {
+    const auto attrs = nn::WeightStore::read_attrs(a.blur_weights);
+    guided = !(attrs.count("model") && attrs.at("model") == "blurnet");
+  }
+  for (auto& c : cells) {
+    c.params.min_blur_px = a.min_blur_px;
+    c.params.short_blur_rule = guided;
+  }
+  // (The interval's error model is estimate's: eval reports MAE only.)
 
   const std::string fw = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
   const std::string bw = a.blur_oracle ? std::string("synth-truth")
-                         : a.blur_weights.empty() ? io::find_default_weights("blurnet.h5")
-                                                  : a.blur_weights;
+                         : !a.blur_weights.empty() ? a.blur_weights
+                                                   : io::find_default_weights(guided ? "blurlength.h5" : "blurnet.h5");
   std::unique_ptr<models::OpticalFlowModel> flow;
-  std::unique_ptr<models::BlurModel> blur;
+  est::BlurSourceChoice blur;
   auto nets = [&]() {
     if (!flow) {
       flow = models::load_flow_model(fw, a.flow.to_flow_options());
-      if (!a.blur_oracle) blur = models::load_blur_model(bw);
+      if (!a.blur_oracle) blur = est::open_blur_source(a.blur_source, bw, a.guided);
     }
   };
 
@@ -148,6 +165,7 @@ void run_eval(EvalArgs& a) {
       est::Progress progress(!a.common.quiet, info.expected_pairs,
                              "clip " + std::to_string(k + 1) + "/" + std::to_string(clips.size()));
       std::unique_ptr<models::BlurModel> oracle;
+      std::unique_ptr<est::BlurSource> oracle_source;
       if (a.blur_oracle) {
         if (clip.truth_path.empty())
           throw Error(ErrorKind::BadInput, "--blur-oracle needs synth ground truth; " + clip.name + " has none");
@@ -155,8 +173,9 @@ void run_eval(EvalArgs& a) {
         json truth;
         tf >> truth;
         oracle = std::make_unique<est::TruthBlurModel>(truth, a.sel);
+        oracle_source = std::make_unique<est::PaperBlurSource>(*oracle);
       }
-      est::run_pairs(*src, a.sel, *flow, oracle ? *oracle : *blur, progress,
+      est::run_pairs(*src, a.sel, *flow, oracle_source ? *oracle_source : *blur.source, progress,
                      [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame)); });
       if (!cpath.empty())
         io::write_atomically(cpath, [&](const std::string& tmp) {
@@ -254,7 +273,12 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   add_flow_options(c, a->flow);
   c->add_option("--raft", a->raft, "RAFT variant: small or large")->check(CLI::IsMember({"small", "large"}))->capture_default_str();
   c->add_option("--weights", a->weights, "RAFT weight file (.h5)");
-  c->add_option("--blur-weights", a->blur_weights, "Blur net weight file (.h5)");
+  c->add_option("--blur", a->blur_source, "Blur source: flow-guided (default) or paper, as estimate --blur")
+      ->check(CLI::IsMember({"flow-guided", "paper"}));
+  c->add_option("--blur-weights", a->blur_weights, "Blur weight file (.h5); default blurlength.h5 or blurnet.h5");
+  c->add_option("--min-blur", a->min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
+      ->capture_default_str();
+  c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples")->capture_default_str();
   c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);
   c->add_option("--stride", a->sel.stride, "Every S-th pair of each clip")->check(CLI::PositiveNumber);
   c->add_option("--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)")->check(CLI::NonNegativeNumber);

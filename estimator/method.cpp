@@ -38,11 +38,13 @@ const char* pixel_test_name(PixelTest t) {
     case PixelTest::BlurLongerThanFlow: return "blur>flow";
     case PixelTest::AngleTooLarge: return "angle>phi";
     case PixelTest::NotFinite: return "not finite";
+    case PixelTest::BlurNotMeasured: return "blur not measured";
   }
   return "?";
 }
 
-std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg) {
+std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg,
+                                       double min_blur_px) {
   check_fields(flow, blur);
   const size_t n = flow.plane();
   const float* fu = flow.channel(0);
@@ -50,11 +52,16 @@ std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor&
   const float* ku = blur.channel(0);
   const float* kv = blur.channel(1);
   const double cos_phi = std::cos(max_angle_deg * M_PI / 180.0);
+  const double min_k2 = min_blur_px * min_blur_px;
   std::vector<PixelTest> out(n);
   // Squared norms in double: the boundaries (|f| = 1, |K| = |f|) are then
   // decided exactly for the values a test can write down.
   for (size_t i = 0; i < n; ++i) {
     const double a = fu[i], b = fv[i], c = ku[i], d = kv[i];
+    if (std::isfinite(a) && std::isfinite(b) && (std::isnan(c) || std::isnan(d))) {
+      out[i] = a * a + b * b <= 1.0 ? PixelTest::FlowTooSmall : PixelTest::BlurNotMeasured;
+      continue;
+    }
     if (!std::isfinite(a) || !std::isfinite(b) || !std::isfinite(c) || !std::isfinite(d)) {
       out[i] = PixelTest::NotFinite;
       continue;
@@ -62,7 +69,7 @@ std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor&
     const double f2 = a * a + b * b, k2 = c * c + d * d;
     if (f2 <= 1.0) {
       out[i] = PixelTest::FlowTooSmall;
-    } else if (k2 <= 1.0) {
+    } else if (k2 <= min_k2) {
       out[i] = PixelTest::BlurTooSmall;
     } else if (k2 > f2) {
       out[i] = PixelTest::BlurLongerThanFlow;
@@ -73,13 +80,6 @@ std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor&
     }
   }
   return out;
-}
-
-std::vector<uint8_t> valid_mask(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg) {
-  const std::vector<PixelTest> t = classify_pixels(flow, blur, max_angle_deg);
-  std::vector<uint8_t> m(t.size());
-  for (size_t i = 0; i < t.size(); ++i) m[i] = t[i] == PixelTest::Valid;
-  return m;
 }
 
 Patch find_best_patch(const std::vector<uint8_t>& mask, int H, int W, int D, const std::vector<uint8_t>& exclude) {
@@ -134,7 +134,7 @@ std::optional<double> patch_alpha(const nn::Tensor& flow, const nn::Tensor& blur
   int64_t n = 0;
   std::vector<double> ratios;
   for (const Patch& p : patches)
-    for (int y = p.y; y < p.y + p.size; ++y)
+    for (int y = p.y; y < p.y + p.rows(); ++y)
       for (int x = p.x; x < p.x + p.size; ++x) {
         if (!mask[size_t(y) * W + x]) continue;
         const double a = flow.at(0, y, x), b = flow.at(1, y, x);
@@ -163,19 +163,35 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
   const int H = flow.h(), W = flow.w();
   FrameRecord r;
   r.frame = frame_index;
-  const std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg);
-  r.test_counts.assign(6, 0);
+  const std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg, p.min_blur_px);
+  r.test_counts.assign(kPixelTests, 0);
   std::vector<uint8_t> mask(tests.size());
+  std::vector<double> measured_flow;  // |f| where K was measured and |f| > 1
   for (size_t i = 0; i < tests.size(); ++i) {
     r.test_counts[size_t(tests[i])]++;
     mask[i] = tests[i] == PixelTest::Valid;
+    if (tests[i] == PixelTest::Valid || tests[i] == PixelTest::BlurTooSmall ||
+        tests[i] == PixelTest::BlurLongerThanFlow || tests[i] == PixelTest::AngleTooLarge)
+      measured_flow.push_back(std::hypot(double(flow.channel(0)[i]), double(flow.channel(1)[i])));
+  }
+  r.measured_pixels = int64_t(measured_flow.size());
+  if (!measured_flow.empty()) {
+    std::sort(measured_flow.begin(), measured_flow.end());
+    r.motion_q90_px = quantile_sorted(measured_flow, 0.9);
   }
   r.valid_pixels = r.test_counts[0];
+  const int64_t short_px = r.test_counts[size_t(PixelTest::BlurTooSmall)];
+  if (p.short_blur_rule && short_px > 0 && short_px >= r.valid_pixels) {
+    r.short_blur = true;
+    r.reason = "insufficient blur: " + std::to_string(short_px) + " measured pixels have blur <= " +
+               format_number("%.2f", p.min_blur_px) + " px, " + std::to_string(r.valid_pixels) + " pass";
+    return r;
+  }
   if (r.valid_pixels == 0) {
     std::ostringstream s;
     s << "no valid pixel (";
     bool first = true;
-    for (int t = 1; t < 6; ++t)
+    for (int t = 1; t < kPixelTests; ++t)
       if (r.test_counts[t]) {
         s << (first ? "" : ", ") << r.test_counts[t] << " " << pixel_test_name(PixelTest(t));
         first = false;
@@ -185,7 +201,15 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     return r;
   }
   std::vector<uint8_t> taken;
-  for (int k = 0; k < std::max(1, p.patches); ++k) {
+  if (p.whole_frame) {
+    Patch whole;
+    whole.size = W;
+    whole.height = H;
+    whole.valid = r.valid_pixels;
+    r.patches.push_back(whole);
+    r.patch_valid = r.valid_pixels;
+  }
+  for (int k = 0; !p.whole_frame && k < std::max(1, p.patches); ++k) {
     const Patch q = find_best_patch(mask, H, W, p.patch, taken);
     if (q.valid == 0) break;
     r.patches.push_back(q);
@@ -195,7 +219,9 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
       for (int y = q.y; y < q.y + q.size; ++y) std::fill_n(taken.begin() + size_t(y) * W + q.x, q.size, 1);
     }
   }
-  r.alpha = patch_alpha(flow, blur, mask, r.patches, p.ratio);
+  // Over a whole frame the flow's direction varies (rotation, objects), so
+  // mean vectors would cancel: the whole-frame pool takes the median ratio.
+  r.alpha = patch_alpha(flow, blur, mask, r.patches, p.whole_frame ? PatchRatio::MedianRatios : p.ratio);
   if (!r.alpha) {
     r.reason = "mean flow over the patch is zero";
     return r;
@@ -203,7 +229,7 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
   // Magnitudes for the record (paper ratio's numerator and denominator).
   double sfu = 0, sfv = 0, sku = 0, skv = 0;
   for (const Patch& q : r.patches)
-    for (int y = q.y; y < q.y + q.size; ++y)
+    for (int y = q.y; y < q.y + q.rows(); ++y)
       for (int x = q.x; x < q.x + q.size; ++x) {
         if (!mask[size_t(y) * W + x]) continue;
         const double a = flow.at(0, y, x), b = flow.at(1, y, x);
@@ -215,6 +241,25 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
       }
   r.mean_flow_px = std::hypot(sfu, sfv) / double(r.patch_valid);
   r.mean_blur_px = std::hypot(sku, skv) / double(r.patch_valid);
+  // The statistical error of the ratio: spread of |K|/|f| over the valid
+  // pixels, over the number of independent measurements among them.
+  {
+    double s1 = 0, s2 = 0;
+    int64_t n = 0;
+    for (const Patch& q : r.patches)
+      for (int y = q.y; y < q.y + q.rows(); ++y)
+        for (int x = q.x; x < q.x + q.size; ++x) {
+          if (!mask[size_t(y) * W + x]) continue;
+          const double ratio = std::hypot(double(blur.at(0, y, x)), double(blur.at(1, y, x))) /
+                               std::hypot(double(flow.at(0, y, x)), double(flow.at(1, y, x)));
+          s1 += ratio;
+          s2 += ratio * ratio;
+          ++n;
+        }
+    const double mean = s1 / double(n), var = std::max(0.0, s2 / double(n) - mean * mean);
+    const double independent = std::max(1.0, double(n) / std::max(1, p.pixels_per_sample));
+    r.alpha_sd = std::sqrt(var / independent);
+  }
   return r;
 }
 
@@ -249,6 +294,28 @@ Interval bootstrap_median_interval(const std::vector<double>& values, double lev
   return iv;
 }
 
+Interval error_model_interval(const std::vector<double>& values, const std::vector<double>& sd, double rel_bias,
+                              double level, int resamples, uint64_t seed) {
+  Interval iv;
+  if (values.empty()) return iv;
+  std::mt19937_64 rng(seed);
+  std::uniform_int_distribution<size_t> pick(0, values.size() - 1);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  std::vector<double> meds(static_cast<size_t>(resamples)), sample(values.size());
+  for (int b = 0; b < resamples; ++b) {
+    const double scale = 1.0 + rel_bias * gauss(rng);  // one length error for the whole clip
+    for (auto& s : sample) {
+      const size_t i = values.size() > 1 ? pick(rng) : 0;
+      s = (values[i] + sd[i] * gauss(rng)) * scale;
+    }
+    meds[size_t(b)] = *median(sample);
+  }
+  std::sort(meds.begin(), meds.end());
+  iv.lo = std::max(0.0, quantile_sorted(meds, (1 - level) / 2));
+  iv.hi = quantile_sorted(meds, (1 + level) / 2);
+  return iv;
+}
+
 namespace {
 
 std::vector<std::string> evidence_warnings(const std::vector<FrameRecord>& records, const Aggregate& a) {
@@ -256,7 +323,7 @@ std::vector<std::string> evidence_warnings(const std::vector<FrameRecord>& recor
   for (const auto& r : records) {
     if (!r.alpha) continue;
     int64_t area = 0;
-    for (const auto& p : r.patches) area += int64_t(p.size) * p.size;
+    for (const auto& p : r.patches) area += int64_t(p.size) * p.rows();
     valid_share.push_back(area ? double(r.patch_valid) / double(area) : 0.0);
     blur_px.push_back(r.mean_blur_px);
   }
@@ -278,19 +345,43 @@ std::vector<std::string> evidence_warnings(const std::vector<FrameRecord>& recor
 
 }  // namespace
 
-Aggregate aggregate(const std::vector<FrameRecord>& records) {
+Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams& p) {
+  const double min_blur_px = p.min_blur_px;
   Aggregate a;
-  std::vector<double> v;
+  std::vector<double> v, short_motion;
   for (const auto& r : records) {
     if (r.alpha) {
       v.push_back(*r.alpha);
       ++a.frames_used;
     } else {
       ++a.frames_skipped;
+      if (p.short_blur_rule &&
+          (r.short_blur || (r.measured_pixels > 0 && r.test_counts.size() > size_t(PixelTest::BlurTooSmall) &&
+                            r.test_counts[size_t(PixelTest::BlurTooSmall)] > 0 && r.valid_pixels == 0))) {
+        ++a.frames_short_blur;
+        if (r.motion_q90_px > 0) short_motion.push_back(r.motion_q90_px);
+      }
     }
   }
+  // More frames with too little blur than frames with an estimate: the
+  // estimates are the exceptions (blur read long by error), not the rule.
+  if (a.frames_short_blur > 0 && a.frames_short_blur >= a.frames_used && !short_motion.empty()) {
+    a.insufficient_blur = true;
+    a.motion_px = *median(short_motion);
+    a.cutoff_px = min_blur_px;
+    a.alpha_upper_bound = (min_blur_px + kShortBlurMarginPx) / a.motion_px;
+    return a;
+  }
   a.alpha = median(v);
-  if (a.alpha) a.interval = bootstrap_median_interval(v);
+  if (a.alpha && p.length_bias_px > 0) {
+    std::vector<double> sd, blur;
+    for (const auto& r : records)
+      if (r.alpha) sd.push_back(r.alpha_sd), blur.push_back(r.mean_blur_px);
+    const double rel_bias = p.length_bias_px / std::max(0.5, *median(blur));
+    a.interval = error_model_interval(v, sd, rel_bias);
+  } else if (a.alpha) {
+    a.interval = bootstrap_median_interval(v);
+  }
   a.warnings = evidence_warnings(records, a);
   return a;
 }

@@ -2,8 +2,12 @@
 // on a flow field f (RAFT, F_i -> F_{i+1}) and a blur field K (blur net on F_i),
 // both (2,H,W) in pixels.
 //
-//   1. valid pixel: |f| > 1, |K| > 1, |K| <= |f| and |<f,K>| / (|f||K|) >= cos(phi).
-//      The absolute value is there because a blur vector has no sign.
+//   1. valid pixel: |f| > 1, |K| > c, |K| <= |f| and |<f,K>| / (|f||K|) >= cos(phi),
+//      with the paper's cutoff c = 1 px (MethodParams::min_blur_px).
+//      The absolute value is there because a blur vector has no sign. A blur
+//      source marks a pixel it could not measure with K = NaN (the
+//      flow-guided source does: flat texture, incoherent flow...), which is
+//      counted apart from blur that was measured and found short.
 //   2. the DxD patch with the most valid pixels (integral image). Ties go to the
 //      smallest top-left y, then the smallest top-left x (raster order), so the
 //      result does not depend on threads or on the order of a scan.
@@ -31,8 +35,10 @@ enum class PixelTest : uint8_t {
   BlurTooSmall = 2,   // |K| <= 1
   BlurLongerThanFlow = 3,  // |K| > |f|
   AngleTooLarge = 4,  // |cos(f,K)| < cos(phi)
-  NotFinite = 5,      // NaN/Inf in f or K
+  NotFinite = 5,      // NaN/Inf in f (or in K where f is fine and K is +-Inf)
+  BlurNotMeasured = 6,  // K is NaN: the blur source could not measure this pixel
 };
+inline constexpr int kPixelTests = 7;
 
 enum class PatchRatio {
   MeanVectors,   // the paper: ||mean K'|| / ||mean f||
@@ -47,18 +53,36 @@ struct MethodParams {
   // one). 1 is the paper.
   int patches = 1;
   PatchRatio ratio = PatchRatio::MeanVectors;
+  // |K| must exceed this (px); the paper's 1 px. A sub-pixel blur estimate
+  // may support less (docs/RESULTS.md measures it).
+  double min_blur_px = 1.0;
+  // Pool every valid pixel of the frame (median of |K|/|f|) instead of the
+  // DxD patch(es): not the paper; measured in docs/RESULTS.md.
+  bool whole_frame = false;
+  // Not the paper: a frame where more measured pixels have blur at or below
+  // the cutoff than pass every test gives no alpha_patch but the verdict
+  // "insufficient blur". Without it, the few pixels that read long by
+  // error are the ones kept, and alpha comes out too high.
+  bool short_blur_rule = false;
+  // The interval's model of the blur source's own error (0: the paper's
+  // plain bootstrap over frames). Pixels that share one blur measurement
+  // (the flow-guided source: stride^2) count once in a frame's statistical
+  // error, and length_bias_px is the sd of a length error common to the
+  // whole clip (a calibration error of the source).
+  int pixels_per_sample = 1;
+  double length_bias_px = 0;
 };
 
 // Per-pixel classification, row-major (H*W). flow, blur: (2,H,W), same shape.
-std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg);
-
-// 1 where valid, 0 elsewhere (H*W).
-std::vector<uint8_t> valid_mask(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg);
+std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg,
+                                       double min_blur_px = 1.0);
 
 struct Patch {
   int x = 0, y = 0;   // top-left corner
-  int size = 0;       // side (D clamped to min(H, W))
+  int size = 0;       // side (D clamped to min(H, W)); the width of a whole-frame patch
   int64_t valid = 0;  // valid pixels inside
+  int height = 0;     // 0: a square; else the height (MethodParams::whole_frame: size W, height H)
+  int rows() const { return height ? height : size; }
 };
 
 // The DxD window with the most set pixels of mask (H*W); ties: smallest y, then
@@ -84,6 +108,15 @@ struct FrameRecord {
   std::vector<int64_t> test_counts;
   double mean_flow_px = 0;         // ||mean f|| over the patch (0 without estimate)
   double mean_blur_px = 0;         // ||mean K'|| over the patch
+  // The 90th percentile of |f| over the pixels whose blur was measured and
+  // whose flow passes (|f| > 1): the motion that an "insufficient blur"
+  // bound divides by. 0 when no such pixel.
+  double motion_q90_px = 0;
+  int64_t measured_pixels = 0;     // pixels with |f| > 1 and a measured K
+  bool short_blur = false;         // no alpha: the short-blur rule fired (MethodParams::short_blur_rule)
+  // Statistical sd of alpha_patch from the spread of |K|/|f| over the
+  // patch's valid pixels, counted per independent blur measurement.
+  double alpha_sd = 0;
 };
 
 FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index);
@@ -102,6 +135,12 @@ struct Interval {
 Interval bootstrap_median_interval(const std::vector<double>& values, double level = 0.95, int resamples = 2000,
                                    uint64_t seed = 12345);
 
+// The interval of the median under an error model: resamples of the frames
+// with replacement, each value drawn with its own sd, times one common
+// factor (1 + rel_bias N(0,1)); the quantiles of the resampled medians.
+Interval error_model_interval(const std::vector<double>& values, const std::vector<double>& sd, double rel_bias,
+                              double level = 0.95, int resamples = 2000, uint64_t seed = 12345);
+
 // When an estimate exists but rests on evidence the method reads badly, the
 // aggregate says so in plain words (the CLI prints them and writes them to
 // the JSON report). Each rule looks at the medians over the frames with an
@@ -116,14 +155,34 @@ Interval bootstrap_median_interval(const std::vector<double>& values, double lev
 inline constexpr double kFewValidFraction = 0.10;
 inline constexpr double kNearCutoffBlurPx = 2.0;
 
+// Length error allowed for the "insufficient blur" bound: a blur the source
+// measured at or below the cutoff c is taken to be shorter than c + this
+// (the flow-guided length model's median error is 0.1-0.3 px, docs/RESULTS.md).
+inline constexpr double kShortBlurMarginPx = 0.5;
+
 struct Aggregate {
   std::optional<double> alpha;  // median of the frames' alpha_patch
-  Interval interval;            // 95% bootstrap interval (valid when alpha)
+  Interval interval;            // 95% interval (valid when alpha)
   int frames_used = 0;
   int frames_skipped = 0;
+  int frames_short_blur = 0;    // frames whose measured blur was mostly at or below the cutoff
+  // "Insufficient blur" (only with MethodParams::short_blur_rule; the
+  // paper's path is unchanged): no alpha, but the evidence bounds it. When the
+  // motion is N px per frame (motion_px: the median over those frames of
+  // their 90th-percentile |f|) and the blur reads below the cutoff c, then
+  // alpha < (c + kShortBlurMarginPx) / N.
+  bool insufficient_blur = false;
+  double alpha_upper_bound = 0, motion_px = 0, cutoff_px = 0;
   std::vector<std::string> warnings;  // the rules above that fired (empty without an estimate)
 };
-Aggregate aggregate(const std::vector<FrameRecord>& records);
+// p: the parameters the records were made with (the cutoff for the bound,
+// the error model for the interval). With p.length_bias_px == 0 the interval
+// is the plain bootstrap of the median over frames (the paper has none);
+// otherwise each resample also draws every frame's statistical error
+// (alpha_sd) and one clip-wide length error of sd length_bias_px, relative
+// to the median blur length, so the interval holds the blur source's own
+// uncertainty and not only the spread over frames.
+Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams& p = {});
 
 const char* pixel_test_name(PixelTest t);
 

@@ -8,7 +8,9 @@
 #include <cstdio>
 
 #include "nn/error.h"
+#include "estimator/weights_locator.h"
 #include "nn/profiler.h"
+#include "nn/weights.h"
 
 namespace ss::est {
 
@@ -91,7 +93,7 @@ std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info
   return src;
 }
 
-void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, models::BlurModel& blur,
+void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, BlurSource& blur,
                Progress& progress, const std::function<void(PairFields&&)>& on_pair) {
   PairReader reader(src, sel);
   models::RgbImage a, b;
@@ -100,8 +102,7 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
     PairFields p;
     p.frame = j;
     p.flow = flow.flow(a, b);  // (2,H,W)
-    models::BlurField bf = blur.blur(a);
-    p.blur = bf.blur;  // (2,H,W)
+    p.blur = blur.blur(a, p.flow);  // (2,H,W)
     if (p.flow.shape() != nn::Shape{2, a.height, a.width} || p.blur.shape() != nn::Shape{2, a.height, a.width})
       throw Error(ErrorKind::Internal, "network output " + p.flow.shape().str() + " / " + p.blur.shape().str() +
                                            " does not match the frame size");
@@ -109,6 +110,35 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
     progress.tick();
   }
   progress.finish();
+}
+
+BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
+                                  const FlowGuidedParams& p) {
+  BlurSourceChoice c;
+  c.kind = requested;
+  if (!weights.empty()) {
+    const std::string model = nn::WeightStore::read_attrs(weights).count("model")
+                                  ? nn::WeightStore::read_attrs(weights).at("model")
+                                  : std::string();
+    const std::string kind = model == "blurlength" ? "flow-guided" : model == "blurnet" ? "paper" : "";
+    if (kind.empty())
+      throw Error(ErrorKind::BadWeights, "weight file " + weights + " is for model '" + model +
+                                             "', not a blur model (blurlength for --blur flow-guided, "
+                                             "blurnet for --blur paper)");
+    if (!requested.empty() && requested != kind)
+      throw Error(ErrorKind::BadWeights, "--blur " + requested + " needs a " +
+                                             (requested == "paper" ? "blurnet" : "blurlength") + " weight file; " +
+                                             weights + " is a " + model + " file");
+    c.kind = kind;
+  }
+  if (c.kind.empty()) c.kind = "flow-guided";
+  c.weights = !weights.empty() ? weights
+                               : io::find_default_weights(c.kind == "paper" ? "blurnet.h5" : "blurlength.h5");
+  if (c.kind == "paper")
+    c.source = std::make_unique<PaperBlurSource>(models::load_blur_model(c.weights));
+  else
+    c.source = std::make_unique<FlowGuidedBlurSource>(models::load_blur_length_model(c.weights), p);
+  return c;
 }
 
 }  // namespace ss::est

@@ -5,9 +5,11 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 
+#include "estimator/flow_guided.h"
 #include "estimator/video.h"
 #include "models/interfaces.h"
 #include "nn/tensor.h"
@@ -17,8 +19,64 @@ namespace ss::est {
 struct PairFields {
   int64_t frame = 0;  // index of F_i
   nn::Tensor flow;    // (2,H,W): RAFT F_i -> F_{i+1}
-  nn::Tensor blur;    // (2,H,W): blur vectors of F_i
+  nn::Tensor blur;    // (2,H,W): blur vectors of F_i (NaN where the source could not measure)
 };
+
+// Where the blur vectors K of F_i come from (`--blur`): the paper's per-pixel
+// classifier, which looks at F_i alone, or the flow-guided length model,
+// which measures the blur's length along the flow it is given.
+class BlurSource {
+ public:
+  virtual ~BlurSource() = default;
+  virtual std::string name() const = 0;
+  virtual nn::Tensor blur(const models::RgbImage& a, const nn::Tensor& flow) = 0;  // (2,H,W)
+};
+
+class PaperBlurSource : public BlurSource {
+ public:
+  explicit PaperBlurSource(models::BlurModel& m) : m_(m) {}
+  explicit PaperBlurSource(std::unique_ptr<models::BlurModel> m) : owned_(std::move(m)), m_(*owned_) {}
+  std::string name() const override { return m_.name(); }
+  nn::Tensor blur(const models::RgbImage& a, const nn::Tensor&) override { return m_.blur(a).blur; }
+
+ private:
+  std::unique_ptr<models::BlurModel> owned_;
+  models::BlurModel& m_;
+};
+
+class FlowGuidedBlurSource : public BlurSource {
+ public:
+  FlowGuidedBlurSource(models::BlurLengthModel& m, const FlowGuidedParams& p) : m_(m), p_(p) {}
+  FlowGuidedBlurSource(std::unique_ptr<models::BlurLengthModel> m, const FlowGuidedParams& p)
+      : owned_(std::move(m)), m_(*owned_), p_(p) {}
+  std::string name() const override { return m_.name(); }
+  nn::Tensor blur(const models::RgbImage& a, const nn::Tensor& flow) override {
+    last_ = flow_guided_blur(a, flow, m_, p_);
+    return last_.blur;
+  }
+  const FlowGuidedField& last() const { return last_; }  // the field of the last blur() call
+  const FlowGuidedParams& params() const { return p_; }
+
+ private:
+  std::unique_ptr<models::BlurLengthModel> owned_;
+  models::BlurLengthModel& m_;
+  FlowGuidedParams p_;
+  FlowGuidedField last_;
+};
+
+// The blur source of `estimate` and `eval`: `requested` is "flow-guided",
+// "paper" or "" (none given). With "" the weight file's model attribute
+// decides (blurlength: flow-guided, blurnet: paper), and without a weight
+// file the default is flow-guided with blurlength.h5 from the weight search
+// path. A file for the other source than the one requested, or for no blur
+// model at all, is Error(BadWeights) naming both.
+struct BlurSourceChoice {
+  std::string kind;     // "flow-guided" | "paper"
+  std::string weights;  // the file loaded
+  std::unique_ptr<BlurSource> source;
+};
+BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
+                                  const FlowGuidedParams& p);
 
 struct InputInfo {
   std::string path, description;
@@ -55,7 +113,7 @@ class Progress {
 std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info, const PairSelection& sel);
 
 // Flow and blur for every selected pair, handed to on_pair in input order.
-void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow,
-               models::BlurModel& blur, Progress& progress, const std::function<void(PairFields&&)>& on_pair);
+void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, BlurSource& blur,
+               Progress& progress, const std::function<void(PairFields&&)>& on_pair);
 
 }  // namespace ss::est

@@ -13,6 +13,20 @@ namespace ss::kernels {
 enum class Activation { None, ReLU, Sigmoid, Tanh };
 
 struct Conv2dShape {
+  // One place to spell a shape out positionally (models' layer tables).
+  static Conv2dShape of(int in_c, int out_c, int kh, int kw, int stride_h = 1, int stride_w = 1, int pad_h = 0,
+                        int pad_w = 0) {
+    Conv2dShape s;
+    s.in_c = in_c;
+    s.out_c = out_c;
+    s.kh = kh;
+    s.kw = kw;
+    s.stride_h = stride_h;
+    s.stride_w = stride_w;
+    s.pad_h = pad_h;
+    s.pad_w = pad_w;
+    return s;
+  }
   int in_c = 0, out_c = 0;
   int kh = 1, kw = 1;
   int stride_h = 1, stride_w = 1;

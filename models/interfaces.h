@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "kernels/resample_along.h"
 #include "nn/tensor.h"
 
 namespace ss::models {
@@ -61,9 +62,34 @@ class BlurModel {
   virtual BlurOptions& options() = 0;
 };
 
+// The length of a linear blur along a known direction (the flow's), one
+// oriented patch at a time (kernels/resample_along.h defines the patch).
+struct LengthEstimate {
+  float length = 0;      // px: the expectation of the length distribution
+  float spread = 0;      // px: its standard deviation
+  float confidence = 0;  // probability mass within 1 px of the expectation
+  float contrast = 0;    // std of the grey patch before normalisation (0..1)
+};
+
+class BlurLengthModel {
+ public:
+  virtual ~BlurLengthModel() = default;
+  virtual std::string name() const = 0;
+  virtual int across() const = 0;       // patch height, samples
+  virtual int along() const = 0;        // patch width, samples (the direction)
+  virtual float max_length() const = 0; // px, the last length bin
+  // grey (H,W) in [0,1] (Y of the 8-bit sRGB values / 255); p.n patches.
+  virtual void measure(const float* grey, int H, int W, const kernels::OrientedPatches& p,
+                       LengthEstimate* out) = 0;
+};
+
+// Y = (0.299 R + 0.587 G + 0.114 B) / 255, the grey the length model reads.
+nn::Tensor grey_of(const RgbImage& img);  // (1,H,W)
+
 // Factories: read the weight file, validate it against the model's manifest
 // (throwing ss::Error(BadWeights) with every mismatch), pack the weights.
 std::unique_ptr<OpticalFlowModel> load_flow_model(const std::string& weights_h5, const FlowOptions& opt = {});
 std::unique_ptr<BlurModel> load_blur_model(const std::string& weights_h5, const BlurOptions& opt = {});
+std::unique_ptr<BlurLengthModel> load_blur_length_model(const std::string& weights_h5);
 
 }  // namespace ss::models

@@ -64,14 +64,7 @@ RaftPadding RaftPadding::for_size(int h, int w) {
 }
 
 static Conv2dShape cs(int in_c, int out_c, int kh, int kw, int pad_h, int pad_w) {
-  Conv2dShape s;
-  s.in_c = in_c;
-  s.out_c = out_c;
-  s.kh = kh;
-  s.kw = kw;
-  s.pad_h = pad_h;
-  s.pad_w = pad_w;
-  return s;
+  return Conv2dShape::of(in_c, out_c, kh, kw, 1, 1, pad_h, pad_w);
 }
 
 // Builds every layer from cfg_ (no weights yet); shared by manifest() and the

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The whole pipeline on a fresh machine: build, get the RAFT weights, make a
-# synthetic clip with a known shutter angle (alpha = 0.24, i.e. 86.4 deg), then
-# measure it and print the true and the estimated value side by side.
+# synthetic clip with a known shutter angle (alpha = 0.24, i.e. 86.4 deg) from
+# a real photo (a held-out BSDS500 test image from ../shared, which the blur
+# model never saw in training), then measure it with the default blur source
+# (flow-guided) and print the true and the estimated value side by side.
 #
 #   bash scripts/demo.sh            # outputs in ./demo-out
 #   DEMO_OUT=/tmp/d bash scripts/demo.sh
@@ -20,8 +22,13 @@ echo "== 1/4 build (scripts/setup.sh)"
 bash scripts/setup.sh
 echo "== 2/4 weights (scripts/get-weights.sh)"
 bash scripts/get-weights.sh --only raft-small.h5
-if [ ! -f weights/blurnet.h5 ] && [ -z "${DEMO_BLUR_WEIGHTS:-}" ]; then
-  echo "demo: error: weights/blurnet.h5 (the blur net) is missing; set DEMO_BLUR_WEIGHTS=FILE.h5" >&2
+if [ ! -f weights/blurlength.h5 ] && [ -z "${DEMO_BLUR_WEIGHTS:-}" ]; then
+  echo "demo: error: weights/blurlength.h5 (the blur-length model) is missing; set DEMO_BLUR_WEIGHTS=FILE.h5" >&2
+  exit 1
+fi
+PHOTO=${DEMO_PHOTO:-${SHARED:-../shared}/data/images/bsds500-test/100007.jpg}
+if [ ! -f "$PHOTO" ]; then
+  echo "demo: error: the demo photo $PHOTO is missing (set DEMO_PHOTO=FILE, or put the shared data at ../shared)" >&2
   exit 1
 fi
 BLUR_ARGS=()
@@ -29,9 +36,10 @@ BLUR_ARGS=()
 
 SS="$BUILD_DIR/shutterscope"
 mkdir -p "$OUT"
-echo "== 3/4 synthetic clip with alpha = $ALPHA"
-"$SS" synth "$OUT/clip" --width 320 --height 240 --frames 8 --fps 15 --alpha "$ALPHA" \
-  --pan-x 9 --pan-y 2 --objects 1 --object-speed 6 --seed 3
+echo "== 3/4 synthetic clip with alpha = $ALPHA from $PHOTO"
+rm -rf "$OUT/clip"
+"$SS" synth "$OUT/clip" --source "$PHOTO" --width 320 --height 240 --frames 8 --fps 15 --alpha "$ALPHA" \
+  --pan-x 12 --pan-y 3 --objects 1 --object-speed 6 --seed 3
 echo "== 4/4 estimate"
 start=$(date +%s)
 rc=0

@@ -8,6 +8,7 @@
 #
 #   bash scripts/make_bsd_like.sh [OUT_DIR]      (default: build/cache/bsd_like)
 # Environment: CLIPS (per alpha, default 10), FRAMES (per clip, default 6),
+#   FORMAT (png: a frame folder per clip, the default; mp4: H.264 video + JSON),
 #   SHARED (default ../shared), BUILD_DIR (default build), EVAL=0 to only generate,
 #   EVAL_ARGS (extra arguments for eval, e.g. "--blur-weights FILE --max-frames 3", or
 #   "--blur-oracle": exact blur from the ground truth, to measure RAFT + method alone).
@@ -34,7 +35,8 @@ for s in $SUBSETS; do
   for i in $(seq 1 "$CLIPS"); do
     mkdir -p "$OUT/$label"
     clip="$OUT/$label/clip_$(printf %02d "$i")"
-    [ -f "$clip/ground_truth.json" ] && continue
+    [ -f "$clip/ground_truth.json" ] || [ -f "$clip.json" ] && continue
+    [ "${FORMAT:-png}" = mp4 ] && clip="$clip.mp4"
     seed=$((1000 * ${label%ms} + i))
     # Seeded motion: pan 6..30 px/frame in a random direction, 0-2 objects, mild
     # zoom/rotation on every third clip; kodak and BSDS photos alternate.

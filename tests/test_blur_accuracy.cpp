@@ -7,9 +7,10 @@
 // |K| error (a bias and a scatter call for different fixes) and the
 // direction error (modulo 180 deg), both decoders, printed as a table.
 //
-// The gate (d >= 4: median |K| error <= 1 px and median direction error
-// <= 10 deg) runs only with SHUTTERSCOPE_BLUR_GATE=1: the weights trained so
-// far do not meet it yet (docs/BLURNET_TRAINING_CARD.md has the numbers).
+// Always asserted: a regression gate at the shipped net's measured figures
+// plus a margin (d >= 4: median |K| error <= 3.5 px, direction <= 25 deg).
+// Its accuracy target (1 px, 10 deg) is not met by the CPU-trained weights
+// (docs/BLURNET_TRAINING_CARD.md); the default blur source is flow-guided.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -102,7 +103,6 @@ TEST(BlurAccuracy, UniformBlurTable) {
     paths.push_back(e.path().string());
   std::sort(paths.begin(), paths.end());
   if (paths.size() < 3) GTEST_SKIP() << "fewer than 3 bsds500-test photos";
-  const bool gate = std::getenv("SHUTTERSCOPE_BLUR_GATE") && std::string(std::getenv("SHUTTERSCOPE_BLUR_GATE")) == "1";
   const int S = 128, margin = 16;
   std::vector<RgbImage> photos;
   for (std::size_t i = 0; i < 3; ++i) photos.push_back(ss::io::load_rgb(paths[i * paths.size() / 3]));
@@ -133,13 +133,16 @@ TEST(BlurAccuracy, UniformBlurTable) {
       const char* m = mode == ss::models::BlurDecode::Argmax ? "argmax" : "subpixel";
       std::printf("| %2.0f | %-8s | %6.2f | %6.2f | %+6.2f | %6.1f | %6.1f |\n", d, m, median(mag), mean(mag),
                   median(signed_mag), median(dir), mean(dir));
-      if (gate && d >= 4) {
-        EXPECT_LE(median(mag), 1.0) << m << " d=" << d;
-        EXPECT_LE(median(dir), 10.0) << m << " d=" << d;
+      // A regression gate on the shipped paper-mode net, not its accuracy
+      // target (median length error <= 1 px, direction <= 10 deg, which the
+      // CPU-trained weights miss: docs/BLURNET_TRAINING_CARD.md). Measured at
+      // step 57600: length 1.6-3.0 px, direction 2.4-20.6 deg for d >= 4.
+      if (d >= 4) {
+        EXPECT_LE(median(mag), 3.5) << m << " d=" << d;
+        EXPECT_LE(median(dir), 25.0) << m << " d=" << d;
       }
     }
   }
-  if (!gate) std::printf("(gate not enforced: set SHUTTERSCOPE_BLUR_GATE=1)\n");
 }
 
 }  // namespace

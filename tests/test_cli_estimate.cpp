@@ -84,9 +84,10 @@ void write_video(const std::string& path, int frames, int w, int h) {
   }
 }
 
+// The committed weights of the default blur source (flow-guided length).
 std::string blur_weights(std::string* why) {
-  const std::string p = test::source_dir() + "/weights/blurnet.h5";
-  if (!test::file_exists(p)) *why = "weights/blurnet.h5 (trained blur net) is not committed yet";
+  const std::string p = test::source_dir() + "/weights/blurlength.h5";
+  if (!test::file_exists(p)) *why = "weights/blurlength.h5 is missing from the checkout";
   return test::file_exists(p) ? p : "";
 }
 
@@ -172,7 +173,7 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
   const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
   const std::string blur = blur_weights(&why);
-  if (blur.empty()) GTEST_SKIP() << why;
+  ASSERT_FALSE(blur.empty()) << why;  // committed: its absence is a defect, not a skip
   const fs::path clip = scratch() / "clip024";
   const CliRun s = run_cli("synth " + clip.string() + " --width 320 --height 240 --frames 7 --alpha 0.24 --pan-x 9 "
                         "--pan-y 2 --objects 1 --seed 3 --quiet");
@@ -181,16 +182,8 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
   fs::remove(j);
   const CliRun r = run_cli("estimate " + clip.string() + " --weights " + raft + " --blur-weights " + blur +
                         " --fps 15 --quiet --json " + j.string());
-  // The committed blur net is trained across sessions and does not meet its
-  // own accuracy gate yet (docs/BLURNET_TRAINING_CARD.md); like the blur net's
-  // gate test, the accuracy check here runs with SHUTTERSCOPE_BLUR_GATE=1.
-  // Without it the run must still end cleanly: an estimate or "no estimate".
-  const char* gate = std::getenv("SHUTTERSCOPE_BLUR_GATE");
-  if (!gate || std::string(gate) != "1") {
-    ASSERT_TRUE(r.rc == 0 || r.rc == exit_code(ErrorKind::NoEstimate)) << r.err;
-    GTEST_SKIP() << "accuracy gate off (set SHUTTERSCOPE_BLUR_GATE=1); this run: "
-                 << (r.rc == 0 ? r.out.substr(0, r.out.find('\n')) : r.err);
-  }
+  // The default blur source (flow-guided) on a procedural-texture clip:
+  // always asserted.
   ASSERT_EQ(r.rc, 0) << r.err;
   const auto res = nlohmann::json::parse(slurp(j.string()));
   const double alpha = res["alpha"];
@@ -206,7 +199,7 @@ TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
   const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
   const std::string blur = blur_weights(&why);
-  if (blur.empty()) GTEST_SKIP() << why;
+  ASSERT_FALSE(blur.empty()) << why;  // committed: its absence is a defect, not a skip
   const std::string dir = "/usr/share/doc/opencv-doc/examples/data";
   int ran = 0;
   for (const char* name : {"vtest.avi", "Megamind.avi"}) {

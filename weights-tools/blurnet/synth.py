@@ -174,14 +174,22 @@ class Source:
         if rng.random() < 0.5:
             img = np.ascontiguousarray(img.transpose(1, 0, 2))
         self.img = np.ascontiguousarray(img)
+        self.P = P
         h, w = img.shape[:2]
         m = MAX_DISP / 2 + 2
         self.ox = rng.uniform(m, max(m, w - P - m))
         self.oy = rng.uniform(m, max(m, h - P - m))
 
-    def warp(self, mx, my, img=None):
+    def shift(self, tx, ty, interp=cv2.INTER_LINEAR):
+        """warp() for a uniform translation (pixel q reads the photo at
+        q - (tx, ty) + origin), without coordinate maps."""
+        M = np.array([[1, 0, self.ox - tx], [0, 1, self.oy - ty]], np.float64)
+        return cv2.warpAffine(self.img, M, (self.P, self.P), flags=interp | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REFLECT101)
+
+    def warp(self, mx, my, img=None, interp=cv2.INTER_LINEAR):
         img = self.img if img is None else img
-        return cv2.remap(img, mx + self.ox, my + self.oy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT101)
+        return cv2.remap(img, mx + self.ox, my + self.oy, interp, borderMode=cv2.BORDER_REFLECT101)
 
 
 def _h264_like(rgb_u8, rng):

@@ -1,0 +1,52 @@
+// The flow-guided blur source at 640x480 (the budget: <= 150 ms per
+// frame on 2 threads, resampling included): flow probe, oriented resampling,
+// the blur-length model and the per-pixel field, for a uniform 12 px pan
+// (every sample inside the frame is measured) at the default grid (at most
+// 2048 samples) and at stride 8. Reports wall time per frame and the
+// samples the model ran on.
+//   ss_bench --benchmark_filter=BM_FlowGuided
+// Weights: weights/blurlength.h5 (speed does not depend on their values).
+#include <benchmark/benchmark.h>
+#include <omp.h>
+
+#include "bench_util.h"
+
+#include "estimator/flow_guided.h"
+#include "models/blurlength.h"
+#include "nn/weights.h"
+
+namespace {
+
+
+void BM_FlowGuided(benchmark::State& st) {
+  const int threads = int(st.range(0)), max_samples = int(st.range(1));
+  ss::models::BlurLength net(ss::nn::WeightStore::load(std::string(SS_SOURCE_DIR) + "/weights/blurlength.h5"));
+  const ss::models::RgbImage img = ss::bench::random_frame(640, 480, 5);
+  ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, 480, 640});
+  std::fill_n(flow.channel(0), flow.plane(), 12.f);
+  ss::est::FlowGuidedParams p;
+  p.max_samples = max_samples;
+  const int saved = omp_get_max_threads();
+  omp_set_num_threads(threads);
+  ss::est::FlowGuidedField f = ss::est::flow_guided_blur(img, flow, net, p);  // warm-up
+  for (auto _ : st) benchmark::DoNotOptimize(f = ss::est::flow_guided_blur(img, flow, net, p));
+  omp_set_num_threads(saved);
+  int64_t run = 0;
+  for (const auto& s : f.samples) run += s.fate != ss::est::SampleFate::FlowTooSmall && s.fate != ss::est::SampleFate::OffFrame &&
+                                         s.fate != ss::est::SampleFate::Incoherent;
+  st.counters["stride"] = f.stride;
+  st.counters["samples_run"] = double(run);
+  st.counters["GFLOP/s"] = benchmark::Counter(net.flops_per_patch() * double(run) / 1e9,
+                                              benchmark::Counter::kIsIterationInvariantRate);
+}
+
+BENCHMARK(BM_FlowGuided)
+    ->ArgNames({"threads", "max_samples"})
+    ->Args({1, 2048})
+    ->Args({2, 2048})
+    ->Args({2, 0})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(5);
+
+}  // namespace

@@ -1,0 +1,190 @@
+#include "estimator/flow_guided.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "kernels/resample_along.h"
+#include "nn/error.h"
+#include "nn/profiler.h"
+
+namespace ss::est {
+
+const char* sample_fate_name(SampleFate f) {
+  switch (f) {
+    case SampleFate::Measured: return "measured";
+    case SampleFate::FlowTooSmall: return "flow too small";
+    case SampleFate::OffFrame: return "footprint leaves the frame";
+    case SampleFate::Incoherent: return "flow not coherent";
+    case SampleFate::Flat: return "no texture";
+    case SampleFate::Ambiguous: return "ambiguous length";
+    case SampleFate::OutOfRange: return "blur beyond the model's range";
+  }
+  return "?";
+}
+
+namespace {
+
+// Bilinear flow at (x, y), clamped (the footprint test keeps it inside).
+void flow_at(const nn::Tensor& f, double x, double y, double& u, double& v) {
+  const int W = f.w(), H = f.h();
+  x = std::clamp(x, 0.0, W - 1.0);
+  y = std::clamp(y, 0.0, H - 1.0);
+  const int x0 = int(x), y0 = int(y), x1 = std::min(x0 + 1, W - 1), y1 = std::min(y0 + 1, H - 1);
+  const double fx = x - x0, fy = y - y0;
+  auto lerp = [&](int c) {
+    return (f.at(c, y0, x0) * (1 - fx) + f.at(c, y0, x1) * fx) * (1 - fy) +
+           (f.at(c, y1, x0) * (1 - fx) + f.at(c, y1, x1) * fx) * fy;
+  };
+  u = lerp(0);
+  v = lerp(1);
+}
+
+// Step 1 for one sample: the footprint's flow statistics decide its fate and
+// direction. The footprint is probed at 9 x 3 points of the oriented patch.
+void probe_flow(const nn::Tensor& flow, const FlowGuidedParams& p, int along, int across, LengthSample& s) {
+  const int H = flow.h(), W = flow.w();
+  double u, v;
+  flow_at(flow, s.x, s.y, u, v);
+  const double c0 = std::hypot(u, v);
+  if (!std::isfinite(c0) || c0 <= p.min_flow_px || c0 == 0) {
+    s.fate = SampleFate::FlowTooSmall;
+    return;
+  }
+  double dx = u / c0, dy = v / c0;
+  const double ha = (along - 1) / 2.0, hb = (across - 1) / 2.0;
+  // Footprint corners inside the frame (with the border margin).
+  for (double a : {-ha, ha})
+    for (double b : {-hb, hb}) {
+      const double x = s.x + a * dx - b * dy, y = s.y + a * dy + b * dx;
+      if (x < p.border_px || y < p.border_px || x > W - 1 - p.border_px || y > H - 1 - p.border_px) {
+        s.fate = SampleFate::OffFrame;
+        return;
+      }
+    }
+  double su = 0, sv = 0, mn = std::numeric_limits<double>::infinity(), mx = 0, sm = 0;
+  int n = 0;
+  for (int i = 0; i < 9; ++i)
+    for (int j = 0; j < 3; ++j) {
+      const double a = -ha + i * (2 * ha / 8), b = -hb + j * hb;
+      double fu, fv;
+      flow_at(flow, s.x + a * dx - b * dy, s.y + a * dy + b * dx, fu, fv);
+      const double m = std::hypot(fu, fv);
+      if (!std::isfinite(m) || m == 0) {
+        s.fate = SampleFate::Incoherent;
+        return;
+      }
+      su += fu / m;
+      sv += fv / m;
+      sm += m;
+      mn = std::min(mn, m);
+      mx = std::max(mx, m);
+      ++n;
+    }
+  const double R = std::hypot(su, sv) / n;  // mean resultant length of the directions
+  const double spread_deg = std::sqrt(std::max(0.0, -2.0 * std::log(std::min(1.0, R)))) * 180.0 / M_PI;
+  if (spread_deg > p.max_direction_spread_deg || mx > p.max_magnitude_ratio * mn) {
+    s.fate = SampleFate::Incoherent;
+    return;
+  }
+  const double r = std::hypot(su, sv);
+  dx = su / r;
+  dy = sv / r;
+  s.dir_x = float(dx);
+  s.dir_y = float(dy);
+  s.flow_px = float(sm / n);
+  s.fate = SampleFate::Measured;  // so far: the model decides the rest
+}
+
+}  // namespace
+
+int effective_stride(int W, int H, const FlowGuidedParams& p) {
+  int s = std::max(1, p.stride);
+  if (p.max_samples > 0)
+    while (int64_t((W + s - 1) / s) * ((H + s - 1) / s) > p.max_samples) ++s;
+  return s;
+}
+
+FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& flow, models::BlurLengthModel& model,
+                                 const FlowGuidedParams& p) {
+  const int H = img.height, W = img.width;
+  if (flow.shape() != nn::Shape{2, H, W})
+    throw Error(ErrorKind::BadInput, "flow " + flow.shape().str() + " does not match the " + std::to_string(W) + "x" +
+                                         std::to_string(H) + " image");
+  if (p.stride < 1) throw Error(ErrorKind::Usage, "the sample stride must be >= 1 px");
+  FlowGuidedField out;
+  out.fate_counts.assign(kSampleFates, 0);
+  const int stride = out.stride = effective_stride(W, H, p);
+  const int gw = (W + stride - 1) / stride, gh = (H + stride - 1) / stride;
+  out.samples.resize(size_t(gw) * gh);
+  {
+    nn::ScopedStage st("flow probe");
+#pragma omp parallel for schedule(static)
+    for (int gy = 0; gy < gh; ++gy)
+      for (int gx = 0; gx < gw; ++gx) {
+        LengthSample& s = out.samples[size_t(gy) * gw + gx];
+        // The cell's centre (clamped for a partial last cell).
+        s.x = float(std::min(gx * stride + (stride - 1) / 2.0, W - 1.0));
+        s.y = float(std::min(gy * stride + (stride - 1) / 2.0, H - 1.0));
+        probe_flow(flow, p, model.along(), model.across(), s);
+      }
+  }
+  // Step 2: the model on every sample that survived.
+  std::vector<size_t> idx;
+  for (size_t i = 0; i < out.samples.size(); ++i)
+    if (out.samples[i].fate == SampleFate::Measured) idx.push_back(i);
+  std::vector<double> cx(idx.size()), cy(idx.size()), ct(idx.size()), st(idx.size());
+  for (size_t k = 0; k < idx.size(); ++k) {
+    const LengthSample& s = out.samples[idx[k]];
+    cx[k] = s.x;
+    cy[k] = s.y;
+    ct[k] = s.dir_x;
+    st[k] = s.dir_y;
+  }
+  std::vector<models::LengthEstimate> est(idx.size());
+  if (!idx.empty()) {
+    const nn::Tensor grey = models::grey_of(img);  // (1,H,W)
+    kernels::OrientedPatches op;
+    op.n = int(idx.size());
+    op.across = model.across();
+    op.along = model.along();
+    op.cx = cx.data();
+    op.cy = cy.data();
+    op.cos_t = ct.data();
+    op.sin_t = st.data();
+    model.measure(grey.data(), H, W, op, est.data());
+  }
+  // Step 3: what the model cannot measure.
+  for (size_t k = 0; k < idx.size(); ++k) {
+    LengthSample& s = out.samples[idx[k]];
+    s.est = est[k];
+    if (!(s.est.contrast >= p.min_contrast)) s.fate = SampleFate::Flat;
+    else if (!(s.est.spread <= p.max_spread_px)) s.fate = SampleFate::Ambiguous;
+    else if (s.est.length > model.max_length() - p.top_margin_px) s.fate = SampleFate::OutOfRange;
+  }
+  for (const auto& s : out.samples) out.fate_counts[size_t(s.fate)]++;
+  // Step 4: per-pixel fields.
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  out.blur = nn::Tensor::zeros({2, H, W});
+  out.length = nn::Tensor::zeros({1, H, W});
+  out.confidence = nn::Tensor::zeros({1, H, W});
+#pragma omp parallel for schedule(static)
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const LengthSample& s = out.samples[size_t(y / stride) * gw + x / stride];
+      if (s.fate != SampleFate::Measured) {
+        out.blur.at(0, y, x) = out.blur.at(1, y, x) = out.length.at(0, y, x) = nan;
+        continue;
+      }
+      const double u = flow.at(0, y, x), v = flow.at(1, y, x), m = std::hypot(u, v);
+      // The pixel's own direction; where its flow vanishes, the sample's.
+      const double dx = m > 0 ? u / m : s.dir_x, dy = m > 0 ? v / m : s.dir_y;
+      out.blur.at(0, y, x) = float(s.est.length * dx);
+      out.blur.at(1, y, x) = float(s.est.length * dy);
+      out.length.at(0, y, x) = s.est.length;
+      out.confidence.at(0, y, x) = s.est.confidence;
+    }
+  return out;
+}
+
+}  // namespace ss::est

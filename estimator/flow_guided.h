@@ -1,0 +1,82 @@
+// The flow-guided blur source: the method keeps only blur parallel to the
+// flow (|cos(f,K)| >= cos phi), so the blur's direction is the flow's and
+// only its LENGTH along the flow has to be measured. On a regular grid of
+// sample points (every `stride` px) this
+//   1. reads the flow over the footprint of the oriented patch (16 x 64 px,
+//      along the flow) and drops samples whose flow is too small, whose
+//      footprint leaves the frame, or whose flow is not coherent there
+//      (direction spread or magnitude range too large: motion boundaries,
+//      rotation centres, unreliable flow);
+//   2. resamples the frame along the footprint's mean flow direction and
+//      runs the blur-length model (models/blurlength.h) on all surviving
+//      samples at once;
+//   3. drops samples the model cannot measure: a flat patch (grey std below
+//      min_contrast), a broad length distribution (spread above
+//      max_spread_px), or a length at the top of the model's range;
+//   4. writes K = L f/|f| to every pixel of the sample's grid cell (the
+//      pixel's own flow direction, the sample's length). Pixels of cells
+//      without a measurement get NaN, which the method counts as "blur not
+//      measured" (est::PixelTest::BlurNotMeasured), apart from short blur.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "models/interfaces.h"
+#include "nn/tensor.h"
+
+namespace ss::est {
+
+struct FlowGuidedParams {
+  int stride = 8;                        // px between sample points (at least; see max_samples)
+  // The grid is coarsened until it has at most this many points, so the
+  // cost per frame is bounded whatever the resolution (640x480: stride 19).
+  int max_samples = 1024;
+  double min_flow_px = 1.0;              // centre |f| at or below: skipped (the method needs |f| > 1)
+  double max_direction_spread_deg = 4.0; // circular std of the flow direction over the footprint
+  double max_magnitude_ratio = 1.5;      // max |f| / min |f| over the footprint
+  int border_px = 2;                     // the footprint stays this far inside the frame
+  float min_contrast = 0.02f;            // grey std (0..1) below: flat, not measurable
+  float max_spread_px = 1.5f;            // length distribution std above: ambiguous
+  float top_margin_px = 1.0f;            // lengths within this of the model's maximum: out of range
+};
+
+enum class SampleFate : uint8_t {
+  Measured = 0,
+  FlowTooSmall = 1,
+  OffFrame = 2,
+  Incoherent = 3,
+  Flat = 4,
+  Ambiguous = 5,
+  OutOfRange = 6,
+};
+inline constexpr int kSampleFates = 7;
+const char* sample_fate_name(SampleFate f);
+
+struct LengthSample {
+  float x = 0, y = 0;        // centre, px
+  float dir_x = 0, dir_y = 0;  // unit direction of the footprint's mean flow
+  float flow_px = 0;         // |mean f| over the footprint
+  models::LengthEstimate est;
+  SampleFate fate = SampleFate::Measured;
+};
+
+// The grid spacing flow_guided_blur uses on a W x H frame.
+int effective_stride(int W, int H, const FlowGuidedParams& p);
+
+struct FlowGuidedField {
+  int stride = 0;         // px between samples (effective_stride)
+  nn::Tensor blur;        // (2,H,W) K = L f/|f|; NaN where not measured
+  nn::Tensor length;      // (1,H,W) L px; NaN where not measured
+  nn::Tensor confidence;  // (1,H,W) the model's mass within 1 px; 0 where not measured
+  std::vector<LengthSample> samples;
+  std::vector<int64_t> fate_counts;  // (kSampleFates)
+};
+
+// flow (2,H,W) gives the direction (and, for the tests, the magnitude) at
+// every pixel of img. For a direction-only use (shutterscope blur
+// --direction / --along) pass min_flow_px = 0 and a unit field.
+FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& flow, models::BlurLengthModel& model,
+                                 const FlowGuidedParams& p);
+
+}  // namespace ss::est

@@ -1,0 +1,78 @@
+// The blur-length model: how long a linear blur is along a known direction.
+// Twin of weights-tools/blurlength/model.py; read the shapes there. Every
+// convolution is 'valid' (no padding), which lets the engine run a chunk of
+// N patches as ONE tall image (1, N*16, 64) through the stock conv kernel:
+//
+//   x   (1, N*16, 64)        patch n in rows [16n, 16n+16)
+//   c1  3x3 /(2,1)  (16, N*8-1, 62)  rows 8n..8n+6 are patch n's; the row
+//                                     after them straddles two patches
+//   c2  3x3         (32, N*8-3, 60)  rows 8n..8n+4 are patch n's
+//   c3  5x3, stride (8,1) here (64, N, 58): one row per patch, reading
+//                                     exactly rows 8n..8n+4, so nothing that
+//                                     straddles patches is ever read again
+//                                     (PyTorch's stride 1 on a 5-row input
+//                                     gives the same single row)
+//   c4  1x3 /(1,2) (64, N, 28);  c5 1x3 (96, N, 26);  c6 1x3 /(1,2) (96, N, 12)
+//   fc1 1x12 (128, N, 1);  fc2 1x1 (41, N, 1): logits of patch n in column n.
+//
+// BatchNorm is folded into c1..c6 at load time, ReLU fused into each conv.
+// Weight file: model "blurlength", variant "v2"; attributes across, along,
+// bins, bin_step, l_max, norm_eps must equal the geometry compiled here.
+#pragma once
+#include <map>
+#include <string>
+#include <vector>
+
+#include "models/interfaces.h"
+#include "nn/arena.h"
+#include "nn/layers.h"
+#include "nn/weights.h"
+
+namespace ss::models {
+
+class BlurLength : public BlurLengthModel {
+ public:
+  static constexpr int kAcross = 16, kAlong = 64, kBins = 41;
+  static constexpr float kBinStep = 0.5f, kMaxLength = 20.f, kNormEps = 0.01f;
+  static constexpr int kChunk = 256;  // patches per pass through the net
+
+  explicit BlurLength(const nn::WeightStore& ws);
+  static nn::Manifest manifest();
+
+  std::string name() const override { return "blurlength-v2"; }
+  int across() const override { return kAcross; }
+  int along() const override { return kAlong; }
+  float max_length() const override { return kMaxLength; }
+  void measure(const float* grey, int H, int W, const kernels::OrientedPatches& p, LengthEstimate* out) override;
+
+  // Logits (kBins, n) of n normalised patches (n, 16, 64), n <= kChunk. With
+  // `blobs`, a copy of every layer's output by its PyTorch name (c1 ... fc2),
+  // each cut back to what PyTorch computes: (n*C, h, w) with patch-major
+  // channels, i.e. the (n, C, h, w) tensor flattened.
+  nn::Tensor logits(const float* patches, int n, std::map<std::string, nn::Tensor>* blobs = nullptr);
+  // expectation, spread, confidence of one patch's logits (stride between bins).
+  static void decode(const float* logits, std::size_t stride, LengthEstimate& e);
+  double flops_per_patch() const;
+
+ private:
+  // One row of the layer table (blurlength.cpp): the PyTorch layer and how
+  // its output rows map to patches in the stacked chunk.
+  struct Layer {
+    const char* name;
+    nn::Conv2d conv;
+    int rows_per_patch;   // output rows that belong to one patch (PyTorch's height)
+    int patch_stride;     // output rows between two patches
+  };
+  static std::vector<Layer> make_layers();
+  void layout(nn::ArenaPass& al, int n);
+  void carve(int n);  // plans once, then lays out a chunk of n in the arena
+
+  std::vector<Layer> layers_;
+  nn::Tensor x_;                    // (1, n*16, 64): the chunk's input
+  std::vector<nn::Tensor> out_;     // each layer's output
+  float* scratch_ = nullptr;
+  nn::Arena arena_;
+  bool planned_ = false;
+};
+
+}  // namespace ss::models

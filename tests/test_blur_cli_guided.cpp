@@ -1,0 +1,154 @@
+// `shutterscope blur IMG --direction DEG | --along FLOW.flo`: the flow-guided
+// length field written to HDF5 (length, blur, confidence), the direction
+// convention (image axes, x right, y down), and each bad input with its own
+// exit code, one stderr line and no output file.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "estimator/io.h"
+#include "golden.h"
+#include "nn/error.h"
+#include "test_env.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using ss::ErrorKind;
+
+class BlurCliGuided : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(::testing::TempDir()) /
+           ("blur_guided_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    // Random blocks (4 px) blurred along x by a 6 px box: a texture whose
+    // only blur is horizontal.
+    const int W = 200, H = 160;
+    std::mt19937 g(9);
+    std::vector<float> sharp(size_t(W) * H);
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) sharp[size_t(y) * W + x] = float(((y / 4) * 131 + (x / 4) * 71 + g() % 3) % 7) / 6.f;
+    ss::models::RgbImage img;
+    img.width = W;
+    img.height = H;
+    img.rgb.resize(size_t(W) * H * 3);
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        double s = 0;  // box of support 6: taps -3..3 with half weights at the ends
+        for (int k = -3; k <= 3; ++k) s += (std::abs(k) == 3 ? 0.5 : 1.0) * sharp[size_t(y) * W + std::clamp(x + k, 0, W - 1)];
+        const uint8_t v = uint8_t(std::lround(40 + 170 * s / 6));
+        for (int c = 0; c < 3; ++c) img.rgb[(size_t(y) * W + x) * 3 + c] = v;
+      }
+    img_ = (dir_ / "img.png").string();
+    ss::io::save_rgb(img, img_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  int cli(const std::string& args, std::string* err = nullptr) {
+    const std::string e = (dir_ / "err.txt").string();
+    const int rc = ss::test::run_command("OMP_NUM_THREADS=2 " + ss::test::cli_path() + " blur " + args + " >/dev/null 2>" + e);
+    std::ifstream f(e);
+    const std::string text((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+    if (err) *err = text;
+    return rc;
+  }
+  // Median of the measured (non-NaN) lengths, and their share.
+  static double median_length(const ss::test::GoldenFile& g, double* share) {
+    std::vector<float> v;
+    for (float x : g.get("length").f32)
+      if (!std::isnan(x)) v.push_back(x);
+    *share = double(v.size()) / g.get("length").f32.size();
+    if (v.empty()) return NAN;
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  }
+  void write_flo(const std::string& path, int W, int H, float u, float v, bool nan_at_centre = false) {
+    ss::nn::Tensor f = ss::nn::Tensor::zeros({2, H, W});
+    std::fill_n(f.channel(0), f.plane(), u);
+    std::fill_n(f.channel(1), f.plane(), v);
+    if (nan_at_centre) f.at(0, H / 2, W / 2) = std::nanf("");
+    ss::io::write_flo(path, f);
+  }
+  fs::path dir_;
+  std::string img_;
+};
+
+TEST_F(BlurCliGuided, DirectionGivesTheLengthAlongItInImageAxes) {
+  const std::string o0 = (dir_ / "d0.h5").string(), o90 = (dir_ / "d90.h5").string(), o180 = (dir_ / "d180.h5").string();
+  std::string err;
+  ASSERT_EQ(cli(img_ + " --direction 0 -o " + o0, &err), 0) << err;
+  ASSERT_EQ(cli(img_ + " --direction 90 -o " + o90, &err), 0) << err;
+  ASSERT_EQ(cli(img_ + " --direction 180 -o " + o180, &err), 0) << err;
+  const auto g0 = ss::test::GoldenFile::load(o0), g90 = ss::test::GoldenFile::load(o90),
+             g180 = ss::test::GoldenFile::load(o180);
+  ASSERT_EQ(g0.get("length").shape, (std::vector<int64_t>{160, 200}));
+  ASSERT_EQ(g0.get("blur").shape, (std::vector<int64_t>{160, 200, 2}));
+  ASSERT_EQ(g0.get("confidence").shape, (std::vector<int64_t>{160, 200}));
+  EXPECT_EQ(g0.attr("source"), "flow-guided");
+  double s0, s90, s180;
+  const double l0 = median_length(g0, &s0), l90 = median_length(g90, &s90), l180 = median_length(g180, &s180);
+  EXPECT_GT(s0, 0.2);  // the inner part of the frame is measured (the footprint needs 32 px of margin)
+  // The blur is along x: measured there, about 6 px; across it, short.
+  EXPECT_NEAR(l0, 6.0, 1.0);
+  EXPECT_LT(l90, 2.0);
+  EXPECT_NEAR(l180, l0, 0.25);  // a blur has no sign
+  // blur = length x (cos, sin) of the direction: along +x, no y part.
+  const auto& b = g0.get("blur").f32;
+  const auto& len = g0.get("length").f32;
+  for (size_t i = 0; i < len.size(); ++i)
+    if (!std::isnan(len[i])) {
+      ASSERT_NEAR(b[2 * i], len[i], 1e-5);
+      ASSERT_NEAR(b[2 * i + 1], 0.0, 1e-5);
+    }
+}
+
+TEST_F(BlurCliGuided, AlongAFlowFileEqualsTheSameDirection) {
+  const std::string flo = (dir_ / "f.flo").string(), oa = (dir_ / "a.h5").string(), od = (dir_ / "d.h5").string();
+  write_flo(flo, 200, 160, 7.f, 0.f);
+  std::string err;
+  ASSERT_EQ(cli(img_ + " --along " + flo + " -o " + oa, &err), 0) << err;
+  ASSERT_EQ(cli(img_ + " --direction 0 -o " + od, &err), 0) << err;
+  EXPECT_EQ(ss::test::GoldenFile::load(oa).get("length").f32.size(), ss::test::GoldenFile::load(od).get("length").f32.size());
+  const auto& a = ss::test::GoldenFile::load(oa).get("length").f32;
+  const auto& d = ss::test::GoldenFile::load(od).get("length").f32;
+  for (size_t i = 0; i < a.size(); ++i) {
+    ASSERT_EQ(std::isnan(a[i]), std::isnan(d[i])) << i;
+    if (!std::isnan(a[i])) ASSERT_NEAR(a[i], d[i], 1e-5) << i;
+  }
+}
+
+TEST_F(BlurCliGuided, BadInputsGetTheirExitCodeAndNoOutput) {
+  const std::string out = (dir_ / "out.h5").string();
+  struct Case {
+    std::string args;
+    ErrorKind kind;
+    std::string needle;
+  };
+  const std::string wrong = (dir_ / "wrong.flo").string(), nan = (dir_ / "nan.flo").string();
+  write_flo(wrong, 100, 80, 5.f, 0.f);
+  write_flo(nan, 200, 160, 5.f, 0.f, true);
+  for (const Case& c : {Case{"--along " + wrong, ErrorKind::BadInput, "the image is 200x160"},
+                        Case{"--along " + nan, ErrorKind::BadInput, "NaN"},
+                        Case{"--direction abc", ErrorKind::Usage, "--direction must be a number"},
+                        Case{"--direction 1e999", ErrorKind::Usage, "--direction must be a number"},
+                        Case{"--direction 0 --along " + wrong, ErrorKind::Usage, "not both"},
+                        Case{"--along " + (dir_ / "missing.flo").string(), ErrorKind::InputMissing, "missing.flo"}}) {
+    SCOPED_TRACE(c.args);
+    std::string err;
+    EXPECT_EQ(cli(img_ + " " + c.args + " -o " + out, &err), ss::exit_code(c.kind));
+    EXPECT_NE(err.find(c.needle), std::string::npos) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;  // one line
+    EXPECT_FALSE(fs::exists(out));
+    int files = 0;  // img.png, wrong.flo, nan.flo, err.txt: no temporary left behind
+    for (const auto& e : fs::directory_iterator(dir_)) files += e.is_regular_file();
+    EXPECT_EQ(files, 4);
+  }
+}
+
+}  // namespace

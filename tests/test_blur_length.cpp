@@ -1,0 +1,277 @@
+// The blur-length model (models/blurlength.h) against its PyTorch twin
+// (weights-tools/blurlength/make_fixtures.py on the shipped weights), tensor
+// by tensor; the oriented-patch kernel against an analytic ground truth and
+// its reference; the weight checks; and the flow-guided field's contract.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <numeric>
+
+#include "estimator/flow_guided.h"
+#include "golden.h"
+#include "kernels/kernel_path.h"
+#include "kernels/resample_along.h"
+#include "models/blurlength.h"
+#include "nn/error.h"
+#include "nn/weights.h"
+#include "test_env.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using ss::models::BlurLength;
+
+std::string shipped_weights() { return ss::test::source_dir() + "/weights/blurlength.h5"; }
+
+class BlurLengthGolden : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string why;
+    const std::string py = ss::test::torch_python(&why);
+    if (py.empty()) GTEST_SKIP() << "no PyTorch reference: " << why;
+    dir_ = fs::path(::testing::TempDir()) /
+           ("blurlength_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    const std::string out = (dir_ / "golden.h5").string();
+    ASSERT_EQ(ss::test::run_command(py + " " + ss::test::source_dir() + "/weights-tools/blurlength/make_fixtures.py " +
+                                    shipped_weights() + " " + out),
+              0);
+    g_ = ss::test::GoldenFile::load(out);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  // The sample geometry as both sides compute it: double from the stored floats.
+  struct Geometry {
+    std::vector<double> cx, cy, c, s;
+    ss::kernels::OrientedPatches p;
+  };
+  Geometry geometry() const {
+    Geometry g;
+    const auto& cx = g_.get("cx").f32;
+    const auto& cy = g_.get("cy").f32;
+    const auto& th = g_.get("theta").f32;
+    for (size_t i = 0; i < cx.size(); ++i) {
+      g.cx.push_back(cx[i]);
+      g.cy.push_back(cy[i]);
+      g.c.push_back(std::cos(double(th[i])));
+      g.s.push_back(std::sin(double(th[i])));
+    }
+    g.p.n = int(cx.size());
+    g.p.across = BlurLength::kAcross;
+    g.p.along = BlurLength::kAlong;
+    g.p.cx = g.cx.data();
+    g.p.cy = g.cy.data();
+    g.p.cos_t = g.c.data();
+    g.p.sin_t = g.s.data();
+    return g;
+  }
+
+  fs::path dir_;
+  ss::test::GoldenFile g_;
+};
+
+double max_abs_diff(const float* a, const std::vector<float>& b) {
+  double m = 0;
+  for (size_t i = 0; i < b.size(); ++i) m = std::max(m, std::abs(double(a[i]) - b[i]));
+  return m;
+}
+
+TEST_F(BlurLengthGolden, GreyAndOrientedPatchesMatchNumpy) {
+  const ss::models::RgbImage img = g_.get("rgb").rgb();
+  const ss::nn::Tensor grey = ss::models::grey_of(img);  // (1,100,120)
+  EXPECT_LT(max_abs_diff(grey.data(), g_.get("grey").f32), 1e-6);
+  Geometry geo = geometry();
+  const auto& ref = g_.get("patches_raw").f32;  // (7,16,64)
+  std::vector<float> got(ref.size());
+  // The numpy grey, so this compares the resampling alone.
+  const std::vector<float>& g = g_.get("grey").f32;
+  ss::kernels::resample_along_f32(g.data(), img.height, img.width, geo.p, got.data());
+  EXPECT_LT(max_abs_diff(got.data(), ref), 2e-6);
+  std::vector<float> contrast(geo.p.n);
+  ss::kernels::normalise_patches_f32(got.data(), geo.p.n, 16 * 64, BlurLength::kNormEps, contrast.data());
+  EXPECT_LT(max_abs_diff(got.data(), g_.get("patches").f32), 2e-4);
+  EXPECT_LT(max_abs_diff(contrast.data(), g_.get("contrast").f32), 1e-6);
+}
+
+TEST_F(BlurLengthGolden, EveryLayerMatchesPyTorch) {
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  const auto& x = g_.get("patches").f32;  // (7,16,64), PyTorch's own input
+  std::map<std::string, ss::nn::Tensor> blobs;
+  const ss::nn::Tensor lg = net.logits(x.data(), 7, &blobs);  // (41, 7, 1)
+  int compared = 0;
+  for (const std::string& key : g_.names()) {
+    if (key.rfind("blob.", 0) != 0) continue;
+    const std::string name = key.substr(5);
+    SCOPED_TRACE(name);
+    ++compared;
+    const ss::test::GoldenArray& ref = g_.get(key);
+    ASSERT_TRUE(blobs.count(name));
+    const ss::nn::Tensor& got = blobs[name];
+    ASSERT_EQ(int64_t(got.numel()), ref.numel());
+    double m = 0, r = 0;
+    for (size_t i = 0; i < ref.f32.size(); ++i) {
+      m = std::max(m, std::abs(double(got.data()[i]) - ref.f32[i]));
+      r = std::max(r, std::abs(double(ref.f32[i])));
+    }
+    EXPECT_LT(m, 1e-4 * std::max(1.0, r)) << "max |diff| " << m << ", max |ref| " << r;
+  }
+  EXPECT_EQ(compared, int(blobs.size()));  // every PyTorch layer, and no C++ layer without a twin
+  EXPECT_EQ(compared, 8);
+  // Logits (41, n) against PyTorch's (n, 41), then the decoder.
+  const auto& ref = g_.get("logits").f32;
+  for (int i = 0; i < 7; ++i) {
+    for (int k = 0; k < BlurLength::kBins; ++k)
+      EXPECT_NEAR(lg.data()[k * 7 + i], ref[i * BlurLength::kBins + k], 1e-4 * std::max(1.f, std::abs(ref[i * 41 + k])));
+    ss::models::LengthEstimate e;
+    BlurLength::decode(lg.data() + i, 7, e);
+    EXPECT_NEAR(e.length, g_.get("length").f32[i], 1e-4);
+    EXPECT_NEAR(e.spread, g_.get("spread").f32[i], 1e-4);
+    EXPECT_NEAR(e.confidence, g_.get("confidence").f32[i], 1e-4);
+  }
+}
+
+TEST_F(BlurLengthGolden, MeasureRunsTheWholeChainFromPixels) {
+  // From the RGB image to decoded lengths, chunking included: the same
+  // numbers as PyTorch's chain.
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  const ss::models::RgbImage img = g_.get("rgb").rgb();
+  const ss::nn::Tensor grey = ss::models::grey_of(img);
+  Geometry geo = geometry();
+  std::vector<ss::models::LengthEstimate> e(7);
+  net.measure(grey.data(), img.height, img.width, geo.p, e.data());
+  for (int i = 0; i < 7; ++i) {
+    EXPECT_NEAR(e[i].length, g_.get("length").f32[i], 2e-3) << i;
+    EXPECT_NEAR(e[i].contrast, g_.get("contrast").f32[i], 1e-6) << i;
+  }
+}
+
+TEST(BlurLengthKernel, OrientedPatchOfALinearRampIsTheRampAtTheRotatedPoints) {
+  // Independent ground truth: bilinear interpolation reproduces a linear
+  // function exactly, so every sample must equal the ramp at the rotated
+  // coordinate (inside the image: no clamping).
+  const int H = 90, W = 110;
+  std::vector<float> img(size_t(H) * W);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) img[size_t(y) * W + x] = 0.01f * x - 0.007f * y + 0.5f;
+  std::vector<double> cx{55.3, 54.0}, cy{44.7, 45.5}, c, s;
+  for (double th : {0.4, -2.1}) c.push_back(std::cos(th)), s.push_back(std::sin(th));
+  ss::kernels::OrientedPatches p{2, 16, 64, cx.data(), cy.data(), c.data(), s.data()};
+  std::vector<float> out(2 * 16 * 64), ref(out.size());
+  ss::kernels::resample_along_f32(img.data(), H, W, p, out.data());
+  ss::kernels::resample_along_f32_ref(img.data(), H, W, p, ref.data());
+  EXPECT_EQ(out, ref);  // same arithmetic, bit for bit
+  for (int n = 0; n < 2; ++n)
+    for (int j = 0; j < 16; ++j)
+      for (int k = 0; k < 64; ++k) {
+        const double a = k - 31.5, b = j - 7.5;
+        const double x = cx[n] + a * c[n] - b * s[n], y = cy[n] + a * s[n] + b * c[n];
+        ASSERT_NEAR(out[(size_t(n) * 16 + j) * 64 + k], 0.01 * x - 0.007 * y + 0.5, 2e-5) << n << " " << j << " " << k;
+      }
+}
+
+TEST(BlurLengthKernel, NormaliseMatchesReferenceAndFlatPatchesHaveZeroContrast) {
+  std::vector<float> a(3 * 64), b;
+  for (size_t i = 0; i < a.size(); ++i) a[i] = i < 64 ? 0.25f : float(std::sin(0.3 * i));
+  b = a;
+  std::vector<float> ca(3), cb(3);
+  ss::kernels::normalise_patches_f32(a.data(), 3, 64, 0.01f, ca.data());
+  {
+    ss::kernels::ScopedKernelPath ref(ss::kernels::KernelPath::Reference);
+    ss::kernels::normalise_patches_f32(b.data(), 3, 64, 0.01f, cb.data());
+  }
+  EXPECT_EQ(a, b);
+  EXPECT_EQ(ca, cb);
+  EXPECT_EQ(ca[0], 0.f);  // flat: no contrast, all zeros
+  for (int i = 0; i < 64; ++i) EXPECT_EQ(a[size_t(i)], 0.f);
+  const double mean = std::accumulate(a.begin() + 64, a.begin() + 128, 0.0) / 64;
+  EXPECT_NEAR(mean, 0.0, 1e-6);
+}
+
+TEST(BlurLengthWeights, WrongModelOrGeometryIsRefusedLoudly) {
+  const ss::nn::WeightStore ws = ss::nn::WeightStore::load(shipped_weights());
+  BlurLength ok(ws);  // the shipped file passes
+  for (const auto& [key, value] :
+       std::vector<std::pair<std::string, std::string>>{{"model", "blurnet"}, {"along", "48"}, {"bins", "abc"},
+                                                        {"l_max", "24"}}) {
+    SCOPED_TRACE(key);
+    auto attrs = ws.attrs();
+    attrs[key] = value;
+    const auto bad = ss::nn::WeightStore::from_tensors(ws.tensors(), attrs);
+    try {
+      BlurLength net(bad);
+      ADD_FAILURE() << "accepted " << key << " = " << value;
+    } catch (const ss::Error& e) {
+      EXPECT_EQ(e.kind(), ss::ErrorKind::BadWeights);
+      EXPECT_NE(std::string(e.what()).find(key == "model" ? "model" : key), std::string::npos) << e.what();
+    }
+  }
+  auto attrs = ws.attrs();
+  attrs.erase("norm_eps");
+  try {
+    BlurLength net(ss::nn::WeightStore::from_tensors(ws.tensors(), attrs));
+    ADD_FAILURE() << "accepted a file without norm_eps";
+  } catch (const ss::Error& e) {
+    EXPECT_EQ(e.kind(), ss::ErrorKind::BadWeights);
+  }
+  // A NaN in a tensor.
+  auto t = ws.tensors();
+  t["c2.conv.weight"].data[5] = std::nanf("");
+  EXPECT_THROW(BlurLength(ss::nn::WeightStore::from_tensors(t, ws.attrs())), ss::Error);
+}
+
+TEST(FlowGuided, FieldMarksWhatItCannotMeasure) {
+  // A flat image: every sample inside the frame is "no texture", and every
+  // pixel's blur is NaN (not measured), never a length.
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  ss::models::RgbImage img;
+  img.width = 160;
+  img.height = 120;
+  img.rgb.assign(size_t(160) * 120 * 3, 128);
+  ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, 120, 160});
+  std::fill_n(flow.channel(0), flow.plane(), 5.f);  // 5 px to the right
+  ss::est::FlowGuidedParams p;
+  const ss::est::FlowGuidedField f = ss::est::flow_guided_blur(img, flow, net, p);
+  EXPECT_EQ(f.fate_counts[size_t(ss::est::SampleFate::Measured)], 0);
+  EXPECT_GT(f.fate_counts[size_t(ss::est::SampleFate::Flat)], 0);
+  EXPECT_GT(f.fate_counts[size_t(ss::est::SampleFate::OffFrame)], 0);  // the footprint is 64 px along x
+  for (size_t i = 0; i < f.blur.numel(); ++i) ASSERT_TRUE(std::isnan(f.blur.data()[i]));
+  // Flow under the cutoff: no sample is even resampled.
+  std::fill_n(flow.channel(0), flow.plane(), 0.5f);
+  const ss::est::FlowGuidedField g = ss::est::flow_guided_blur(img, flow, net, p);
+  EXPECT_EQ(g.fate_counts[size_t(ss::est::SampleFate::FlowTooSmall)], int64_t(g.samples.size()));
+  // A flow of another size is refused.
+  EXPECT_THROW(ss::est::flow_guided_blur(img, ss::nn::Tensor::zeros({2, 60, 80}), net, p), ss::Error);
+}
+
+TEST(FlowGuided, IncoherentFlowIsNotMeasured) {
+  // Flow that turns by 90 deg across a vertical line (a motion boundary):
+  // the samples whose footprint straddles it are dropped as incoherent.
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  ss::models::RgbImage img;
+  img.width = 200;
+  img.height = 160;
+  img.rgb.resize(size_t(200) * 160 * 3);
+  for (size_t i = 0; i < img.rgb.size(); ++i) img.rgb[i] = uint8_t((i * 2654435761u) >> 24);  // texture
+  ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, 160, 200});
+  for (int y = 0; y < 160; ++y)
+    for (int x = 0; x < 200; ++x) {
+      flow.at(0, y, x) = x < 100 ? 6.f : 0.f;
+      flow.at(1, y, x) = x < 100 ? 0.f : 6.f;
+    }
+  const ss::est::FlowGuidedField f = ss::est::flow_guided_blur(img, flow, net, {});
+  int straddling = 0, dropped = 0;
+  for (const auto& s : f.samples) {
+    if (s.fate == ss::est::SampleFate::FlowTooSmall || s.fate == ss::est::SampleFate::OffFrame) continue;
+    // A horizontal footprint (left half) reaching x >= 100 straddles the line.
+    if (s.x < 100 && s.x + 32 >= 100) {
+      ++straddling;
+      dropped += s.fate == ss::est::SampleFate::Incoherent;
+    }
+  }
+  EXPECT_GT(straddling, 0);
+  EXPECT_EQ(dropped, straddling);
+}
+
+}  // namespace

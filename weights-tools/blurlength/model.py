@@ -1,0 +1,75 @@
+"""The blur-length model in PyTorch: the twin of models/blurlength.cpp.
+
+Input (N, 1, 16, 64): a grey patch resampled along the flow direction
+(patches.py), normalised per patch. Output (N, 41): logits over the length
+bins 0, 0.5, ..., 20 px. Every convolution is 'valid' (no padding), so the
+C++ engine can run many patches stacked in one tall image and read each
+patch's answer from its own rows (models/blurlength.h explains the stride
+trick for c3). The along axis keeps its full resolution up to c3 (sub-pixel
+lengths), the across axis is halved at once and collapsed by c3.
+
+  x  (N,1,16,64)
+  c1 conv 3x3 /(2,1) -> (N,16,7,62)   BN ReLU
+  c2 conv 3x3        -> (N,32,5,60)   BN ReLU
+  c3 conv 5x3        -> (N,64,1,58)   BN ReLU   (the whole remaining height)
+  c4 conv 1x3 /(1,2) -> (N,64,1,28)   BN ReLU
+  c5 conv 1x3        -> (N,96,1,26)   BN ReLU
+  c6 conv 1x3 /(1,2) -> (N,96,1,12)   BN ReLU
+  fc1 conv 1x12      -> (N,128,1,1)   ReLU      (the whole along axis)
+  fc2 conv 1x1       -> (N,41,1,1)    logits
+"""
+import torch
+import torch.nn as nn
+
+import patches as PT
+
+# (name, in, out, kernel, stride, batch norm)
+LAYERS = [
+    ("c1", 1, 16, (3, 3), (2, 1), True),
+    ("c2", 16, 32, (3, 3), (1, 1), True),
+    ("c3", 32, 64, (5, 3), (1, 1), True),
+    ("c4", 64, 64, (1, 3), (1, 2), True),
+    ("c5", 64, 96, (1, 3), (1, 1), True),
+    ("c6", 96, 96, (1, 3), (1, 2), True),
+    ("fc1", 96, 128, (1, 12), (1, 1), False),
+    ("fc2", 128, len(PT.BINS), (1, 1), (1, 1), False),
+]
+
+
+class Unit(nn.Module):
+    def __init__(self, cin, cout, k, s, bn, relu):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, k, stride=s, bias=not bn)
+        self.bn = nn.BatchNorm2d(cout) if bn else None
+        self.relu = relu
+
+    def forward(self, x):
+        x = self.conv(x)
+        if self.bn is not None:
+            x = self.bn(x)
+        return torch.relu(x) if self.relu else x
+
+
+class BlurLengthNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        for i, (name, cin, cout, k, s, bn) in enumerate(LAYERS):
+            setattr(self, name, Unit(cin, cout, k, s, bn, relu=i + 1 < len(LAYERS)))
+
+    def forward(self, x, blobs=None):
+        for name, *_ in LAYERS:
+            x = getattr(self, name)(x)
+            if blobs is not None:
+                blobs[name] = x
+        return x.flatten(1)  # (N, bins)
+
+
+def decode(logits):
+    """-> expectation (N,), spread (N,) and confidence (N,): the probability
+    mass within 1 px of the expectation."""
+    p = torch.softmax(logits.float(), 1)
+    b = torch.as_tensor(PT.BINS, device=logits.device)
+    e = (p * b).sum(1)
+    sd = torch.sqrt(torch.clamp((p * (b[None] - e[:, None]) ** 2).sum(1), min=0))
+    conf = (p * ((b[None] - e[:, None]).abs() <= 1.0)).sum(1)
+    return e, sd, conf
