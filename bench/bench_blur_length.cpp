@@ -42,7 +42,8 @@ void BM_FlowGuided(benchmark::State& st) {
 
 BENCHMARK(BM_FlowGuided)
     ->ArgNames({"threads", "max_samples"})
-    ->Args({1, 2048})
+    ->Args({1, 1024})
+    ->Args({2, 1024})
     ->Args({2, 2048})
     ->Args({2, 0})
     ->Unit(benchmark::kMillisecond)

@@ -41,9 +41,10 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 // The sd of the flow-guided length model's clip-wide length error, for the
-// interval: the held-out gate bounds its median signed error at 0.15 px
-// (docs/RESULTS.md, "Blur length").
-constexpr double kFlowGuidedLengthBiasPx = 0.15;
+// interval: the RMS over lengths of the shipped model's median signed error
+// on the held-out photos is 0.27 px (-0.47 to +0.23 px per length;
+// docs/RESULTS.md, "Blur length"), rounded up.
+constexpr double kFlowGuidedLengthBiasPx = 0.3;
 
 struct EstimateArgs {
   std::string input, json_out, csv_out, viz_dir, raft = "small", weights, blur_weights, ratio = "mean";

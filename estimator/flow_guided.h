@@ -30,7 +30,7 @@ namespace ss::est {
 struct FlowGuidedParams {
   int stride = 8;                        // px between sample points (at least; see max_samples)
   // The grid is coarsened until it has at most this many points, so the
-  // cost per frame is bounded whatever the resolution (640x480: stride 19).
+  // cost per frame is bounded whatever the resolution (640x480: stride 18).
   int max_samples = 1024;
   double min_flow_px = 1.0;              // centre |f| at or below: skipped (the method needs |f| > 1)
   double max_direction_spread_deg = 4.0; // circular std of the flow direction over the footprint

@@ -8,8 +8,11 @@
 #   bash scripts/demo.sh            # outputs in ./demo-out
 #   DEMO_OUT=/tmp/d bash scripts/demo.sh
 #
-# The clip is 320x240, 8 frames (7 pairs), so the estimate itself takes about
-# a minute on 2 cores once built. Pictures of the result land in $DEMO_OUT/viz.
+# The clip is 320x240, 8 frames (7 pairs), a camera pan of 20.6 px per frame
+# (4.9 px of blur at alpha 0.24) and one moving object; the estimate itself
+# takes a few seconds on 2 cores once built. Pictures of the result land in
+# $DEMO_OUT/viz. (With less motion the blur-length model reads short: at
+# 12.4 px per frame, 3 px of blur, the same clip gives 0.200; docs/RESULTS.md.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -39,7 +42,7 @@ mkdir -p "$OUT"
 echo "== 3/4 synthetic clip with alpha = $ALPHA from $PHOTO"
 rm -rf "$OUT/clip"
 "$SS" synth "$OUT/clip" --source "$PHOTO" --width 320 --height 240 --frames 8 --fps 15 --alpha "$ALPHA" \
-  --pan-x 12 --pan-y 3 --objects 1 --object-speed 6 --seed 3
+  --pan-x 20 --pan-y 5 --objects 1 --object-speed 6 --seed 3
 echo "== 4/4 estimate"
 start=$(date +%s)
 rc=0

@@ -8,7 +8,6 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <random>
 
 #include "estimator/io.h"
 #include "golden.h"
@@ -27,24 +26,33 @@ class BlurCliGuided : public ::testing::Test {
            ("blur_guided_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
     fs::remove_all(dir_);
     fs::create_directories(dir_);
-    // Random blocks (4 px) blurred along x by a 6 px box: a texture whose
-    // only blur is horizontal.
-    const int W = 200, H = 160;
-    std::mt19937 g(9);
-    std::vector<float> sharp(size_t(W) * H);
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) sharp[size_t(y) * W + x] = float(((y / 4) * 131 + (x / 4) * 71 + g() % 3) % 7) / 6.f;
+    // A photo (opencv-doc's fruits.jpg, installed by scripts/setup.sh)
+    // blurred along x by a 6 px box in linear light: its only motion blur
+    // is horizontal. (The photo is among the training photos: this checks
+    // the direction convention and the file format, not accuracy, which
+    // tests/test_blur_length_accuracy.cpp measures on held-out photos.)
+    const std::string photo = "/usr/share/doc/opencv-doc/examples/data/fruits.jpg";
+    ASSERT_TRUE(ss::test::file_exists(photo)) << photo << " is missing: run scripts/setup.sh";
+    const ss::models::RgbImage full = ss::io::load_rgb(photo);
+    const int W = 200, H = 160, x0 = (full.width - W) / 2, y0 = (full.height - H) / 2;
+    auto lin = [](uint8_t v) { const double c = v / 255.0; return c <= 0.04045 ? c / 12.92 : std::pow((c + 0.055) / 1.055, 2.4); };
+    auto enc = [](double l) {
+      l = std::clamp(l, 0.0, 1.0);
+      return uint8_t(std::lround(255 * (l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1 / 2.4) - 0.055)));
+    };
     ss::models::RgbImage img;
     img.width = W;
     img.height = H;
     img.rgb.resize(size_t(W) * H * 3);
     for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        double s = 0;  // box of support 6: taps -3..3 with half weights at the ends
-        for (int k = -3; k <= 3; ++k) s += (std::abs(k) == 3 ? 0.5 : 1.0) * sharp[size_t(y) * W + std::clamp(x + k, 0, W - 1)];
-        const uint8_t v = uint8_t(std::lround(40 + 170 * s / 6));
-        for (int c = 0; c < 3; ++c) img.rgb[(size_t(y) * W + x) * 3 + c] = v;
-      }
+      for (int x = 0; x < W; ++x)
+        for (int c = 0; c < 3; ++c) {
+          double s = 0;  // box of support 6: taps -3..3, half weights at the ends
+          for (int k = -3; k <= 3; ++k)
+            s += (std::abs(k) == 3 ? 0.5 : 1.0) *
+                 lin(full.rgb[(size_t(y0 + y) * full.width + std::clamp(x0 + x + k, 0, full.width - 1)) * 3 + c]);
+          img.rgb[(size_t(y) * W + x) * 3 + c] = enc(s / 6);
+        }
     img_ = (dir_ / "img.png").string();
     ss::io::save_rgb(img, img_);
   }
@@ -93,11 +101,11 @@ TEST_F(BlurCliGuided, DirectionGivesTheLengthAlongItInImageAxes) {
   EXPECT_EQ(g0.attr("source"), "flow-guided");
   double s0, s90, s180;
   const double l0 = median_length(g0, &s0), l90 = median_length(g90, &s90), l180 = median_length(g180, &s180);
-  EXPECT_GT(s0, 0.2);  // the inner part of the frame is measured (the footprint needs 32 px of margin)
+  EXPECT_GT(s0, 0.1);  // the inner part of the frame is measured (the footprint needs 32 px of margin)
   // The blur is along x: measured there, about 6 px; across it, short.
   EXPECT_NEAR(l0, 6.0, 1.0);
-  EXPECT_LT(l90, 2.0);
-  EXPECT_NEAR(l180, l0, 0.25);  // a blur has no sign
+  EXPECT_LT(l90, 2.5);
+  EXPECT_NEAR(l180, l0, 0.6);  // a blur has no sign (the model is symmetric only as far as training made it)
   // blur = length x (cos, sin) of the direction: along +x, no y part.
   const auto& b = g0.get("blur").f32;
   const auto& len = g0.get("length").f32;

@@ -175,15 +175,18 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
   const std::string blur = blur_weights(&why);
   ASSERT_FALSE(blur.empty()) << why;  // committed: its absence is a defect, not a skip
   const fs::path clip = scratch() / "clip024";
-  const CliRun s = run_cli("synth " + clip.string() + " --width 320 --height 240 --frames 7 --alpha 0.24 --pan-x 9 "
-                        "--pan-y 2 --objects 1 --seed 3 --quiet");
+  // A photo (installed by scripts/setup.sh) panned 20.6 px per frame: 4.9 px of blur.
+  const std::string photo = "/usr/share/doc/opencv-doc/examples/data/fruits.jpg";
+  ASSERT_TRUE(test::file_exists(photo)) << photo << " is missing: run scripts/setup.sh";
+  const CliRun s = run_cli("synth " + clip.string() + " --source " + photo +
+                           " --width 320 --height 240 --frames 7 --alpha 0.24 --pan-x 20 --pan-y 5 --objects 1 --seed 3 "
+                           "--quiet");
   ASSERT_EQ(s.rc, 0) << s.err;
   const fs::path j = scratch() / "clip024.json";
   fs::remove(j);
   const CliRun r = run_cli("estimate " + clip.string() + " --weights " + raft + " --blur-weights " + blur +
                         " --fps 15 --quiet --json " + j.string());
-  // The default blur source (flow-guided) on a procedural-texture clip:
-  // always asserted.
+  // The default blur source (flow-guided): always asserted.
   ASSERT_EQ(r.rc, 0) << r.err;
   const auto res = nlohmann::json::parse(slurp(j.string()));
   const double alpha = res["alpha"];
