@@ -114,4 +114,11 @@ models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows,
   return io::rgb_from_mat(img);
 }
 
+nn::Tensor blur_for_display(const nn::Tensor& blur) {
+  nn::Tensor shown = blur.clone();
+  for (std::size_t i = 0; i < shown.numel(); ++i)
+    if (std::isnan(shown.data()[i])) shown.data()[i] = 0.f;
+  return shown;
+}
+
 }  // namespace ss::viz

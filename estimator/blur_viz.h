@@ -22,6 +22,9 @@ std::array<uint8_t, 3> blur_color(float kx, float ky, float max_len);
 // white segment of the blur's own extent (centred, undirected since K is
 // modulo pi) every `arrow_step` px.
 models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
+// A copy of a blur field with its NaN ("not measured", the flow-guided
+// source) drawn as no blur.
+nn::Tensor blur_for_display(const nn::Tensor& blur);
 
 // The two halves of blur_to_rgb, for layouts that scale the field but not the
 // key: the field alone (H, W), and the key panel (max(height, 150), 120).

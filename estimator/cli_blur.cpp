@@ -172,10 +172,7 @@ void run_blur_flow_guided(BlurArgs& a, const models::RgbImage& img) {
                  {"shutterscope_version", SS_VERSION}});
   if (!a.png.empty()) {
     try {
-      nn::Tensor shown = g.blur.clone();  // unmeasured pixels drawn as no blur
-      for (std::size_t i = 0; i < shown.numel(); ++i)
-        if (std::isnan(shown.data()[i])) shown.data()[i] = 0.f;
-      io::save_rgb(viz::blur_to_rgb(shown, 0.f, a.arrows), a.png);
+      io::save_rgb(viz::blur_to_rgb(viz::blur_for_display(g.blur), 0.f, a.arrows), a.png);
     } catch (...) {
       std::remove(a.out.c_str());  // all outputs or none
       throw;

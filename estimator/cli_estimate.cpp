@@ -200,10 +200,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   int64_t j;
   if (!reader.next(j, f0, f1)) return;
   const nn::Tensor flow = flow_model.flow(f0, f1);  // (2,H,W)
-  nn::Tensor blur = blur_source.blur(f0, flow);  // (2,H,W); NaN: not measured
-  // Drawn as no blur where the source could not measure.
-  for (std::size_t i = 0; i < blur.numel(); ++i)
-    if (std::isnan(blur.data()[i])) blur.data()[i] = 0.f;
+  const nn::Tensor blur = viz::blur_for_display(blur_source.blur(f0, flow));  // (2,H,W)
   const est::Patch& p = pick->patches.front();
   // Whole frame with the patch.
   {

@@ -114,11 +114,12 @@ void run_eval(EvalArgs& a) {
   const size_t n_grid = cells.size();
   if (a.variants)
     for (auto& v : variant_cells()) cells.push_back(v);
-  bool guided = a.blur_source != "paper";  // settled when the source is opened below
-  if (!a.blur_oracle && a.blur_source.empty() && !a.blur_weights.empty()) {
-    const auto attrs = nn::WeightStore::read_attrs(a.blur_weights);
-    guided = !(attrs.count("model") && attrs.at("model") == "blurnet");
-  }
+  // The same source `estimate` would pick. With the oracle no file is read;
+  // its cells follow --blur's rules (flow-guided unless --blur paper).
+  const est::BlurSourceChoice chosen =
+      a.blur_oracle ? est::BlurSourceChoice{a.blur_source == "paper" ? "paper" : "flow-guided", "synth-truth", nullptr}
+                    : est::resolve_blur_source(a.blur_source, a.blur_weights);
+  const bool guided = chosen.kind == "flow-guided";
   for (auto& c : cells) {
     c.params.min_blur_px = a.min_blur_px;
     c.params.short_blur_rule = guided;
@@ -126,15 +127,13 @@ void run_eval(EvalArgs& a) {
   // (The interval's error model is estimate's: eval reports MAE only.)
 
   const std::string fw = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
-  const std::string bw = a.blur_oracle ? std::string("synth-truth")
-                         : !a.blur_weights.empty() ? a.blur_weights
-                                                   : io::find_default_weights(guided ? "blurlength.h5" : "blurnet.h5");
+  const std::string& bw = chosen.weights;
   std::unique_ptr<models::OpticalFlowModel> flow;
   est::BlurSourceChoice blur;
   auto nets = [&]() {
     if (!flow) {
       flow = models::load_flow_model(fw, a.flow.to_flow_options());
-      if (!a.blur_oracle) blur = est::open_blur_source(a.blur_source, bw, a.guided);
+      if (!a.blur_oracle) blur = est::open_blur_source(chosen.kind, bw, a.guided);
     }
   };
 

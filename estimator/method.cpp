@@ -227,7 +227,11 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     return r;
   }
   // Magnitudes for the record (paper ratio's numerator and denominator).
-  double sfu = 0, sfv = 0, sku = 0, skv = 0;
+  // In the same pass, the statistical error of the ratio: the spread of
+  // |K|/|f| over the valid pixels, over the number of independent
+  // measurements among them.
+  double sfu = 0, sfv = 0, sku = 0, skv = 0, s1 = 0, s2 = 0;
+  int64_t n = 0;
   for (const Patch& q : r.patches)
     for (int y = q.y; y < q.y + q.rows(); ++y)
       for (int x = q.x; x < q.x + q.size; ++x) {
@@ -238,28 +242,16 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
         sfv += b;
         sku += sg * blur.at(0, y, x);
         skv += sg * blur.at(1, y, x);
+        const double ratio = std::hypot(double(blur.at(0, y, x)), double(blur.at(1, y, x))) / std::hypot(a, b);
+        s1 += ratio;
+        s2 += ratio * ratio;
+        ++n;
       }
   r.mean_flow_px = std::hypot(sfu, sfv) / double(r.patch_valid);
   r.mean_blur_px = std::hypot(sku, skv) / double(r.patch_valid);
-  // The statistical error of the ratio: spread of |K|/|f| over the valid
-  // pixels, over the number of independent measurements among them.
-  {
-    double s1 = 0, s2 = 0;
-    int64_t n = 0;
-    for (const Patch& q : r.patches)
-      for (int y = q.y; y < q.y + q.rows(); ++y)
-        for (int x = q.x; x < q.x + q.size; ++x) {
-          if (!mask[size_t(y) * W + x]) continue;
-          const double ratio = std::hypot(double(blur.at(0, y, x)), double(blur.at(1, y, x))) /
-                               std::hypot(double(flow.at(0, y, x)), double(flow.at(1, y, x)));
-          s1 += ratio;
-          s2 += ratio * ratio;
-          ++n;
-        }
-    const double mean = s1 / double(n), var = std::max(0.0, s2 / double(n) - mean * mean);
-    const double independent = std::max(1.0, double(n) / std::max(1, p.pixels_per_sample));
-    r.alpha_sd = std::sqrt(var / independent);
-  }
+  const double mean = s1 / double(n), var = std::max(0.0, s2 / double(n) - mean * mean);
+  const double independent = std::max(1.0, double(n) / std::max(1, p.pixels_per_sample));
+  r.alpha_sd = std::sqrt(var / independent);
   return r;
 }
 
@@ -355,9 +347,8 @@ Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams&
       ++a.frames_used;
     } else {
       ++a.frames_skipped;
-      if (p.short_blur_rule &&
-          (r.short_blur || (r.measured_pixels > 0 && r.test_counts.size() > size_t(PixelTest::BlurTooSmall) &&
-                            r.test_counts[size_t(PixelTest::BlurTooSmall)] > 0 && r.valid_pixels == 0))) {
+      // (With the rule on, a frame with short blur and no valid pixel is a short_blur frame too.)
+      if (p.short_blur_rule && r.short_blur) {
         ++a.frames_short_blur;
         if (r.motion_q90_px > 0) short_motion.push_back(r.motion_q90_px);
       }

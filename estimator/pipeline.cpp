@@ -112,14 +112,12 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
   progress.finish();
 }
 
-BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
-                                  const FlowGuidedParams& p) {
+BlurSourceChoice resolve_blur_source(const std::string& requested, const std::string& weights) {
   BlurSourceChoice c;
   c.kind = requested;
   if (!weights.empty()) {
-    const std::string model = nn::WeightStore::read_attrs(weights).count("model")
-                                  ? nn::WeightStore::read_attrs(weights).at("model")
-                                  : std::string();
+    const auto attrs = nn::WeightStore::read_attrs(weights);
+    const std::string model = attrs.count("model") ? attrs.at("model") : std::string();
     const std::string kind = model == "blurlength" ? "flow-guided" : model == "blurnet" ? "paper" : "";
     if (kind.empty())
       throw Error(ErrorKind::BadWeights, "weight file " + weights + " is for model '" + model +
@@ -134,6 +132,12 @@ BlurSourceChoice open_blur_source(const std::string& requested, const std::strin
   if (c.kind.empty()) c.kind = "flow-guided";
   c.weights = !weights.empty() ? weights
                                : io::find_default_weights(c.kind == "paper" ? "blurnet.h5" : "blurlength.h5");
+  return c;
+}
+
+BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
+                                  const FlowGuidedParams& p) {
+  BlurSourceChoice c = resolve_blur_source(requested, weights);
   if (c.kind == "paper")
     c.source = std::make_unique<PaperBlurSource>(models::load_blur_model(c.weights));
   else

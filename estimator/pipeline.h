@@ -46,22 +46,16 @@ class PaperBlurSource : public BlurSource {
 
 class FlowGuidedBlurSource : public BlurSource {
  public:
-  FlowGuidedBlurSource(models::BlurLengthModel& m, const FlowGuidedParams& p) : m_(m), p_(p) {}
   FlowGuidedBlurSource(std::unique_ptr<models::BlurLengthModel> m, const FlowGuidedParams& p)
-      : owned_(std::move(m)), m_(*owned_), p_(p) {}
-  std::string name() const override { return m_.name(); }
+      : m_(std::move(m)), p_(p) {}
+  std::string name() const override { return m_->name(); }
   nn::Tensor blur(const models::RgbImage& a, const nn::Tensor& flow) override {
-    last_ = flow_guided_blur(a, flow, m_, p_);
-    return last_.blur;
+    return flow_guided_blur(a, flow, *m_, p_).blur;
   }
-  const FlowGuidedField& last() const { return last_; }  // the field of the last blur() call
-  const FlowGuidedParams& params() const { return p_; }
 
  private:
-  std::unique_ptr<models::BlurLengthModel> owned_;
-  models::BlurLengthModel& m_;
+  std::unique_ptr<models::BlurLengthModel> m_;
   FlowGuidedParams p_;
-  FlowGuidedField last_;
 };
 
 // The blur source of `estimate` and `eval`: `requested` is "flow-guided",
@@ -72,9 +66,13 @@ class FlowGuidedBlurSource : public BlurSource {
 // model at all, is Error(BadWeights) naming both.
 struct BlurSourceChoice {
   std::string kind;     // "flow-guided" | "paper"
-  std::string weights;  // the file loaded
-  std::unique_ptr<BlurSource> source;
+  std::string weights;  // the file to load
+  std::unique_ptr<BlurSource> source;  // null until open_blur_source
 };
+// Which source and file, reading only the file's attributes (eval keys its
+// cache on them before it loads anything).
+BlurSourceChoice resolve_blur_source(const std::string& requested, const std::string& weights);
+// resolve_blur_source, then the model loaded and validated.
 BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
                                   const FlowGuidedParams& p);
 

@@ -7,8 +7,6 @@ the geometry the weights were trained for.
   /usr/bin/python3 weights-tools/blurlength/export.py CKPT.pt OUT.h5
 """
 import hashlib
-import io
-import json
 import os
 import sys
 

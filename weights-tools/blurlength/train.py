@@ -19,7 +19,6 @@ Two phases, both resumable, in one command:
   /usr/bin/python3 weights-tools/blurlength/train.py --out build/blurlength-train
 """
 import argparse
-import hashlib
 import json
 import math
 import os
@@ -215,11 +214,10 @@ def main():
         g = np.random.default_rng([args.seed, 7, step])  # the batch is a pure function of (seed, step)
         idx = g.integers(0, n, args.batch)
         xb = x_all[idx].astype(np.float32)
-        if True:
-            fa = g.random(args.batch) < 0.5
-            xb[fa] = xb[fa][:, :, ::-1]
-            fc = g.random(args.batch) < 0.5
-            xb[fc] = xb[fc][:, ::-1, :]
+        fa = g.random(args.batch) < 0.5  # flips along and across: exact symmetries of a blur
+        xb[fa] = xb[fa][:, :, ::-1]
+        fc = g.random(args.batch) < 0.5
+        xb[fc] = xb[fc][:, ::-1, :]
         Lb = L_all[idx]
         target = torch.from_numpy(PT.two_hot(Lb))
         for grp in opt.param_groups:
