@@ -234,12 +234,15 @@ TEST_F(CliFlow, CorrBudgetSwitchesAutoToAlternate) {
   ASSERT_GE(corr.size(), 3u) << r.err;
   EXPECT_EQ(corr[2], "0.0") << r.err;  // GFLOP/s: no volume is built
   // The update stage has FLOPs, so its "% peak" (of the measured FMA peak of
-  // the threads in use) is a percentage in (0, 100].
+  // the threads in use) is a positive percentage. It counts direct-convolution
+  // FLOPs while its 3x3 layers run as Winograd F(2,3), which does 4/9 of the
+  // multiplies, so the physical ceiling is 9/4 of the peak, not 100%: CI saw
+  // 101% on a quiet machine.
   const auto update = columns("update");
   ASSERT_GE(update.size(), 4u) << r.err;
   const std::string& pct = update[3];
   EXPECT_EQ(pct.back(), '%') << r.err;
   const double v = std::atof(pct.c_str());
   EXPECT_GT(v, 0.0) << r.err;
-  EXPECT_LE(v, 100.0) << r.err;
+  EXPECT_LE(v, 100.0 * 9.0 / 4.0) << r.err;
 }
