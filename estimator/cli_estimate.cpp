@@ -48,7 +48,7 @@ constexpr double kFlowGuidedLengthBiasPx = 0.3;
 
 struct EstimateArgs {
   std::string input, json_out, csv_out, viz_dir, raft = "small", weights, blur_weights, ratio = "mean";
-  std::string blur_source, aggregate = "patch";
+  std::string blur_source, aggregate = "patch", border = "auto";
   est::FlowGuidedParams guided;
   double fps = 0;
   est::MethodParams method;
@@ -226,11 +226,20 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   const int scale = std::max(1, 288 / side);
   const nn::Tensor fc = crop(flow, x0, y0, side, side);  // (2,side,side)
   const nn::Tensor bc = crop(blur, x0, y0, side, side);  // (2,side,side)
-  const auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg, a.method.min_blur_px);
+  auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg, a.method.min_blur_px);
+  // The border margin is the frame's, not the close-up's.
+  const int band = pick->border_px;
+  for (int y = 0; y < side; ++y)
+    for (int x = 0; x < side; ++x) {
+      const int X = x0 + x, Y = y0 + y;
+      if (X < band || Y < band || X >= f0.width - band || Y >= f0.height - band)
+        tests[size_t(y) * side + x] = est::PixelTest::InBorder;
+    }
   const float blur_len = viz::blur_auto_max_len(bc);
   models::RgbImage mask = crop(f0, x0, y0, side, side);
   static const uint8_t colors[est::kPixelTests][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40},
-                                                       {240, 170, 0},  {255, 0, 255}, {60, 60, 60}};
+                                                       {240, 170, 0},  {255, 0, 255}, {60, 60, 60},
+                                                       {0, 90, 200}};
   for (size_t i = 0; i < tests.size(); ++i)
     for (int c = 0; c < 3; ++c)
       mask.rgb[3 * i + c] = uint8_t((mask.rgb[3 * i + c] + 3 * colors[size_t(tests[i])][c]) / 4);
@@ -241,7 +250,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
             "blur (mean " + fmt("%.1f", pick->mean_blur_px) + " px)", &p, x0, y0),
       panel(mask, scale, "pixel tests (phi = " + fmt("%.0f", a.method.max_angle_deg) + " deg)", &p, x0, y0,
             {"green: valid", "dark/light grey: |f| <= 1 / |K| <= " + fmt("%.2f", a.method.min_blur_px),
-             "red: |K| > |f|", "orange: angle > phi"}),
+             "red: |K| > |f|", "orange: angle > phi", "blue: border margin"}),
       // The blur key at its own size: scaled with the close-ups it would be
       // wider than the field it explains.
       panel(viz::blur_key_rgb(blur_len, 150), 1, "blur key", nullptr, 0, 0)};
@@ -274,6 +283,7 @@ void run_estimate(EstimateArgs& a) {
   a.blur_source = blur.kind;
   const bool guided = blur.kind == "flow-guided";
   a.method.short_blur_rule = guided;
+  est::apply_border_option(a.border, blur.kind, a.method);
 
   const int sample_stride = est::effective_stride(info.width, info.height, a.guided);
   if (guided) {
@@ -300,6 +310,8 @@ void run_estimate(EstimateArgs& a) {
                          {"max_angle_deg", a.method.max_angle_deg}, {"patches", a.method.patches},
                          {"ratio", a.ratio},               {"aggregate", a.aggregate},
                          {"min_blur_px", a.method.min_blur_px}, {"sample_stride", guided ? json(sample_stride) : json()},
+                         {"border", a.border},             {"border_px", a.method.border_px},
+                         {"border_from_flow", a.method.border_from_flow},
                          {"iters", a.flow.iters},          {"raft", a.raft},
                          {"corr", a.flow.corr},            {"corr_budget_mib", a.flow.corr_budget_mib},
                          {"start", a.sel.start},           {"stride", a.sel.stride},
@@ -407,6 +419,7 @@ void run_estimate(EstimateArgs& a) {
       e["mean_blur_px"] = r.mean_blur_px;
       e["measured_pixels"] = r.measured_pixels;
       e["motion_q90_px"] = r.motion_q90_px;
+      e["border_px"] = r.border_px;
       fr.push_back(e);
     }
     j["frames"] = fr;
@@ -468,6 +481,7 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
                 "Per frame: patch (the paper's best DxD patch) or frame (median |K|/|f| over every valid pixel)")
       ->check(CLI::IsMember({"patch", "frame"}))
       ->capture_default_str();
+  c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
       ->capture_default_str();
   c->add_option("--max-samples", a->guided.max_samples,

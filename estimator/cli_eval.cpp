@@ -28,7 +28,7 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 struct EvalArgs {
-  std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights, blur_source;
+  std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights, blur_source, border = "auto";
   double min_blur_px = 1.0;
   est::FlowGuidedParams guided;
   std::vector<int> patches{10, 20, 30};
@@ -77,7 +77,7 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   for (const auto& c : cells)
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
       << int(c.params.ratio) << ":" << c.params.min_blur_px << ":" << c.params.whole_frame << ":"
-      << c.params.short_blur_rule;
+      << c.params.short_blur_rule << ":" << c.params.border_px << ":" << c.params.border_from_flow;
   char b[32];
   std::snprintf(b, sizeof b, "%016zx", std::hash<std::string>{}(s.str()));
   return b;
@@ -123,6 +123,7 @@ void run_eval(EvalArgs& a) {
   for (auto& c : cells) {
     c.params.min_blur_px = a.min_blur_px;
     c.params.short_blur_rule = guided;
+    est::apply_border_option(a.border, chosen.kind, c.params);
   }
   // (The interval's error model is estimate's: eval reports MAE only.)
 
@@ -278,6 +279,7 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--min-blur", a->min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
       ->capture_default_str();
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples")->capture_default_str();
+  c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
   c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);
   c->add_option("--stride", a->sel.stride, "Every S-th pair of each clip")->check(CLI::PositiveNumber);
   c->add_option("--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)")->check(CLI::NonNegativeNumber);

@@ -39,6 +39,7 @@ const char* pixel_test_name(PixelTest t) {
     case PixelTest::AngleTooLarge: return "angle>phi";
     case PixelTest::NotFinite: return "not finite";
     case PixelTest::BlurNotMeasured: return "blur not measured";
+    case PixelTest::InBorder: return "in border";
   }
   return "?";
 }
@@ -158,12 +159,45 @@ std::optional<double> patch_alpha(const nn::Tensor& flow, const nn::Tensor& blur
   return std::hypot(sku, skv) / nf;
 }
 
+int border_margin_px(const nn::Tensor& flow, const MethodParams& p) {
+  int m = std::max(0, p.border_px);
+  if (p.border_from_flow) {
+    double f2 = 0;
+    const float* fu = flow.channel(0);
+    const float* fv = flow.channel(1);
+    for (size_t i = 0; i < flow.plane(); ++i) {
+      const double a = fu[i], b = fv[i];
+      if (std::isfinite(a) && std::isfinite(b)) f2 = std::max(f2, a * a + b * b);
+    }
+    m = std::max(m, int(std::ceil(std::sqrt(f2))));
+  }
+  // Leave room for one DxD patch (or the frame's middle pixel).
+  const int D = std::max(1, std::min({p.patch, flow.h(), flow.w()}));
+  const int cap = std::max(0, (std::min(flow.h(), flow.w()) - (p.whole_frame ? 1 : D)) / 2);
+  return std::min(m, cap);
+}
+
 FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index) {
   check_fields(flow, blur);
   const int H = flow.h(), W = flow.w();
   FrameRecord r;
   r.frame = frame_index;
-  const std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg, p.min_blur_px);
+  std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg, p.min_blur_px);
+  r.border_px = border_margin_px(flow, p);
+  // The band is excluded from the patch search as well, so that no selected
+  // patch overlaps it (a patch there would be chosen for the few valid
+  // pixels next to it and measured on them).
+  std::vector<uint8_t> band;
+  if (r.border_px > 0) {
+    band.assign(tests.size(), 0);
+    const int b = r.border_px;
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x)
+        if (y < b || y >= H - b || x < b || x >= W - b) {
+          band[size_t(y) * W + x] = 1;
+          tests[size_t(y) * W + x] = PixelTest::InBorder;
+        }
+  }
   r.test_counts.assign(kPixelTests, 0);
   std::vector<uint8_t> mask(tests.size());
   std::vector<double> measured_flow;  // |f| where K was measured and |f| > 1
@@ -200,7 +234,7 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     r.reason = s.str();
     return r;
   }
-  std::vector<uint8_t> taken;
+  std::vector<uint8_t> taken = band;
   if (p.whole_frame) {
     Patch whole;
     whole.size = W;

@@ -37,8 +37,9 @@ enum class PixelTest : uint8_t {
   AngleTooLarge = 4,  // |cos(f,K)| < cos(phi)
   NotFinite = 5,      // NaN/Inf in f (or in K where f is fine and K is +-Inf)
   BlurNotMeasured = 6,  // K is NaN: the blur source could not measure this pixel
+  InBorder = 7,         // within the frame's border margin (MethodParams::border_px), whatever f and K say
 };
-inline constexpr int kPixelTests = 7;
+inline constexpr int kPixelTests = 8;
 
 enum class PatchRatio {
   MeanVectors,   // the paper: ||mean K'|| / ||mean f||
@@ -71,7 +72,21 @@ struct MethodParams {
   // whole clip (a calibration error of the source).
   int pixels_per_sample = 1;
   double length_bias_px = 0;
+  // Not the paper (which uses the whole frame): no pixel within this many px
+  // of the frame's edge is valid, and no selected patch overlaps that band.
+  // At the border RAFT extrapolates the flow of content entering or leaving
+  // the frame, the paper's blur net pads by 30 px, and a flow-guided sample
+  // would read outside the image. With border_from_flow the margin of each
+  // pair is max(border_px, ceil(largest finite |f|)): content that moves d px
+  // per frame is unseen in one of the two frames within d px of the edge.
+  // The margin is capped so that a DxD patch still fits (FrameRecord::border_px
+  // says what was used).
+  int border_px = 0;
+  bool border_from_flow = false;
 };
+
+// The margin estimate_frame uses for one pair: see MethodParams::border_px.
+int border_margin_px(const nn::Tensor& flow, const MethodParams& p);
 
 // Per-pixel classification, row-major (H*W). flow, blur: (2,H,W), same shape.
 std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg,
@@ -117,6 +132,7 @@ struct FrameRecord {
   // Statistical sd of alpha_patch from the spread of |K|/|f| over the
   // patch's valid pixels, counted per independent blur measurement.
   double alpha_sd = 0;
+  int border_px = 0;               // the border margin of this pair (MethodParams::border_px)
 };
 
 FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index);

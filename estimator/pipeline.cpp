@@ -1,5 +1,7 @@
 #include "estimator/pipeline.h"
 
+#include <cstdlib>
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -133,6 +135,20 @@ BlurSourceChoice resolve_blur_source(const std::string& requested, const std::st
   c.weights = !weights.empty() ? weights
                                : io::find_default_weights(c.kind == "paper" ? "blurnet.h5" : "blurlength.h5");
   return c;
+}
+
+void apply_border_option(const std::string& option, const std::string& blur_kind, MethodParams& p) {
+  if (option == "auto") {
+    p.border_px = blur_kind == "paper" ? kPaperBorderPx : kFlowGuidedBorderPx;
+    p.border_from_flow = true;
+    return;
+  }
+  char* end = nullptr;
+  const long v = std::strtol(option.c_str(), &end, 10);
+  if (option.empty() || *end != '\0' || v < 0 || v > 100000)
+    throw Error(ErrorKind::Usage, "--border must be auto or a whole number of px >= 0, not '" + option + "'");
+  p.border_px = int(v);
+  p.border_from_flow = false;
 }
 
 BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,

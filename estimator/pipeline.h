@@ -10,6 +10,7 @@
 #include <string>
 
 #include "estimator/flow_guided.h"
+#include "estimator/method.h"
 #include "estimator/video.h"
 #include "models/interfaces.h"
 #include "nn/tensor.h"
@@ -75,6 +76,18 @@ BlurSourceChoice resolve_blur_source(const std::string& requested, const std::st
 // resolve_blur_source, then the model loaded and validated.
 BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
                                   const FlowGuidedParams& p);
+
+// --border: "auto" sets the blur source's own margin (flow-guided: the
+// resampler's 2 px; paper: the 30 px its first convolution pads by), widened
+// per pair to the largest displacement (MethodParams::border_from_flow);
+// a number of px sets that fixed margin (0: none, the paper). Usage error on
+// anything else.
+inline constexpr int kFlowGuidedBorderPx = 2;
+inline constexpr int kPaperBorderPx = 30;
+void apply_border_option(const std::string& option, const std::string& blur_kind, MethodParams& p);
+inline constexpr const char* kBorderOptionHelp =
+    "No pixel within this many px of the frame's edge counts, and no patch overlaps it: auto (the blur source's "
+    "own margin, widened to the pair's largest displacement) or a number (0: none, the paper)";
 
 struct InputInfo {
   std::string path, description;

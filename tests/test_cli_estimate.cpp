@@ -140,9 +140,11 @@ TEST(CliEstimate, UnwritableOutputFailsBeforeCompute) {
 TEST(CliEstimate, BadOptionsAreUsageErrors) {
   const std::string v = (scratch() / "ok2.avi").string();
   write_video(v, 3, 64, 48);
-  const CliRun r = run_cli("estimate " + v + random_nets() + "--quiet --max-angle 95");
-  EXPECT_EQ(r.rc, exit_code(ErrorKind::Usage)) << r.err;
-  EXPECT_EQ(lines(r.err), 1) << r.err;
+  for (const std::string bad : {"--max-angle 95", "--border nope", "--border -3", "--border 4px"}) {
+    const CliRun r = run_cli("estimate " + v + random_nets() + "--quiet " + bad);
+    EXPECT_EQ(r.rc, exit_code(ErrorKind::Usage)) << bad << "\n" << r.err;
+    EXPECT_EQ(lines(r.err), 1) << r.err;
+  }
 }
 
 TEST(CliEstimate, StaticSceneGivesNoEstimate) {
@@ -195,6 +197,17 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
   EXPECT_NEAR(double(res["exposure_s"]), alpha / 15, 1e-12);
   EXPECT_EQ(res["frames"].size(), 6u);
   EXPECT_EQ(res["weights"]["flow"]["variant"], "small");
+  // The default border margin: at least the pan (20.6 px per frame), and no
+  // selected patch overlaps it.
+  EXPECT_EQ(res["settings"]["border"], "auto");
+  for (const auto& fr : res["frames"]) {
+    const int b = fr["border_px"], x = fr["patch"]["x"], y = fr["patch"]["y"], D = fr["patch"]["size"];
+    EXPECT_GE(b, 21) << fr.dump();
+    EXPECT_GE(x, b) << fr.dump();
+    EXPECT_GE(y, b) << fr.dump();
+    EXPECT_LE(x + D, 320 - b) << fr.dump();
+    EXPECT_LE(y + D, 240 - b) << fr.dump();
+  }
 }
 
 TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {

@@ -285,3 +285,70 @@ TEST(EstimatorMethod, WarningsSayWhenTheEvidenceIsWeak) {
   // Without an estimate there is nothing to warn about: the CLI reports "no estimate".
   EXPECT_TRUE(aggregate({estimate_frame(f, k_none, MethodParams{}, 0)}).warnings.empty());
 }
+
+// A strip of wrong alpha at the frame's edge (as extrapolated flow and padded
+// blur give) beside a smaller region of the true alpha inside: without a
+// margin the edge strip wins the patch; with it no pixel of the band is valid
+// and the selected patch does not overlap the band.
+TEST(EstimatorMethod, BorderMarginKeepsPatchesOffTheEdge) {
+  const int H = 60, W = 90, D = 10;
+  nn::Tensor f = field(H, W, 10, 0);  // (2,H,W)
+  nn::Tensor k = field(H, W, 0, 0);   // (2,H,W)
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < 12; ++x) set(k, y, x, 8, 0);  // alpha 0.8 along the left edge
+  for (int y = 25; y < 25 + D; ++y)
+    for (int x = 40; x < 40 + D; ++x) set(k, y, x, 3, 0);  // alpha 0.3 inside
+  MethodParams p;
+  p.patch = D;
+  const FrameRecord paper = estimate_frame(f, k, p, 0);
+  ASSERT_TRUE(paper.alpha.has_value());
+  EXPECT_EQ(paper.patches[0].x, 0);  // the paper's search lands on the edge strip
+  EXPECT_NEAR(*paper.alpha, 0.8, 1e-6);
+  EXPECT_EQ(paper.border_px, 0);
+
+  p.border_px = 12;
+  const FrameRecord r = estimate_frame(f, k, p, 0);
+  ASSERT_TRUE(r.alpha.has_value()) << r.reason;
+  EXPECT_EQ(r.border_px, 12);
+  EXPECT_EQ(r.patches[0].x, 40);
+  EXPECT_EQ(r.patches[0].y, 25);
+  EXPECT_NEAR(*r.alpha, 0.3, 1e-6);
+  // Every band pixel is counted as "in border", whatever its own tests say.
+  EXPECT_EQ(r.test_counts[size_t(PixelTest::InBorder)], int64_t(H) * W - int64_t(H - 24) * (W - 24));
+  EXPECT_EQ(r.valid_pixels, D * D);
+
+  // Valid pixels only in a 4-column strip right next to the band: every
+  // 10-wide window holding the strip ties, and the raster order alone would
+  // take the first, which overlaps the band by 6 columns. The band is
+  // excluded from the search, so the first window inside it is taken.
+  for (int y = 25; y < 25 + D; ++y)
+    for (int x = 40; x < 40 + D; ++x) set(k, y, x, 0, 0);
+  for (int y = 12; y < 48; ++y)
+    for (int x = 12; x < 16; ++x) set(k, y, x, 5, 0);  // alpha 0.5, 4 columns wide
+  const FrameRecord r2 = estimate_frame(f, k, p, 0);
+  ASSERT_FALSE(r2.patches.empty());
+  EXPECT_EQ(r2.patches[0].x, 12);
+  EXPECT_EQ(r2.patches[0].y, 12);
+  EXPECT_NEAR(*r2.alpha, 0.5, 1e-6);
+  EXPECT_GE(r2.patches[0].y, 12);
+  EXPECT_LE(r2.patches[0].x + D, W - 12);
+  EXPECT_LE(r2.patches[0].y + D, H - 12);
+}
+
+TEST(EstimatorMethod, BorderFromFlowIsTheLargestDisplacementCappedToFitAPatch) {
+  nn::Tensor f = field(60, 90, 3, 4);  // (2,60,90): |f| = 5
+  set(f, 30, 30, 12.2, 0);             // the largest displacement: 12.2 px
+  f.at(0, 31, 31) = std::nanf("");     // NaN flow is ignored
+  MethodParams p;
+  p.patch = 10;
+  EXPECT_EQ(border_margin_px(f, p), 0);  // the paper: no margin
+  p.border_px = 2;
+  EXPECT_EQ(border_margin_px(f, p), 2);
+  p.border_from_flow = true;
+  EXPECT_EQ(border_margin_px(f, p), 13);  // ceil(12.2)
+  p.border_px = 20;
+  EXPECT_EQ(border_margin_px(f, p), 20);
+  p.border_px = 40;  // (60 - 10) / 2 = 25: a 10x10 patch still fits
+  EXPECT_EQ(border_margin_px(f, p), 25);
+  EXPECT_TRUE(estimate_frame(f, field(60, 90, 0.6f * 3, 0.6f * 4), p, 0).alpha.has_value());
+}
