@@ -1,13 +1,16 @@
 // The flow-guided blur source at 640x480 (the budget: <= 150 ms per
 // frame on 2 threads, resampling included): flow probe, oriented resampling,
 // the blur-length model and the per-pixel field, for a uniform 12 px pan
-// (every sample inside the frame is measured) at the default grid (at most
-// 2048 samples) and at stride 8. Reports wall time per frame and the
-// samples the model ran on.
+// (every sample inside the frame is measured): the default (at most 768
+// samples along the flow, 256 of them also read across it), the same
+// without the across probes, more samples, and stride 8. Reports wall time
+// per frame and the patches the model ran on (along + across).
 //   ss_bench --benchmark_filter=BM_FlowGuided
 // Weights: weights/blurlength.h5 (speed does not depend on their values).
 #include <benchmark/benchmark.h>
 #include <omp.h>
+
+#include <algorithm>
 
 #include "bench_util.h"
 
@@ -19,13 +22,14 @@ namespace {
 
 
 void BM_FlowGuided(benchmark::State& st) {
-  const int threads = int(st.range(0)), max_samples = int(st.range(1));
+  const int threads = int(st.range(0)), max_samples = int(st.range(1)), across = int(st.range(2));
   ss::models::BlurLength net(ss::nn::WeightStore::load(std::string(SS_SOURCE_DIR) + "/weights/blurlength.h5"));
   const ss::models::RgbImage img = ss::bench::random_frame(640, 480, 5);
   ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, 480, 640});
   std::fill_n(flow.channel(0), flow.plane(), 12.f);
   ss::est::FlowGuidedParams p;
   p.max_samples = max_samples;
+  p.across_probes = across;
   const int saved = omp_get_max_threads();
   omp_set_num_threads(threads);
   ss::est::FlowGuidedField f = ss::est::flow_guided_blur(img, flow, net, p);  // warm-up
@@ -35,17 +39,20 @@ void BM_FlowGuided(benchmark::State& st) {
   for (const auto& s : f.samples) run += s.fate != ss::est::SampleFate::FlowTooSmall && s.fate != ss::est::SampleFate::OffFrame &&
                                          s.fate != ss::est::SampleFate::Incoherent;
   st.counters["stride"] = f.stride;
-  st.counters["samples_run"] = double(run);
+  run += std::min<int64_t>(run, across);  // the across probes (all measurable here)
+  st.counters["patches_run"] = double(run);
   st.counters["GFLOP/s"] = benchmark::Counter(net.flops_per_patch() * double(run) / 1e9,
                                               benchmark::Counter::kIsIterationInvariantRate);
 }
 
 BENCHMARK(BM_FlowGuided)
-    ->ArgNames({"threads", "max_samples"})
-    ->Args({1, 1024})
-    ->Args({2, 1024})
-    ->Args({2, 2048})
-    ->Args({2, 0})
+    ->ArgNames({"threads", "max_samples", "across_probes"})
+    ->Args({1, 768, 256})
+    ->Args({2, 768, 256})
+    ->Args({2, 768, 0})
+    ->Args({2, 1024, 0})
+    ->Args({2, 2048, 256})
+    ->Args({2, 0, 256})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->Iterations(5);

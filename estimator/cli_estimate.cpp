@@ -200,7 +200,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   int64_t j;
   if (!reader.next(j, f0, f1)) return;
   const nn::Tensor flow = flow_model.flow(f0, f1);  // (2,H,W)
-  const nn::Tensor blur = viz::blur_for_display(blur_source.blur(f0, flow));  // (2,H,W)
+  const nn::Tensor blur = viz::blur_for_display(blur_source.blur(f0, flow).blur);  // (2,H,W)
   const est::Patch& p = pick->patches.front();
   // Whole frame with the patch.
   {
@@ -268,6 +268,8 @@ void run_estimate(EstimateArgs& a) {
   a.method.whole_frame = a.aggregate == "frame";
 
   if (!(a.method.min_blur_px >= 0)) throw Error(ErrorKind::Usage, "--min-blur must be >= 0 px");
+  if (!(a.method.min_anisotropy_px >= 0)) throw Error(ErrorKind::Usage, "--min-anisotropy must be >= 0 px");
+  if (a.guided.across_probes < 0) throw Error(ErrorKind::Usage, "--across-probes must be >= 0");
   if (a.guided.stride < 1) throw Error(ErrorKind::Usage, "--sample-stride must be >= 1");
   if (!a.json_out.empty()) check_file_target(a.json_out);
   if (!a.csv_out.empty()) check_file_target(a.csv_out);
@@ -284,6 +286,7 @@ void run_estimate(EstimateArgs& a) {
   const bool guided = blur.kind == "flow-guided";
   a.method.short_blur_rule = guided;
   est::apply_border_option(a.border, blur.kind, a.method);
+  if (!guided) a.method.min_anisotropy_px = 0;
 
   const int sample_stride = est::effective_stride(info.width, info.height, a.guided);
   if (guided) {
@@ -294,7 +297,7 @@ void run_estimate(EstimateArgs& a) {
   est::Progress progress(!a.common.quiet, info.expected_pairs, "estimate");
   est::run_pairs(*src, a.sel, *flow_model, *blur_source, progress, [&](est::PairFields&& p) {
     nn::ScopedStage st("estimator");
-    recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame)));
+    recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
   });
   const est::Aggregate agg = est::aggregate(recs, a.method);
   std::optional<double> fps;
@@ -312,6 +315,8 @@ void run_estimate(EstimateArgs& a) {
                          {"min_blur_px", a.method.min_blur_px}, {"sample_stride", guided ? json(sample_stride) : json()},
                          {"border", a.border},             {"border_px", a.method.border_px},
                          {"border_from_flow", a.method.border_from_flow},
+                         {"min_anisotropy_px", a.method.min_anisotropy_px},
+                         {"across_probes", guided ? json(a.guided.across_probes) : json()},
                          {"iters", a.flow.iters},          {"raft", a.raft},
                          {"corr", a.flow.corr},            {"corr_budget_mib", a.flow.corr_budget_mib},
                          {"start", a.sel.start},           {"stride", a.sel.stride},
@@ -325,9 +330,12 @@ void run_estimate(EstimateArgs& a) {
               << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
               << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
     std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
-              << "below " << fmt("%.2f", agg.cutoff_px) << " px in " << agg.frames_short_blur << " of " << recs.size()
-              << " frame pairs; blur under " << fmt("%.2f", agg.cutoff_px) << " + " << fmt("%.1f", est::kShortBlurMarginPx)
-              << " px at that motion means alpha < " << bound << "\n";
+              << "below " << fmt("%.2f", agg.cutoff_px) << " px";
+    if (agg.frames_unresolved > 0)
+      std::cout << ", or no longer along the flow than across it (the image's own softness),";
+    std::cout << " in " << agg.frames_short_blur << " of " << recs.size() << " frame pairs; blur under "
+              << fmt("%.2f", agg.cutoff_px + agg.length_margin_px) << " px at that motion means alpha < " << bound
+              << "\n";
     if (!a.json_out.empty()) {
       json j;
       j["verdict"] = "insufficient_blur";
@@ -337,8 +345,9 @@ void run_estimate(EstimateArgs& a) {
       j["exposure_upper_bound_s"] = fps ? json(agg.alpha_upper_bound / *fps) : json();
       j["motion_px"] = agg.motion_px;
       j["cutoff_px"] = agg.cutoff_px;
-      j["length_margin_px"] = est::kShortBlurMarginPx;
+      j["length_margin_px"] = agg.length_margin_px;
       j["frames_short_blur"] = agg.frames_short_blur;
+      j["frames_unresolved"] = agg.frames_unresolved;
       j["frames_used"] = agg.frames_used;
       j["frames_skipped"] = agg.frames_skipped;
       j["fps"] = fps ? json(*fps) : json();
@@ -420,6 +429,11 @@ void run_estimate(EstimateArgs& a) {
       e["measured_pixels"] = r.measured_pixels;
       e["motion_q90_px"] = r.motion_q90_px;
       e["border_px"] = r.border_px;
+      e["anisotropy"] = r.evidence.probes == 0 ? json()
+                                               : json{{"probes", r.evidence.probes},
+                                                      {"along_median_px", r.evidence.along_median_px},
+                                                      {"across_median_px", r.evidence.across_median_px},
+                                                      {"anisotropy_median_px", r.evidence.anisotropy_median_px}};
       fr.push_back(e);
     }
     j["frames"] = fr;
@@ -452,6 +466,7 @@ void run_estimate(EstimateArgs& a) {
 
 SubcommandRegistrar reg(30, [](CLI::App& app) {
   auto a = std::make_shared<EstimateArgs>();
+  a->method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;  // the flow-guided default (off for paper)
   CLI::App* c = app.add_subcommand("estimate", "Measure the shutter angle (exposure fraction) of a video or image folder");
   c->add_option("INPUT", a->input, "Video file, or a folder of frames (sorted by name)")->required();
   c->add_option("--json", a->json_out, "Write the result and per-frame records as JSON");
@@ -482,6 +497,8 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
       ->check(CLI::IsMember({"patch", "frame"}))
       ->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
+  c->add_option("--min-anisotropy", a->method.min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
+  c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
       ->capture_default_str();
   c->add_option("--max-samples", a->guided.max_samples,

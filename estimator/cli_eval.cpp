@@ -29,7 +29,7 @@ using nlohmann::json;
 
 struct EvalArgs {
   std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights, blur_source, border = "auto";
-  double min_blur_px = 1.0;
+  double min_blur_px = 1.0, min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;
   est::FlowGuidedParams guided;
   std::vector<int> patches{10, 20, 30};
   std::vector<double> angles{3, 5, 7};
@@ -77,7 +77,8 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   for (const auto& c : cells)
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
       << int(c.params.ratio) << ":" << c.params.min_blur_px << ":" << c.params.whole_frame << ":"
-      << c.params.short_blur_rule << ":" << c.params.border_px << ":" << c.params.border_from_flow;
+      << c.params.short_blur_rule << ":" << c.params.border_px << ":" << c.params.border_from_flow << ":"
+      << c.params.min_anisotropy_px << ":" << a.guided.across_probes;
   char b[32];
   std::snprintf(b, sizeof b, "%016zx", std::hash<std::string>{}(s.str()));
   return b;
@@ -124,6 +125,7 @@ void run_eval(EvalArgs& a) {
     c.params.min_blur_px = a.min_blur_px;
     c.params.short_blur_rule = guided;
     est::apply_border_option(a.border, chosen.kind, c.params);
+    c.params.min_anisotropy_px = guided ? a.min_anisotropy_px : 0;
   }
   // (The interval's error model is estimate's: eval reports MAE only.)
 
@@ -176,7 +178,7 @@ void run_eval(EvalArgs& a) {
         oracle_source = std::make_unique<est::PaperBlurSource>(*oracle);
       }
       est::run_pairs(*src, a.sel, *flow, oracle_source ? *oracle_source : *blur.source, progress,
-                     [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame)); });
+                     [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame), p.evidence); });
       if (!cpath.empty())
         io::write_atomically(cpath, [&](const std::string& tmp) {
           std::ofstream f(tmp);
@@ -280,6 +282,8 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
       ->capture_default_str();
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples")->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
+  c->add_option("--min-anisotropy", a->min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
+  c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
   c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);
   c->add_option("--stride", a->sel.stride, "Every S-th pair of each clip")->check(CLI::PositiveNumber);
   c->add_option("--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)")->check(CLI::NonNegativeNumber);

@@ -120,9 +120,10 @@ std::vector<GridCell> paper_grid(const std::vector<int>& patches, const std::vec
   return cells;
 }
 
-void ClipAccumulator::add(const nn::Tensor& flow, const nn::Tensor& blur, const std::vector<GridCell>& cells, int frame) {
+void ClipAccumulator::add(const nn::Tensor& flow, const nn::Tensor& blur, const std::vector<GridCell>& cells, int frame,
+                          const BlurEvidence& evidence) {
   for (size_t i = 0; i < cells.size(); ++i) {
-    const FrameRecord r = estimate_frame(flow, blur, cells[i].params, frame);
+    const FrameRecord r = estimate_frame(flow, blur, cells[i].params, frame, evidence);
     if (r.alpha) per_cell[i].push_back(*r.alpha);
   }
 }

@@ -54,7 +54,8 @@ struct ClipResult {
 // Per-frame records of one pair for every cell; evaluate() takes their medians.
 struct ClipAccumulator {
   explicit ClipAccumulator(const std::vector<GridCell>& cells) : per_cell(cells.size()) {}
-  void add(const nn::Tensor& flow, const nn::Tensor& blur, const std::vector<GridCell>& cells, int frame);
+  void add(const nn::Tensor& flow, const nn::Tensor& blur, const std::vector<GridCell>& cells, int frame,
+           const BlurEvidence& evidence = {});
   ClipResult finish(const ClipSpec& clip) const;
   std::vector<std::vector<double>> per_cell;  // alpha_patch values per cell
 };

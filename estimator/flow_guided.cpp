@@ -142,18 +142,20 @@ FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& 
     st[k] = s.dir_y;
   }
   std::vector<models::LengthEstimate> est(idx.size());
-  if (!idx.empty()) {
-    const nn::Tensor grey = models::grey_of(img);  // (1,H,W)
+  const nn::Tensor grey = idx.empty() ? nn::Tensor() : models::grey_of(img);  // (1,H,W)
+  auto measure = [&](std::vector<double>& x, std::vector<double>& y, std::vector<double>& c, std::vector<double>& s,
+                     models::LengthEstimate* e) {
     kernels::OrientedPatches op;
-    op.n = int(idx.size());
+    op.n = int(x.size());
     op.across = model.across();
     op.along = model.along();
-    op.cx = cx.data();
-    op.cy = cy.data();
-    op.cos_t = ct.data();
-    op.sin_t = st.data();
-    model.measure(grey.data(), H, W, op, est.data());
-  }
+    op.cx = x.data();
+    op.cy = y.data();
+    op.cos_t = c.data();
+    op.sin_t = s.data();
+    if (op.n > 0) model.measure(grey.data(), H, W, op, e);
+  };
+  measure(cx, cy, ct, st, est.data());
   // Step 3: what the model cannot measure.
   for (size_t k = 0; k < idx.size(); ++k) {
     LengthSample& s = out.samples[idx[k]];
@@ -163,6 +165,48 @@ FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& 
     else if (s.est.length > model.max_length() - p.top_margin_px) s.fate = SampleFate::OutOfRange;
   }
   for (const auto& s : out.samples) out.fate_counts[size_t(s.fate)]++;
+  // Step 5: up to across_probes measured samples, evenly spread over them in
+  // raster order, read again with the patch turned 90 degrees (its footprint
+  // must stay inside the frame too); both readings must be measurable.
+  std::vector<size_t> measured;
+  for (size_t i = 0; i < out.samples.size(); ++i)
+    if (out.samples[i].fate == SampleFate::Measured) measured.push_back(i);
+  const size_t n_probe = std::min(measured.size(), size_t(std::max(0, p.across_probes)));
+  std::vector<double> px, py, pc, ps;
+  std::vector<size_t> probed;
+  const double ha = (model.along() - 1) / 2.0, hb = (model.across() - 1) / 2.0;
+  for (size_t k = 0; k < n_probe; ++k) {
+    const LengthSample& s = out.samples[measured[k * measured.size() / n_probe]];
+    const double dx = -s.dir_y, dy = s.dir_x;  // across the flow
+    bool inside = true;
+    for (double a : {-ha, ha})
+      for (double b : {-hb, hb}) {
+        const double x = s.x + a * dx - b * dy, y = s.y + a * dy + b * dx;
+        inside = inside && x >= p.border_px && y >= p.border_px && x <= W - 1 - p.border_px && y <= H - 1 - p.border_px;
+      }
+    if (!inside) continue;
+    px.push_back(s.x);
+    py.push_back(s.y);
+    pc.push_back(dx);
+    ps.push_back(dy);
+    probed.push_back(measured[k * measured.size() / n_probe]);
+  }
+  std::vector<models::LengthEstimate> across(px.size());
+  measure(px, py, pc, ps, across.data());
+  std::vector<double> along_l, across_l, aniso;
+  for (size_t k = 0; k < probed.size(); ++k) {
+    if (!(across[k].contrast >= p.min_contrast) || !(across[k].spread <= p.max_spread_px)) continue;
+    const double l = out.samples[probed[k]].est.length;
+    along_l.push_back(l);
+    across_l.push_back(across[k].length);
+    aniso.push_back(l - across[k].length);
+  }
+  if (!aniso.empty()) {
+    out.evidence.probes = int(aniso.size());
+    out.evidence.along_median_px = *median(along_l);
+    out.evidence.across_median_px = *median(across_l);
+    out.evidence.anisotropy_median_px = *median(aniso);
+  }
   // Step 4: per-pixel fields.
   const float nan = std::numeric_limits<float>::quiet_NaN();
   out.blur = nn::Tensor::zeros({2, H, W});

@@ -16,12 +16,19 @@
 //   4. writes K = L f/|f| to every pixel of the sample's grid cell (the
 //      pixel's own flow direction, the sample's length). Pixels of cells
 //      without a measurement get NaN, which the method counts as "blur not
-//      measured" (est::PixelTest::BlurNotMeasured), apart from short blur.
+//      measured" (est::PixelTest::BlurNotMeasured), apart from short blur;
+//   5. measures up to `across_probes` of the measured samples again with the
+//      patch turned 90 degrees: across the flow there is no motion blur, so
+//      that reading is the image's own softness (upscaling, focus, codec) as
+//      the model sees it. The frame's median of along - across (the
+//      anisotropy) says whether the blur along the flow is resolved at all:
+//      the model reads a soft photo as 1-1.5 px of blur in every direction.
 #pragma once
 #include <cstdint>
 #include <string>
 #include <vector>
 
+#include "estimator/method.h"
 #include "models/interfaces.h"
 #include "nn/tensor.h"
 
@@ -39,6 +46,9 @@ struct FlowGuidedParams {
   float min_contrast = 0.02f;            // grey std (0..1) below: flat, not measurable
   float max_spread_px = 1.5f;            // length distribution std above: ambiguous
   float top_margin_px = 1.0f;            // lengths within this of the model's maximum: out of range
+  // Step 5: measured samples also read across the flow (0: none). With the
+  // defaults the model runs 972 + 128 = 1100 patches per 640x480 frame.
+  int across_probes = 128;
 };
 
 enum class SampleFate : uint8_t {
@@ -71,6 +81,7 @@ struct FlowGuidedField {
   nn::Tensor confidence;  // (1,H,W) the model's mass within 1 px; 0 where not measured
   std::vector<LengthSample> samples;
   std::vector<int64_t> fate_counts;  // (kSampleFates)
+  BlurEvidence evidence;             // step 5's summary for the method
 };
 
 // flow (2,H,W) gives the direction (and, for the tests, the magnitude) at

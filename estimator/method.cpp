@@ -177,11 +177,13 @@ int border_margin_px(const nn::Tensor& flow, const MethodParams& p) {
   return std::min(m, cap);
 }
 
-FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index) {
+FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index,
+                           const BlurEvidence& evidence) {
   check_fields(flow, blur);
   const int H = flow.h(), W = flow.w();
   FrameRecord r;
   r.frame = frame_index;
+  r.evidence = evidence;
   std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg, p.min_blur_px);
   r.border_px = border_margin_px(flow, p);
   // The band is excluded from the patch search as well, so that no selected
@@ -219,6 +221,16 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     r.short_blur = true;
     r.reason = "insufficient blur: " + std::to_string(short_px) + " measured pixels have blur <= " +
                format_number("%.2f", p.min_blur_px) + " px, " + std::to_string(r.valid_pixels) + " pass";
+    return r;
+  }
+  if (p.short_blur_rule && p.min_anisotropy_px > 0 && evidence.probes >= kMinAnisotropyProbes &&
+      evidence.anisotropy_median_px <= p.min_anisotropy_px && evidence.along_median_px < kUnresolvedBlurPx &&
+      r.measured_pixels > 0) {
+    r.short_blur = r.unresolved = true;
+    r.reason = "insufficient blur: along the flow the blur reads " + format_number("%.2f", evidence.along_median_px) +
+               " px and across it " + format_number("%.2f", evidence.across_median_px) +
+               " px (median over " + std::to_string(evidence.probes) +
+               " samples): no longer than the image's own softness";
     return r;
   }
   if (r.valid_pixels == 0) {
@@ -384,6 +396,7 @@ Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams&
       // (With the rule on, a frame with short blur and no valid pixel is a short_blur frame too.)
       if (p.short_blur_rule && r.short_blur) {
         ++a.frames_short_blur;
+        a.frames_unresolved += r.unresolved;
         if (r.motion_q90_px > 0) short_motion.push_back(r.motion_q90_px);
       }
     }
@@ -394,7 +407,10 @@ Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams&
     a.insufficient_blur = true;
     a.motion_px = *median(short_motion);
     a.cutoff_px = min_blur_px;
-    a.alpha_upper_bound = (min_blur_px + kShortBlurMarginPx) / a.motion_px;
+    a.length_margin_px = kShortBlurMarginPx;
+    if (a.frames_unresolved > 0)
+      a.length_margin_px = std::max(kShortBlurMarginPx, kUnresolvedBlurPx - min_blur_px);
+    a.alpha_upper_bound = (min_blur_px + a.length_margin_px) / a.motion_px;
     return a;
   }
   a.alpha = median(v);

@@ -83,10 +83,32 @@ struct MethodParams {
   // says what was used).
   int border_px = 0;
   bool border_from_flow = false;
+  // Not the paper (with short_blur_rule and a source that gives
+  // BlurEvidence): a frame whose median anisotropy (along - across the flow)
+  // is at or below this has no blur the source can tell from the image's own
+  // softness, and gives the verdict "insufficient blur" instead of an
+  // alpha_patch, provided its median length along the flow is itself below
+  // kUnresolvedBlurPx (a long blur across the patch is outside what the
+  // model was trained on, so a long along-reading is trusted as it is).
+  // 0: off. The flow-guided default is kFlowGuidedMinAnisotropyPx.
+  double min_anisotropy_px = 0;
 };
+
+// At least this many across-flow probes before the anisotropy rule speaks.
+inline constexpr int kMinAnisotropyProbes = 16;
 
 // The margin estimate_frame uses for one pair: see MethodParams::border_px.
 int border_margin_px(const nn::Tensor& flow, const MethodParams& p);
+
+// What a blur source knows about a frame beyond its per-pixel K. The
+// flow-guided source measures some samples across the flow as well as along
+// it (flow_guided.h, step 5); `probes` == 0 means no such evidence.
+struct BlurEvidence {
+  int probes = 0;                // samples read both along and across the flow
+  double along_median_px = 0;    // median length along the flow over them
+  double across_median_px = 0;   // median length across the flow (the image's own softness)
+  double anisotropy_median_px = 0;  // median of along - across
+};
 
 // Per-pixel classification, row-major (H*W). flow, blur: (2,H,W), same shape.
 std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg,
@@ -133,9 +155,12 @@ struct FrameRecord {
   // patch's valid pixels, counted per independent blur measurement.
   double alpha_sd = 0;
   int border_px = 0;               // the border margin of this pair (MethodParams::border_px)
+  BlurEvidence evidence;           // the blur source's (probes == 0: none)
+  bool unresolved = false;         // short_blur because the anisotropy rule fired
 };
 
-FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index);
+FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index,
+                           const BlurEvidence& evidence = {});
 
 // Median; for an even count the mean of the two middle values. nullopt if empty.
 std::optional<double> median(std::vector<double> v);
@@ -175,19 +200,32 @@ inline constexpr double kNearCutoffBlurPx = 2.0;
 // measured at or below the cutoff c is taken to be shorter than c + this
 // (the flow-guided length model's median error is 0.1-0.3 px, docs/RESULTS.md).
 inline constexpr double kShortBlurMarginPx = 0.5;
+// The flow-guided anisotropy threshold and the blur it leaves unresolved:
+// measured on held-out photos (docs/RESULTS.md, "Anisotropy"), the median
+// of along - across stays at or below 0.3 px up to about 1.5 px of blur and
+// is above 0.4 px from 2 px, on sharp and on 1.64x-upscaled photos. A frame
+// the rule calls unresolved is therefore taken to have less than
+// kUnresolvedBlurPx of blur: alpha < kUnresolvedBlurPx / N.
+inline constexpr double kFlowGuidedMinAnisotropyPx = 0.3;
+inline constexpr double kUnresolvedBlurPx = 2.0;
 
 struct Aggregate {
   std::optional<double> alpha;  // median of the frames' alpha_patch
   Interval interval;            // 95% interval (valid when alpha)
   int frames_used = 0;
   int frames_skipped = 0;
-  int frames_short_blur = 0;    // frames whose measured blur was mostly at or below the cutoff
+  int frames_short_blur = 0;    // frames whose measured blur was mostly at or below the cutoff, or unresolved
+  int frames_unresolved = 0;    // of those, the frames the anisotropy rule stopped
   // "Insufficient blur" (only with MethodParams::short_blur_rule; the
   // paper's path is unchanged): no alpha, but the evidence bounds it. When the
   // motion is N px per frame (motion_px: the median over those frames of
   // their 90th-percentile |f|) and the blur reads below the cutoff c, then
-  // alpha < (c + kShortBlurMarginPx) / N.
+  // alpha < (c + kShortBlurMarginPx) / N. When any of those frames was
+  // unresolved (the anisotropy rule), the blur is only known to be below
+  // kUnresolvedBlurPx, and the bound is max(c + margin, kUnresolvedBlurPx) / N
+  // (cutoff_px + length_margin_px is then that length).
   bool insufficient_blur = false;
+  double length_margin_px = 0;  // what the bound adds to cutoff_px
   double alpha_upper_bound = 0, motion_px = 0, cutoff_px = 0;
   std::vector<std::string> warnings;  // the rules above that fired (empty without an estimate)
 };

@@ -104,7 +104,9 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
     PairFields p;
     p.frame = j;
     p.flow = flow.flow(a, b);  // (2,H,W)
-    p.blur = blur.blur(a, p.flow);  // (2,H,W)
+    BlurFields k = blur.blur(a, p.flow);
+    p.blur = std::move(k.blur);  // (2,H,W)
+    p.evidence = k.evidence;
     if (p.flow.shape() != nn::Shape{2, a.height, a.width} || p.blur.shape() != nn::Shape{2, a.height, a.width})
       throw Error(ErrorKind::Internal, "network output " + p.flow.shape().str() + " / " + p.blur.shape().str() +
                                            " does not match the frame size");

@@ -21,6 +21,12 @@ struct PairFields {
   int64_t frame = 0;  // index of F_i
   nn::Tensor flow;    // (2,H,W): RAFT F_i -> F_{i+1}
   nn::Tensor blur;    // (2,H,W): blur vectors of F_i (NaN where the source could not measure)
+  BlurEvidence evidence;  // the source's per-frame evidence (probes == 0: none)
+};
+
+struct BlurFields {
+  nn::Tensor blur;        // (2,H,W)
+  BlurEvidence evidence;  // (probes == 0: none)
 };
 
 // Where the blur vectors K of F_i come from (`--blur`): the paper's per-pixel
@@ -30,7 +36,7 @@ class BlurSource {
  public:
   virtual ~BlurSource() = default;
   virtual std::string name() const = 0;
-  virtual nn::Tensor blur(const models::RgbImage& a, const nn::Tensor& flow) = 0;  // (2,H,W)
+  virtual BlurFields blur(const models::RgbImage& a, const nn::Tensor& flow) = 0;
 };
 
 class PaperBlurSource : public BlurSource {
@@ -38,7 +44,7 @@ class PaperBlurSource : public BlurSource {
   explicit PaperBlurSource(models::BlurModel& m) : m_(m) {}
   explicit PaperBlurSource(std::unique_ptr<models::BlurModel> m) : owned_(std::move(m)), m_(*owned_) {}
   std::string name() const override { return m_.name(); }
-  nn::Tensor blur(const models::RgbImage& a, const nn::Tensor&) override { return m_.blur(a).blur; }
+  BlurFields blur(const models::RgbImage& a, const nn::Tensor&) override { return {m_.blur(a).blur, {}}; }
 
  private:
   std::unique_ptr<models::BlurModel> owned_;
@@ -50,8 +56,9 @@ class FlowGuidedBlurSource : public BlurSource {
   FlowGuidedBlurSource(std::unique_ptr<models::BlurLengthModel> m, const FlowGuidedParams& p)
       : m_(std::move(m)), p_(p) {}
   std::string name() const override { return m_->name(); }
-  nn::Tensor blur(const models::RgbImage& a, const nn::Tensor& flow) override {
-    return flow_guided_blur(a, flow, *m_, p_).blur;
+  BlurFields blur(const models::RgbImage& a, const nn::Tensor& flow) override {
+    FlowGuidedField f = flow_guided_blur(a, flow, *m_, p_);
+    return {std::move(f.blur), f.evidence};
   }
 
  private:
@@ -85,6 +92,11 @@ BlurSourceChoice open_blur_source(const std::string& requested, const std::strin
 inline constexpr int kFlowGuidedBorderPx = 2;
 inline constexpr int kPaperBorderPx = 30;
 void apply_border_option(const std::string& option, const std::string& blur_kind, MethodParams& p);
+inline constexpr const char* kMinAnisotropyOptionHelp =
+    "Flow-guided: a frame whose median blur along the flow exceeds the median across it by no more than this "
+    "(px) has no resolved blur and gives 'insufficient blur' (0: off)";
+inline constexpr const char* kAcrossProbesOptionHelp =
+    "Flow-guided: measured samples read across the flow as well, for the anisotropy test (0: none)";
 inline constexpr const char* kBorderOptionHelp =
     "No pixel within this many px of the frame's edge counts, and no patch overlaps it: auto (the blur source's "
     "own margin, widened to the pair's largest displacement) or a number (0: none, the paper)";

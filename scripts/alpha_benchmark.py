@@ -71,6 +71,23 @@ def main():
             row["estimate"] = res.get("alpha")
             row["interval"] = res.get("interval", {}).get("alpha")
             row["bound"] = res.get("alpha_upper_bound")
+            # Selected patches that overlap the frame's outermost `edge` px
+            # (the issue "Real footage" asks that none overlaps the border
+            # margin): with the margin, edge = each frame's border_px; the
+            # count against a fixed 8 px band compares runs with and without.
+            w, h = res.get("input", {}).get("width"), res.get("input", {}).get("height")
+            def touching(edge_of):
+                n = 0
+                for f in res.get("frames", []):
+                    p = f.get("patch")
+                    if not p or w is None:
+                        continue
+                    e = edge_of(f)
+                    n += p["x"] < e or p["y"] < e or p["x"] + p["size"] > w - e or p["y"] + p["size"] > h - e
+                return n
+            row["patches"] = sum(1 for f in res.get("frames", []) if f.get("patch"))
+            row["patches_in_margin"] = touching(lambda f: f.get("border_px", 0))
+            row["patches_within_8px_of_edge"] = touching(lambda f: 8)
             rows.append(row)
             print("%d/%d %s: true %.4f, %s" % (i + 1, len(found), row["clip"], row["alpha"],
                                              ("%.4f" % row["estimate"]) if row["estimate"] is not None else
@@ -117,6 +134,9 @@ def main():
     text = "\n".join(lines)
     print(text)
     print("%d clips in %.0f s; estimate args: %s" % (len(rows), secs, " ".join(extra) or "(defaults)"))
+    print("selected patches: %d; overlapping their frame's border margin: %d; within 8 px of the edge: %d" % (
+        sum(r["patches"] for r in rows), sum(r["patches_in_margin"] for r in rows),
+        sum(r["patches_within_8px_of_edge"] for r in rows)))
     if a.markdown:
         open(a.markdown, "w").write(text + "\n")
     if a.json:

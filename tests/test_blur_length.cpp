@@ -4,9 +4,11 @@
 // its reference; the weight checks; and the flow-guided field's contract.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <numeric>
+#include <random>
 
 #include "estimator/flow_guided.h"
 #include "golden.h"
@@ -272,6 +274,62 @@ TEST(FlowGuided, IncoherentFlowIsNotMeasured) {
   }
   EXPECT_GT(straddling, 0);
   EXPECT_EQ(dropped, straddling);
+}
+
+// Step 5 of the flow-guided source: the same soft, isotropic texture reads
+// about as long across the flow as along it when nothing moves during the
+// exposure (anisotropy near 0), and much longer along it under an 8 px box
+// blur along the flow.
+TEST(FlowGuided, AcrossProbesTellBlurFromTheImagesOwnSoftness) {
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  const int W = 240, H = 180;
+  // Hash noise, softened by two 3x3 box passes (isotropic).
+  std::vector<float> g(size_t(W) * H), t(g.size());
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> U(0.f, 1.f);
+  for (float& v : g) v = U(rng);
+  for (int pass = 0; pass < 2; ++pass) {
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        float acc = 0;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx)
+            acc += g[size_t(std::clamp(y + dy, 0, H - 1)) * W + std::clamp(x + dx, 0, W - 1)];
+        t[size_t(y) * W + x] = acc / 9;
+      }
+    g.swap(t);
+  }
+  auto image = [&](int box) {  // a horizontal box blur of `box` px (integer shifts: exact)
+    ss::models::RgbImage img;
+    img.width = W;
+    img.height = H;
+    img.rgb.resize(size_t(W) * H * 3);
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        double acc = 0;
+        for (int k = 0; k < box; ++k) acc += g[size_t(y) * W + std::clamp(x - box / 2 + k, 0, W - 1)];
+        const uint8_t v = uint8_t(std::lround(std::clamp(40 + 175 * acc / box, 0.0, 255.0)));
+        for (int c = 0; c < 3; ++c) img.rgb[3 * (size_t(y) * W + x) + c] = v;
+      }
+    return img;
+  };
+  ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, H, W});
+  std::fill_n(flow.channel(0), flow.plane(), 10.f);  // 10 px to the right
+  ss::est::FlowGuidedParams p;
+  p.stride = 6;
+  p.max_samples = 0;
+  const ss::est::FlowGuidedField fs = ss::est::flow_guided_blur(image(1), flow, net, p);
+  const ss::est::BlurEvidence sharp = fs.evidence;
+  const ss::est::BlurEvidence blurred = ss::est::flow_guided_blur(image(8), flow, net, p).evidence;
+  ASSERT_GE(sharp.probes, 100);
+  ASSERT_GE(blurred.probes, 100);
+  EXPECT_LE(sharp.probes, p.across_probes);
+  EXPECT_LE(std::abs(sharp.anisotropy_median_px), 0.3) << sharp.along_median_px << " " << sharp.across_median_px;
+  EXPECT_GT(blurred.anisotropy_median_px, 4.0) << blurred.along_median_px << " " << blurred.across_median_px;
+  EXPECT_NEAR(blurred.along_median_px, 8.0, 1.5);
+  // No probes asked for: no evidence.
+  p.across_probes = 0;
+  EXPECT_EQ(ss::est::flow_guided_blur(image(8), flow, net, p).evidence.probes, 0);
 }
 
 }  // namespace

@@ -352,3 +352,59 @@ TEST(EstimatorMethod, BorderFromFlowIsTheLargestDisplacementCappedToFitAPatch) {
   EXPECT_EQ(border_margin_px(f, p), 25);
   EXPECT_TRUE(estimate_frame(f, field(60, 90, 0.6f * 3, 0.6f * 4), p, 0).alpha.has_value());
 }
+
+// The anisotropy rule (flow-guided): a frame whose blur along the flow is no
+// longer than across it is "insufficient blur", and the clip's bound then
+// uses kUnresolvedBlurPx, not the 1 px cutoff.
+TEST(EstimatorMethod, UnresolvedBlurIsInsufficientWithTheWiderBound) {
+  nn::Tensor f = field(40, 40, 10, 0);   // (2,40,40): 10 px per frame
+  nn::Tensor k = field(40, 40, 1.6f, 0); // (2,40,40): reads 1.6 px along the flow everywhere
+  MethodParams p;
+  p.patch = 10;
+  p.short_blur_rule = true;
+  p.min_anisotropy_px = kFlowGuidedMinAnisotropyPx;
+  BlurEvidence soft;  // the texture reads 1.5 px across the flow too
+  soft.probes = 64;
+  soft.along_median_px = 1.6;
+  soft.across_median_px = 1.5;
+  soft.anisotropy_median_px = 0.1;
+  const FrameRecord r = estimate_frame(f, k, p, 0, soft);
+  EXPECT_FALSE(r.alpha.has_value());
+  EXPECT_TRUE(r.short_blur);
+  EXPECT_TRUE(r.unresolved);
+  EXPECT_NE(r.reason.find("own softness"), std::string::npos) << r.reason;
+  const Aggregate a = aggregate({r, r, r}, p);
+  ASSERT_TRUE(a.insufficient_blur);
+  EXPECT_EQ(a.frames_unresolved, 3);
+  EXPECT_NEAR(a.alpha_upper_bound, kUnresolvedBlurPx / 10.0, 1e-9);
+  EXPECT_NEAR(a.cutoff_px + a.length_margin_px, kUnresolvedBlurPx, 1e-12);
+
+  // Each condition matters: clear anisotropy, too few probes, a long
+  // along-reading, the rule off, or no evidence at all give the estimate.
+  auto estimates = [&](BlurEvidence e, double min_aniso) {
+    MethodParams q = p;
+    q.min_anisotropy_px = min_aniso;
+    const FrameRecord s = estimate_frame(f, k, q, 0, e);
+    return s.alpha.has_value() && !s.unresolved;
+  };
+  BlurEvidence clear = soft;
+  clear.anisotropy_median_px = 0.5;
+  EXPECT_TRUE(estimates(clear, kFlowGuidedMinAnisotropyPx));
+  BlurEvidence few = soft;
+  few.probes = kMinAnisotropyProbes - 1;
+  EXPECT_TRUE(estimates(few, kFlowGuidedMinAnisotropyPx));
+  BlurEvidence longer = soft;
+  longer.along_median_px = kUnresolvedBlurPx;
+  longer.anisotropy_median_px = -3;
+  EXPECT_TRUE(estimates(longer, kFlowGuidedMinAnisotropyPx));
+  EXPECT_TRUE(estimates(soft, 0));
+  EXPECT_TRUE(estimates(BlurEvidence{}, kFlowGuidedMinAnisotropyPx));
+  EXPECT_NEAR(*estimate_frame(f, k, p, 0, clear).alpha, 0.16, 1e-6);
+
+  // Frames stopped by the 1 px cutoff alone keep the narrower bound.
+  nn::Tensor short_k = field(40, 40, 0.5f, 0);  // (2,40,40)
+  const Aggregate b = aggregate({estimate_frame(f, short_k, p, 0), estimate_frame(f, short_k, p, 1)}, p);
+  ASSERT_TRUE(b.insufficient_blur);
+  EXPECT_EQ(b.frames_unresolved, 0);
+  EXPECT_NEAR(b.alpha_upper_bound, (1.0 + kShortBlurMarginPx) / 10.0, 1e-9);
+}
