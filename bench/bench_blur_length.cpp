@@ -1,9 +1,9 @@
 // The flow-guided blur source at 640x480 (the budget: <= 150 ms per
 // frame on 2 threads, resampling included): flow probe, oriented resampling,
 // the blur-length model and the per-pixel field, for a uniform 12 px pan
-// (every sample inside the frame is measured): the default (at most 768
-// samples along the flow, 256 of them also read across it), the same
-// without the across probes, more samples, and stride 8. Reports wall time
+// (every sample inside the frame is measured): the default (at most 1024
+// samples along the flow, 128 of them also read across it), the same
+// without the across probes, 768 + 256, more samples, and stride 8. Reports wall time
 // per frame and the patches the model ran on (along + across).
 //   ss_bench --benchmark_filter=BM_FlowGuided
 // Weights: weights/blurlength.h5 (speed does not depend on their values).
@@ -47,12 +47,12 @@ void BM_FlowGuided(benchmark::State& st) {
 
 BENCHMARK(BM_FlowGuided)
     ->ArgNames({"threads", "max_samples", "across_probes"})
-    ->Args({1, 768, 256})
-    ->Args({2, 768, 256})
-    ->Args({2, 768, 0})
+    ->Args({1, 1024, 128})
+    ->Args({2, 1024, 128})
     ->Args({2, 1024, 0})
-    ->Args({2, 2048, 256})
-    ->Args({2, 0, 256})
+    ->Args({2, 768, 256})
+    ->Args({2, 2048, 128})
+    ->Args({2, 0, 128})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->Iterations(5);

@@ -85,6 +85,9 @@ SubcommandRegistrar reg(40, [](CLI::App& app) {
   c->add_flag("--no-noise", args->no_noise, "No sensor noise");
   c->add_option("--full-well", s.full_well, "Electrons at full white (shot noise)")->capture_default_str();
   c->add_option("--read-noise", s.read_noise, "Read noise, electrons")->capture_default_str();
+  c->add_flag("--stabilise", s.stabilise,
+              "Translate every frame after its exposure by the camera pan (electronic stabilisation): the blur stays, "
+              "the motion between frames goes");
   c->add_option("--drop", s.drop, "Keep every K-th rendered frame (alpha' = alpha/K)")->capture_default_str();
   c->add_option("--duplicate", s.duplicate, "Repeat every K-th frame (0: off)")->capture_default_str();
   c->add_option("--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")

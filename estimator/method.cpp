@@ -224,7 +224,7 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     return r;
   }
   if (p.short_blur_rule && p.min_anisotropy_px > 0 && evidence.probes >= kMinAnisotropyProbes &&
-      evidence.anisotropy_median_px <= p.min_anisotropy_px && evidence.along_median_px < kUnresolvedBlurPx &&
+      evidence.anisotropy_median_px <= p.min_anisotropy_px && evidence.along_median_px < kUnresolvedAlongMaxPx &&
       r.measured_pixels > 0) {
     r.short_blur = r.unresolved = true;
     r.reason = "insufficient blur: along the flow the blur reads " + format_number("%.2f", evidence.along_median_px) +

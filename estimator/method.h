@@ -88,7 +88,7 @@ struct MethodParams {
   // is at or below this has no blur the source can tell from the image's own
   // softness, and gives the verdict "insufficient blur" instead of an
   // alpha_patch, provided its median length along the flow is itself below
-  // kUnresolvedBlurPx (a long blur across the patch is outside what the
+  // kUnresolvedAlongMaxPx (a long blur across the patch is outside what the
   // model was trained on, so a long along-reading is trusted as it is).
   // 0: off. The flow-guided default is kFlowGuidedMinAnisotropyPx.
   double min_anisotropy_px = 0;
@@ -200,14 +200,18 @@ inline constexpr double kNearCutoffBlurPx = 2.0;
 // measured at or below the cutoff c is taken to be shorter than c + this
 // (the flow-guided length model's median error is 0.1-0.3 px, docs/RESULTS.md).
 inline constexpr double kShortBlurMarginPx = 0.5;
-// The flow-guided anisotropy threshold and the blur it leaves unresolved:
-// measured on held-out photos (docs/RESULTS.md, "Anisotropy"), the median
-// of along - across stays at or below 0.3 px up to about 1.5 px of blur and
-// is above 0.4 px from 2 px, on sharp and on 1.64x-upscaled photos. A frame
-// the rule calls unresolved is therefore taken to have less than
-// kUnresolvedBlurPx of blur: alpha < kUnresolvedBlurPx / N.
+// The flow-guided anisotropy threshold and the blur it leaves unresolved.
+// On held-out photos (docs/RESULTS.md, "Anisotropy") the median of
+// along - across stays at or below 0.3 px up to about 1.5 px of blur and is
+// above 0.4 px from 2 px, on sharp and on 1.64x-upscaled photos; but on the
+// H.264 BSD-like clips one clip with 2.45 px of true blur (whose texture the
+// model under-reads) was called unresolved on 3 of 5 frames. A frame the
+// rule calls unresolved is therefore taken to have less than
+// kUnresolvedBlurPx = 3 px of blur: alpha < 3 / N. The rule also needs the
+// median along-reading below kUnresolvedAlongMaxPx.
 inline constexpr double kFlowGuidedMinAnisotropyPx = 0.3;
-inline constexpr double kUnresolvedBlurPx = 2.0;
+inline constexpr double kUnresolvedBlurPx = 3.0;
+inline constexpr double kUnresolvedAlongMaxPx = 2.0;
 
 struct Aggregate {
   std::optional<double> alpha;  // median of the frames' alpha_patch

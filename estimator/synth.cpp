@@ -131,7 +131,16 @@ void SynthRenderer::background_position(double x0, double y0, double t, double* 
   *y = cy + spec_.pan_y * s + m * (std::sin(th) * dx + std::cos(th) * dy);
 }
 
-void SynthRenderer::scene_at(double t, nn::Tensor& out) const {
+void SynthRenderer::stabiliser_shift(double t, double* sx, double* sy) const {
+  *sx = *sy = 0;
+  if (!spec_.stabilise) return;
+  const double tc = t + 0.5 * spec_.alpha;  // mid-exposure
+  const double s = tc + 0.5 * spec_.accel * tc * tc;
+  *sx = spec_.pan_x * s;
+  *sy = spec_.pan_y * s;
+}
+
+void SynthRenderer::scene_at(double t, nn::Tensor& out, double shift_x, double shift_y) const {
   const int W = spec_.width, H = spec_.height;
   const double cx = 0.5 * (W - 1), cy = 0.5 * (H - 1);
   const double scx = 0.5 * (src_.w() - 1), scy = 0.5 * (src_.h() - 1);
@@ -151,14 +160,15 @@ void SynthRenderer::scene_at(double t, nn::Tensor& out) const {
     float px[3], ob[3];
     for (int x = 0; x < W; ++x) {
       // Inverse camera: output pixel -> source point.
-      const double ux = x - cx - dx, uy = y - cy - dy;
+      const double X = x + shift_x, Y = y + shift_y;
+      const double ux = X - cx - dx, uy = Y - cy - dy;
       sample_clamped(src_, scx + k * (ct * ux + st * uy), scy + k * (-st * ux + ct * uy), px);
       for (const Obj& o : objs) {
-        const double d = std::hypot(x - o.x, y - o.y);
+        const double d = std::hypot(X - o.x, Y - o.y);
         // One pixel of anti-aliased edge keeps the object's boundary motion smooth.
         const double cover = std::clamp(o.r - d + 0.5, 0.0, 1.0);
         if (cover <= 0) continue;
-        sample_clamped(src_, o.tx + (x - o.x) / base_scale_, o.ty + (y - o.y) / base_scale_, ob);
+        sample_clamped(src_, o.tx + (X - o.x) / base_scale_, o.ty + (Y - o.y) / base_scale_, ob);
         for (int c = 0; c < 3; ++c) px[c] = float(px[c] * (1 - cover) + ob[c] * cover);
       }
       for (int c = 0; c < 3; ++c) out.at(c, y, x) = px[c];
@@ -235,6 +245,7 @@ SynthSpec spec_from_truth(const nlohmann::json& j) {
     }
     const auto& t = j.at("tampering");
     s.drop = t.at("drop");
+    s.stabilise = j.value("stabilised", false);
     s.duplicate = t.at("duplicate");
     s.insert_blended = t.at("insert_blended");
     s.frames = int(j.at("frames").size());
@@ -254,8 +265,10 @@ nn::Tensor SynthRenderer::render_exposure_linear(double t) const {
   nn::Tensor acc = nn::Tensor::zeros({3, spec_.height, spec_.width});  // (3,H,W)
   nn::Tensor sub = nn::Tensor::zeros({3, spec_.height, spec_.width});  // (3,H,W)
   const int n = subframes_;
+  double sx, sy;
+  stabiliser_shift(t, &sx, &sy);
   for (int j = 0; j < n; ++j) {
-    scene_at(t + spec_.alpha * (j + 0.5) / n, sub);
+    scene_at(t + spec_.alpha * (j + 0.5) / n, sub, sx, sy);
     const size_t N = acc.numel();
     float* a = acc.data();
     const float* b = sub.data();
@@ -318,8 +331,12 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
     background_position(cx, cy, t + spec_.drop, &x1, &y1);
     double x0, y0;
     background_position(cx, cy, t, &x0, &y0);
-    // Motion of the frame centre's content to the next rendered frame.
-    f["center_motion_px"] = {x1 - x0, y1 - y0};
+    // Motion of the frame centre's content to the next rendered frame (in
+    // the output frames: after the stabiliser's translation).
+    double s0x, s0y, s1x, s1y;
+    stabiliser_shift(t, &s0x, &s0y);
+    stabiliser_shift(t + spec_.drop, &s1x, &s1y);
+    f["center_motion_px"] = {x1 - x0 - (s1x - s0x), y1 - y0 - (s1y - s0y)};
     return f;
   };
   for (int k = 0; k < spec_.frames; ++k) {
@@ -375,6 +392,7 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
     j["objects"] = objs;
     j["noise"] = spec_.noise ? json{{"full_well_e", spec_.full_well}, {"read_noise_e", spec_.read_noise}} : json();
     j["tampering"] = {{"drop", spec_.drop}, {"duplicate", spec_.duplicate}, {"insert_blended", spec_.insert_blended}};
+    j["stabilised"] = spec_.stabilise;
     j["frames"] = frames;
   }
   return out;

@@ -50,6 +50,12 @@ struct SynthSpec {
   // insert_blended > 0 inserts the 50/50 blend of frames k and k+1 after every
   // insert_blended-th frame.
   int drop = 1, duplicate = 0, insert_blended = 0;
+  // Electronic stabilisation: every frame is translated AFTER its exposure
+  // by the camera pan at its mid-exposure time, so the content stays in place
+  // from frame to frame while the blur of the pan during the exposure
+  // remains. The flow then no longer describes the motion during the
+  // exposure: no alpha can be measured, and the right answer is a verdict.
+  bool stabilise = false;
 };
 
 // Source image in linear light, (3, H, W), floats in [0, 1].
@@ -94,7 +100,11 @@ class SynthRenderer {
   nn::Tensor true_motion(double t, double dt) const;
 
  private:
-  void scene_at(double t, nn::Tensor& out) const;
+  // The scene at time t; output pixel (x, y) shows scene point
+  // (x + shift_x, y + shift_y) (SynthSpec::stabilise's translation).
+  void scene_at(double t, nn::Tensor& out, double shift_x = 0, double shift_y = 0) const;
+  // SynthSpec::stabilise's translation of the frame opening at t (0 without).
+  void stabiliser_shift(double t, double* sx, double* sy) const;
   SynthSpec spec_;
   nn::Tensor src_;  // (3,Hs,Ws) linear
   double base_scale_ = 1;  // output px per source px at t = 0

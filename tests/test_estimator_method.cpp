@@ -394,7 +394,7 @@ TEST(EstimatorMethod, UnresolvedBlurIsInsufficientWithTheWiderBound) {
   few.probes = kMinAnisotropyProbes - 1;
   EXPECT_TRUE(estimates(few, kFlowGuidedMinAnisotropyPx));
   BlurEvidence longer = soft;
-  longer.along_median_px = kUnresolvedBlurPx;
+  longer.along_median_px = kUnresolvedAlongMaxPx;
   longer.anisotropy_median_px = -3;
   EXPECT_TRUE(estimates(longer, kFlowGuidedMinAnisotropyPx));
   EXPECT_TRUE(estimates(soft, 0));

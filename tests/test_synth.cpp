@@ -264,3 +264,41 @@ TEST(Synth, SpecRoundTripsThroughTheGroundTruth) {
   const nn::Tensor m1 = r.true_motion(1, 0.4), m2 = r2.true_motion(1, 0.4);  // (2,32,48) each
   for (size_t i = 0; i < m1.numel(); ++i) ASSERT_FLOAT_EQ(m1.data()[i], m2.data()[i]);
 }
+
+// --stabilise: every frame translated after its exposure by the camera pan at
+// mid-exposure. For a pure pan all frames then show the same, blurred image
+// (no motion between frames, the blur of the pan during the exposure), and
+// the ground truth says so.
+TEST(Synth, StabilisedPanKeepsTheBlurAndRemovesTheMotion) {
+  SynthSpec s = still_spec(160, 120);
+  s.pan_x = 8;
+  s.pan_y = 4;
+  s.alpha = 0.5;
+  s.frames = 3;
+  const models::RgbImage src = procedural_texture(200, 150, 5);
+  SynthSpec plain_spec = s;
+  s.stabilise = true;
+  const SynthRenderer stab(s, src), plain(plain_spec, src);
+  const nn::Tensor a0 = stab.render_exposure_linear(0), a2 = stab.render_exposure_linear(2);  // (3,120,160) each
+  const nn::Tensor p0 = plain.render_exposure_linear(0), p2 = plain.render_exposure_linear(2);  // (3,120,160) each
+  double stab_diff = 0, plain_diff = 0, blur_diff = 0;
+  for (size_t i = 0; i < a0.numel(); ++i) {
+    stab_diff = std::max(stab_diff, double(std::abs(a0.data()[i] - a2.data()[i])));
+    plain_diff = std::max(plain_diff, double(std::abs(p0.data()[i] - p2.data()[i])));
+  }
+  EXPECT_LT(stab_diff, 1e-5);   // the same image in every frame
+  EXPECT_GT(plain_diff, 0.05);  // while the unstabilised clip moves
+  // The blur is the same as without stabilisation: frame 0 stabilised is the
+  // plain frame 0 moved by the pan at mid-exposure, (8, 4) x 0.25 = (2, 1) px.
+  for (int y = 10; y < 110; ++y)
+    for (int x = 10; x < 150; ++x)
+      for (int c = 0; c < 3; ++c)
+        blur_diff = std::max(blur_diff, double(std::abs(a0.at(c, y, x) - p0.at(c, y + 1, x + 2))));
+  EXPECT_LT(blur_diff, 1e-5);
+  nlohmann::json t;
+  stab.render_clip(&t);
+  EXPECT_TRUE(t["stabilised"].get<bool>());
+  EXPECT_NEAR(double(t["frames"][1]["center_motion_px"][0]), 0, 1e-9);
+  EXPECT_NEAR(double(t["frames"][1]["center_motion_px"][1]), 0, 1e-9);
+  EXPECT_TRUE(spec_from_truth(t).stabilise);
+}

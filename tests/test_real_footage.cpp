@@ -1,0 +1,126 @@
+// The real-footage regression set of the issue "Real footage": clips that the
+// test generates from the synthetic renderer's frames with ffmpeg, the way
+// real files differ from the renderer's output, each with its known right
+// answer (a number within 0.02 of the truth, or no number at all):
+//   * scaled and cropped (a 0.75x rescale after a crop): alpha is a ratio of
+//     lengths in the same frame, so it must not change;
+//   * H.264 at a low bitrate (300 kbit/s at 320x240, 15 fps);
+//   * electronically stabilised (synth --stabilise: frames translated after
+//     the exposure, so the blur stays and the motion between frames goes):
+//     no alpha can be measured, and none may be printed;
+//   * motion under 1 px per frame: nothing the method can measure.
+// One photo with real texture (opencv-doc's fruits.jpg, installed by
+// scripts/setup.sh), alpha 0.36, a 22.8 px/frame pan (8.2 px of blur).
+// Measured on the shipped weights: 0.350 (scaled and cropped), 0.355
+// (300 kbit/s). Not in the set because it fails: at 150 kbit/s the blur
+// reads short (0.307, interval 0.277-0.345, truth 0.36; docs/RESULTS.md).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+
+#include "nn/error.h"
+#include "test_env.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr double kAlpha = 0.36;
+const char* const kPhoto = "/usr/share/doc/opencv-doc/examples/data/fruits.jpg";
+
+class RealFootage : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    raft_ = ss::test::official_raft_small_h5(&why_);
+    if (raft_.empty()) GTEST_SKIP() << why_;
+    ASSERT_TRUE(ss::test::file_exists(kPhoto)) << kPhoto << " is missing: run scripts/setup.sh";
+    ASSERT_EQ(ss::test::run_command("ffmpeg -version >/dev/null 2>&1"), 0) << "ffmpeg is missing: run scripts/setup.sh";
+    // Its own scratch folder: the tests run in parallel under ctest -j2.
+    dir_ = fs::path(::testing::TempDir()) / "real_footage" /
+           ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override {
+    if (!dir_.empty()) fs::remove_all(dir_);
+  }
+
+  // synth's clip (PNG folder) of the photo with the given pan and options.
+  std::string synth(const std::string& name, double pan_x, double pan_y, const std::string& extra = "") {
+    const std::string out = (dir_ / name).string();
+    const std::string cmd = ss::test::cli_path() + " synth " + out + " --source " + kPhoto +
+                            " --width 320 --height 240 --frames 6 --fps 15 --alpha " + std::to_string(kAlpha) +
+                            " --pan-x " + std::to_string(pan_x) + " --pan-y " + std::to_string(pan_y) +
+                            " --seed 3 --quiet " + extra;
+    EXPECT_EQ(ss::test::run_command(cmd), 0) << cmd;
+    return out;
+  }
+  std::string ffmpeg(const std::string& args) {
+    const std::string cmd = "ffmpeg -loglevel error -y " + args;
+    EXPECT_EQ(ss::test::run_command(cmd), 0) << cmd;
+    return cmd;
+  }
+  struct Result {
+    int rc = -1;
+    nlohmann::json json;
+    std::string err;
+  };
+  Result estimate(const std::string& input) {
+    const std::string js = (dir_ / "r.json").string(), err = (dir_ / "err.txt").string();
+    fs::remove(js);
+    Result r;
+    r.rc = ss::test::run_command(ss::test::cli_path() + " estimate " + input + " --fps 15 --weights " + raft_ +
+                                 " --quiet --json " + js + " >/dev/null 2>" + err);
+    std::ifstream e(err);
+    std::stringstream s;
+    s << e.rdbuf();
+    r.err = s.str();
+    if (fs::exists(js)) r.json = nlohmann::json::parse(std::ifstream(js));
+    return r;
+  }
+
+  std::string raft_, why_;
+  fs::path dir_;
+};
+
+TEST_F(RealFootage, ScaledAndCroppedKeepsAlpha) {
+  const std::string base = synth("base", 22, 6);
+  const std::string sc = (dir_ / "scaled").string();
+  fs::create_directories(sc);
+  ffmpeg("-i " + base + "/frame_%05d.png -vf crop=288:208:16:16,scale=216:156 " + sc + "/f_%03d.png");
+  const Result r = estimate(sc);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(r.json["input"]["width"], 216);
+  EXPECT_NEAR(r.json["alpha"].get<double>(), kAlpha, 0.02);
+}
+
+TEST_F(RealFootage, LowBitrateH264KeepsAlpha) {
+  const std::string base = synth("base", 22, 6);
+  const std::string mp4 = (dir_ / "low.mp4").string();
+  ffmpeg("-framerate 15 -i " + base + "/frame_%05d.png -c:v libx264 -b:v 300k -pix_fmt yuv420p " + mp4);
+  const Result r = estimate(mp4);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_NEAR(r.json["alpha"].get<double>(), kAlpha, 0.02);
+}
+
+// The blur of a 22.8 px pan is in every frame, the motion between frames is
+// gone: whatever the tool says, it must not be an alpha.
+TEST_F(RealFootage, StabilisedClipGivesNoAlpha) {
+  const std::string stab = synth("stab", 22, 6, "--stabilise");
+  const Result r = estimate(stab);
+  EXPECT_EQ(r.rc, ss::exit_code(ss::ErrorKind::NoEstimate)) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "r.json") && r.json.contains("alpha") && !r.json["alpha"].is_null()) << r.json.dump();
+}
+
+TEST_F(RealFootage, MotionUnderOnePixelGivesNoAlpha) {
+  const std::string slow = synth("slow", 0.6, 0.3);
+  const Result r = estimate(slow);
+  EXPECT_EQ(r.rc, ss::exit_code(ss::ErrorKind::NoEstimate)) << r.err;
+  EXPECT_NE(r.err.find("flow<=1px"), std::string::npos) << r.err;
+}
+
+}  // namespace
