@@ -230,11 +230,8 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   // The border margin is the frame's, not the close-up's.
   const int band = pick->border_px;
   for (int y = 0; y < side; ++y)
-    for (int x = 0; x < side; ++x) {
-      const int X = x0 + x, Y = y0 + y;
-      if (X < band || Y < band || X >= f0.width - band || Y >= f0.height - band)
-        tests[size_t(y) * side + x] = est::PixelTest::InBorder;
-    }
+    for (int x = 0; x < side; ++x)
+      if (est::in_border(x0 + x, y0 + y, f0.width, f0.height, band)) tests[size_t(y) * side + x] = est::PixelTest::InBorder;
   const float blur_len = viz::blur_auto_max_len(bc);
   models::RgbImage mask = crop(f0, x0, y0, side, side);
   static const uint8_t colors[est::kPixelTests][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40},
@@ -353,11 +350,7 @@ void run_estimate(EstimateArgs& a) {
       j["fps"] = fps ? json(*fps) : json();
       j["settings"] = settings;
       j["input"] = {{"path", a.input}, {"width", info.width}, {"height", info.height}};
-      io::write_atomically(a.json_out, [&](const std::string& tmp) {
-        std::ofstream f(tmp);
-        f << j.dump(2) << "\n";
-        if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
-      });
+      io::write_json(a.json_out, j);
     }
     throw Error(ErrorKind::NoEstimate, "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
                                            " px per frame, blur below " + fmt("%.2f", agg.cutoff_px) + " px)");
@@ -437,11 +430,7 @@ void run_estimate(EstimateArgs& a) {
       fr.push_back(e);
     }
     j["frames"] = fr;
-    io::write_atomically(a.json_out, [&](const std::string& tmp) {
-      std::ofstream f(tmp);
-      f << j.dump(2) << "\n";
-      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
-    });
+    io::write_json(a.json_out, j);
   }
   if (!a.csv_out.empty()) {
     io::write_atomically(a.csv_out, [&](const std::string& tmp) {

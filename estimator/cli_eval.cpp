@@ -244,16 +244,10 @@ void run_eval(EvalArgs& a) {
       if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.csv_out);
     });
   if (!a.json_out.empty())
-    io::write_atomically(a.json_out, [&](const std::string& tmp) {
-      std::ofstream f(tmp);
-      f << json{{"clips", per_clip},
-                {"weights", {{"flow", fw}, {"blur", bw}}},
-                {"iters", a.flow.iters},
-                {"corr", a.flow.corr}}
-               .dump(2)
-        << "\n";
-      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.json_out);
-    });
+    io::write_json(a.json_out, json{{"clips", per_clip},
+                                    {"weights", {{"flow", fw}, {"blur", bw}}},
+                                    {"iters", a.flow.iters},
+                                    {"corr", a.flow.corr}});
   finish_common_options(a.common);
 }
 

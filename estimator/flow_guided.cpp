@@ -40,6 +40,19 @@ void flow_at(const nn::Tensor& f, double x, double y, double& u, double& v) {
   v = lerp(1);
 }
 
+// Whether the oriented footprint (along x across px, its along axis (dx, dy),
+// centred on (x, y)) lies at least `border` px inside the W x H frame: its
+// four corners do.
+bool footprint_inside(double x, double y, double dx, double dy, int along, int across, int border, int W, int H) {
+  const double ha = (along - 1) / 2.0, hb = (across - 1) / 2.0;
+  for (double a : {-ha, ha})
+    for (double b : {-hb, hb}) {
+      const double cx = x + a * dx - b * dy, cy = y + a * dy + b * dx;
+      if (cx < border || cy < border || cx > W - 1 - border || cy > H - 1 - border) return false;
+    }
+  return true;
+}
+
 // Step 1 for one sample: the footprint's flow statistics decide its fate and
 // direction. The footprint is probed at 9 x 3 points of the oriented patch.
 void probe_flow(const nn::Tensor& flow, const FlowGuidedParams& p, int along, int across, LengthSample& s) {
@@ -52,16 +65,11 @@ void probe_flow(const nn::Tensor& flow, const FlowGuidedParams& p, int along, in
     return;
   }
   double dx = u / c0, dy = v / c0;
+  if (!footprint_inside(s.x, s.y, dx, dy, along, across, p.border_px, W, H)) {
+    s.fate = SampleFate::OffFrame;
+    return;
+  }
   const double ha = (along - 1) / 2.0, hb = (across - 1) / 2.0;
-  // Footprint corners inside the frame (with the border margin).
-  for (double a : {-ha, ha})
-    for (double b : {-hb, hb}) {
-      const double x = s.x + a * dx - b * dy, y = s.y + a * dy + b * dx;
-      if (x < p.border_px || y < p.border_px || x > W - 1 - p.border_px || y > H - 1 - p.border_px) {
-        s.fate = SampleFate::OffFrame;
-        return;
-      }
-    }
   double su = 0, sv = 0, mn = std::numeric_limits<double>::infinity(), mx = 0, sm = 0;
   int n = 0;
   for (int i = 0; i < 9; ++i)
@@ -174,22 +182,16 @@ FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& 
   const size_t n_probe = std::min(measured.size(), size_t(std::max(0, p.across_probes)));
   std::vector<double> px, py, pc, ps;
   std::vector<size_t> probed;
-  const double ha = (model.along() - 1) / 2.0, hb = (model.across() - 1) / 2.0;
   for (size_t k = 0; k < n_probe; ++k) {
-    const LengthSample& s = out.samples[measured[k * measured.size() / n_probe]];
+    const size_t i = measured[k * measured.size() / n_probe];
+    const LengthSample& s = out.samples[i];
     const double dx = -s.dir_y, dy = s.dir_x;  // across the flow
-    bool inside = true;
-    for (double a : {-ha, ha})
-      for (double b : {-hb, hb}) {
-        const double x = s.x + a * dx - b * dy, y = s.y + a * dy + b * dx;
-        inside = inside && x >= p.border_px && y >= p.border_px && x <= W - 1 - p.border_px && y <= H - 1 - p.border_px;
-      }
-    if (!inside) continue;
+    if (!footprint_inside(s.x, s.y, dx, dy, model.along(), model.across(), p.border_px, W, H)) continue;
     px.push_back(s.x);
     py.push_back(s.y);
     pc.push_back(dx);
     ps.push_back(dy);
-    probed.push_back(measured[k * measured.size() / n_probe]);
+    probed.push_back(i);
   }
   std::vector<models::LengthEstimate> across(px.size());
   measure(px, py, pc, ps, across.data());

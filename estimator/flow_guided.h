@@ -34,6 +34,9 @@
 
 namespace ss::est {
 
+// The resampler's support: a footprint stays this far inside the frame.
+inline constexpr int kFootprintBorderPx = 2;
+
 struct FlowGuidedParams {
   int stride = 8;                        // px between sample points (at least; see max_samples)
   // The grid is coarsened until it has at most this many points, so the
@@ -42,7 +45,7 @@ struct FlowGuidedParams {
   double min_flow_px = 1.0;              // centre |f| at or below: skipped (the method needs |f| > 1)
   double max_direction_spread_deg = 4.0; // circular std of the flow direction over the footprint
   double max_magnitude_ratio = 1.5;      // max |f| / min |f| over the footprint
-  int border_px = 2;                     // the footprint stays this far inside the frame
+  int border_px = kFootprintBorderPx;    // the footprint stays this far inside the frame
   float min_contrast = 0.02f;            // grey std (0..1) below: flat, not measurable
   float max_spread_px = 1.5f;            // length distribution std above: ambiguous
   float top_margin_px = 1.0f;            // lengths within this of the model's maximum: out of range

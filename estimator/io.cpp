@@ -6,6 +6,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -63,6 +64,14 @@ void write_atomically(const std::string& path, const std::function<void(const st
     std::remove(tmp.c_str());
     throw Error(ErrorKind::OutputFailed, "cannot write " + path + ": " + std::strerror(errno));
   }
+}
+
+void write_json(const std::string& path, const nlohmann::json& j) {
+  write_atomically(path, [&](const std::string& tmp) {
+    std::ofstream f(tmp);
+    f << j.dump(2) << "\n";
+    if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + path);
+  });
 }
 
 void save_rgb(const models::RgbImage& img, const std::string& path) {

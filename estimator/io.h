@@ -1,6 +1,7 @@
 // File I/O shared by the commands: images in, atomic file writes out.
 #pragma once
 #include <functional>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 
 #include "models/interfaces.h"
@@ -25,6 +26,8 @@ models::RgbImage rgb_from_mat(const cv::Mat& m /* CV_8UC3 */);
 // Writes `path` by calling write(tmp_path) and then renaming tmp over path,
 // so a failure never leaves a partial file. Throws Error(OutputFailed).
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write);
+// A JSON document (indent 2, trailing newline) through write_atomically.
+void write_json(const std::string& path, const nlohmann::json& j);
 
 // Middlebury .flo: float32 tag 202021.25, int32 width, height, then (u,v) pairs.
 void write_flo(const std::string& path, const nn::Tensor& flow /* (2,H,W) */);

@@ -195,7 +195,7 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     const int b = r.border_px;
     for (int y = 0; y < H; ++y)
       for (int x = 0; x < W; ++x)
-        if (y < b || y >= H - b || x < b || x >= W - b) {
+        if (in_border(x, y, W, H, b)) {
           band[size_t(y) * W + x] = 1;
           tests[size_t(y) * W + x] = PixelTest::InBorder;
         }

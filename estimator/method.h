@@ -99,6 +99,8 @@ inline constexpr int kMinAnisotropyProbes = 16;
 
 // The margin estimate_frame uses for one pair: see MethodParams::border_px.
 int border_margin_px(const nn::Tensor& flow, const MethodParams& p);
+// Whether pixel (x, y) of a W x H frame lies in a border band of b px.
+inline bool in_border(int x, int y, int W, int H, int b) { return x < b || y < b || x >= W - b || y >= H - b; }
 
 // What a blur source knows about a frame beyond its per-pixel K. The
 // flow-guided source measures some samples across the flow as well as along

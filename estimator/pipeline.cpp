@@ -141,7 +141,7 @@ BlurSourceChoice resolve_blur_source(const std::string& requested, const std::st
 
 void apply_border_option(const std::string& option, const std::string& blur_kind, MethodParams& p) {
   if (option == "auto") {
-    p.border_px = blur_kind == "paper" ? kPaperBorderPx : kFlowGuidedBorderPx;
+    p.border_px = blur_kind == "paper" ? kPaperBorderPx : kFootprintBorderPx;
     p.border_from_flow = true;
     return;
   }

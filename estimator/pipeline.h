@@ -85,11 +85,10 @@ BlurSourceChoice open_blur_source(const std::string& requested, const std::strin
                                   const FlowGuidedParams& p);
 
 // --border: "auto" sets the blur source's own margin (flow-guided: the
-// resampler's 2 px; paper: the 30 px its first convolution pads by), widened
+// resampler's kFootprintBorderPx; paper: the 30 px its first convolution pads by), widened
 // per pair to the largest displacement (MethodParams::border_from_flow);
 // a number of px sets that fixed margin (0: none, the paper). Usage error on
 // anything else.
-inline constexpr int kFlowGuidedBorderPx = 2;
 inline constexpr int kPaperBorderPx = 30;
 void apply_border_option(const std::string& option, const std::string& blur_kind, MethodParams& p);
 inline constexpr const char* kMinAnisotropyOptionHelp =

@@ -413,14 +413,6 @@ cv::Mat to_bgr(const models::RgbImage& f) {
   return bgr;
 }
 
-void write_json_file(const std::string& path, const nlohmann::json& j) {
-  io::write_atomically(path, [&](const std::string& tmp) {
-    std::ofstream f(tmp);
-    f << j.dump(2) << "\n";
-    if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + path);
-  });
-}
-
 }  // namespace
 
 void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::json& truth, double fps,
@@ -451,7 +443,7 @@ void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::jso
       if (!fs::exists(tmp, ec) || fs::file_size(tmp, ec) == 0)
         throw Error(ErrorKind::OutputFailed, "video writer produced nothing for " + out);
     });
-    write_json_file((fs::path(out).parent_path() / fs::path(out).stem()).string() + ".json", truth);
+    io::write_json((fs::path(out).parent_path() / fs::path(out).stem()).string() + ".json", truth);
     return;
   }
   const fs::path target(out);
@@ -477,7 +469,7 @@ void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::jso
       }
       if (!ok) throw Error(ErrorKind::OutputFailed, "cannot write frame " + std::string(name) + " into " + out);
     }
-    write_json_file((tmp / "ground_truth.json").string(), truth);
+    io::write_json((tmp / "ground_truth.json").string(), truth);
     fs::remove_all(target, ec);
     fs::rename(tmp, target, ec);
     if (ec) throw Error(ErrorKind::OutputFailed, "cannot move the clip into place at " + out + ": " + ec.message());

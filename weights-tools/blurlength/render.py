@@ -49,12 +49,8 @@ CENTRE_OFFSETS = [(-12, -12), (12, -12), (-12, 12), (12, 12), (0, -20), (0, 20)]
 
 
 def sample_length(rng):
-    r = rng.random()
-    if r < 0.08:
-        return 0.0
-    if r < 0.30:
-        return rng.uniform(0.0, 3.0)
-    return rng.uniform(0.0, L_RENDER_MAX)
+    """8% sharp negatives, extra mass below 3 px, uniform up to L_RENDER_MAX."""
+    return synth.sample_blur_length(rng, 0.08, L_RENDER_MAX)
 
 
 def _field(rng, P, L, th, kind):

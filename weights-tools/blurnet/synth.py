@@ -92,14 +92,21 @@ def load_images(split, min_side=160, limit=0):
     return imgs
 
 
-def _sample_disp(rng):
-    """Blur length: some sharp, extra mass below 3 px, uniform up to MAX_DISP."""
+def sample_blur_length(rng, p_sharp, l_max):
+    """Blur length: exactly 0 with probability p_sharp (sharp negatives),
+    U(0, 3) px up to a cumulative 0.30 (extra mass where short blur is hard),
+    else U(0, l_max)."""
     r = rng.random()
-    if r < 0.06:
+    if r < p_sharp:
         return 0.0
     if r < 0.30:
         return rng.uniform(0.0, 3.0)
-    return rng.uniform(0.0, MAX_DISP)
+    return rng.uniform(0.0, l_max)
+
+
+def _sample_disp(rng):
+    """The blur net's lengths: 6% sharp, uniform up to MAX_DISP."""
+    return sample_blur_length(rng, 0.06, MAX_DISP)
 
 
 def motion_field(rng, P, kind=None):
