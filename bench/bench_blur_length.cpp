@@ -22,7 +22,8 @@ namespace {
 
 
 void BM_FlowGuided(benchmark::State& st) {
-  const int threads = int(st.range(0)), max_samples = int(st.range(1)), across = int(st.range(2));
+  const int threads = int(st.range(0)), max_samples = int(st.range(1)), across = int(st.range(2)),
+            motion_points = int(st.range(3));
   ss::models::BlurLength net(ss::nn::WeightStore::load(std::string(SS_SOURCE_DIR) + "/weights/blurlength.h5"));
   const ss::models::RgbImage img = ss::bench::random_frame(640, 480, 5);
   ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, 480, 640});
@@ -30,6 +31,7 @@ void BM_FlowGuided(benchmark::State& st) {
   ss::est::FlowGuidedParams p;
   p.max_samples = max_samples;
   p.across_probes = across;
+  p.motion_points = motion_points;
   const int saved = omp_get_max_threads();
   omp_set_num_threads(threads);
   ss::est::FlowGuidedField f = ss::est::flow_guided_blur(img, flow, net, p);  // warm-up
@@ -40,19 +42,21 @@ void BM_FlowGuided(benchmark::State& st) {
                                          s.fate != ss::est::SampleFate::Incoherent;
   st.counters["stride"] = f.stride;
   run += std::min<int64_t>(run, across);  // the across probes (all measurable here)
+  run += 4 * int64_t(f.evidence.motion_points > 0 ? motion_points : 0);  // the motion check (at most)
   st.counters["patches_run"] = double(run);
   st.counters["GFLOP/s"] = benchmark::Counter(net.flops_per_patch() * double(run) / 1e9,
                                               benchmark::Counter::kIsIterationInvariantRate);
 }
 
 BENCHMARK(BM_FlowGuided)
-    ->ArgNames({"threads", "max_samples", "across_probes"})
-    ->Args({1, 1024, 128})
-    ->Args({2, 1024, 128})
-    ->Args({2, 1024, 0})
-    ->Args({2, 768, 256})
-    ->Args({2, 2048, 128})
-    ->Args({2, 0, 128})
+    ->ArgNames({"threads", "max_samples", "across_probes", "motion_points"})
+    ->Args({1, 1024, 128, 48})
+    ->Args({2, 1024, 128, 48})
+    ->Args({2, 1024, 0, 48})
+    ->Args({2, 1024, 128, 0})
+    ->Args({2, 768, 256, 48})
+    ->Args({2, 2048, 128, 48})
+    ->Args({2, 0, 128, 48})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->Iterations(5);

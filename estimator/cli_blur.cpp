@@ -152,6 +152,8 @@ void run_blur_flow_guided(BlurArgs& a, const models::RgbImage& img) {
   p.stride = a.stride;
   p.min_flow_px = 0;  // a direction, not a motion: every pixel with one is measured
   p.max_samples = 0;  // one image: the grid is as dense as --stride says
+  p.across_probes = 0;  // the frame-level evidence is the estimator's, not this command's
+  p.motion_points = 0;
   const auto t0 = std::chrono::steady_clock::now();
   const est::FlowGuidedField g = est::flow_guided_blur(img, dir, *model, p);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -5,8 +5,11 @@
 // per 10% of the pairs otherwise (see est::Progress).
 // Outputs (--json, --csv, --viz) are written only after the estimate exists,
 // each file atomically; their directories are checked before any compute so a
-// bad path fails at once. A run without any estimate (static scene) exits with
-// ErrorKind::NoEstimate and writes nothing.
+// bad path fails at once. A run without an estimate prints and exits with its
+// verdict: "insufficient blur" or "no estimate" (ErrorKind::NoEstimate, 6),
+// "blur and motion disagree" (ErrorKind::Inconsistent, 8); --json then holds
+// that verdict, its evidence and the per-frame records, and nothing else is
+// written.
 #include <unistd.h>
 
 #include <algorithm>
@@ -254,6 +257,35 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   io::save_rgb(io::rgb_from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
 }
 
+// One frame pair's record, as every verdict's JSON carries it.
+json frame_json(const est::FrameRecord& r) {
+  json e;
+  e["frame"] = r.frame;
+  e["alpha_patch"] = r.alpha ? json(*r.alpha) : json();
+  e["reason"] = r.alpha ? json() : json(r.reason);
+  e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}};
+  e["valid_in_patch"] = r.patch_valid;
+  e["valid_in_frame"] = r.valid_pixels;
+  e["mean_flow_px"] = r.mean_flow_px;
+  e["mean_blur_px"] = r.mean_blur_px;
+  e["measured_pixels"] = r.measured_pixels;
+  e["motion_q90_px"] = r.motion_q90_px;
+  e["border_px"] = r.border_px;
+  e["anisotropy"] = r.evidence.probes == 0 ? json()
+                                           : json{{"probes", r.evidence.probes},
+                                                  {"along_median_px", r.evidence.along_median_px},
+                                                  {"across_median_px", r.evidence.across_median_px},
+                                                  {"anisotropy_median_px", r.evidence.anisotropy_median_px}};
+  e["motion_check"] = r.evidence.motion_points == 0 ? json()
+                                                    : json{{"points", r.evidence.motion_points},
+                                                           {"directional", r.evidence.directional_points},
+                                                           {"unexplained", r.evidence.unexplained_points},
+                                                           {"directional_blur_px", r.evidence.directional_blur_px},
+                                                           {"flow_at_blur_px", r.evidence.directional_flow_px},
+                                                           {"disagrees", r.motion_disagrees}};
+  return e;
+}
+
 void run_estimate(EstimateArgs& a) {
   apply_common_options(a.common);
   if (a.method.patch < 1) throw Error(ErrorKind::Usage, "--patch must be >= 1");
@@ -267,6 +299,7 @@ void run_estimate(EstimateArgs& a) {
   if (!(a.method.min_blur_px >= 0)) throw Error(ErrorKind::Usage, "--min-blur must be >= 0 px");
   if (!(a.method.min_anisotropy_px >= 0)) throw Error(ErrorKind::Usage, "--min-anisotropy must be >= 0 px");
   if (a.guided.across_probes < 0) throw Error(ErrorKind::Usage, "--across-probes must be >= 0");
+  if (a.guided.motion_points < 0) throw Error(ErrorKind::Usage, "--motion-points must be >= 0");
   if (a.guided.stride < 1) throw Error(ErrorKind::Usage, "--sample-stride must be >= 1");
   if (!a.json_out.empty()) check_file_target(a.json_out);
   if (!a.csv_out.empty()) check_file_target(a.csv_out);
@@ -282,6 +315,7 @@ void run_estimate(EstimateArgs& a) {
   a.blur_source = blur.kind;
   const bool guided = blur.kind == "flow-guided";
   a.method.short_blur_rule = guided;
+  a.method.disagreement_rule = guided;
   est::apply_border_option(a.border, blur.kind, a.method);
   if (!guided) a.method.min_anisotropy_px = 0;
 
@@ -314,18 +348,68 @@ void run_estimate(EstimateArgs& a) {
                          {"border_from_flow", a.method.border_from_flow},
                          {"min_anisotropy_px", a.method.min_anisotropy_px},
                          {"across_probes", guided ? json(a.guided.across_probes) : json()},
+                         {"motion_points", guided ? json(a.guided.motion_points) : json()},
                          {"iters", a.flow.iters},          {"raft", a.raft},
                          {"corr", a.flow.corr},            {"corr_budget_mib", a.flow.corr_budget_mib},
                          {"start", a.sel.start},           {"stride", a.sel.stride},
                          {"max_frames", a.sel.max_pairs}};
+  auto verdict_json = [&](const std::string& verdict) {
+    json j;
+    j["verdict"] = verdict;
+    j["alpha"] = json();
+    j["frames_used"] = agg.frames_used;
+    j["frames_skipped"] = agg.frames_skipped;
+    j["frames_short_blur"] = agg.frames_short_blur;
+    j["frames_unresolved"] = agg.frames_unresolved;
+    j["frames_disagree"] = agg.frames_disagree;
+    j["fps"] = fps ? json(*fps) : json();
+    j["settings"] = settings;
+    j["input"] = {{"path", a.input}, {"width", info.width}, {"height", info.height}};
+    json fr = json::array();
+    for (const auto& r : recs) fr.push_back(frame_json(r));
+    j["frames"] = fr;
+    return j;
+  };
+  if (agg.motion_disagrees) {
+    std::vector<double> blur_px, flow_px, share;
+    for (const auto& r : recs)
+      if (r.motion_disagrees) {
+        blur_px.push_back(r.evidence.directional_blur_px);
+        flow_px.push_back(r.evidence.directional_flow_px);
+        share.push_back(double(r.evidence.unexplained_points) / r.evidence.motion_points);
+      }
+    const double blur_med = *est::median(blur_px), flow_med = *est::median(flow_px);
+    std::cout << "verdict                    blur and motion disagree (stabilised or edited footage?): cannot tell alpha\n";
+    std::cout << "why                        in " << agg.frames_disagree << " of " << recs.size() << " frame pairs "
+              << fmt("%.0f", 100 * *est::median(share)) << "% of the textured points (median) show "
+              << fmt("%.1f", blur_med) << " px of directional blur where the flow is " << fmt("%.1f", flow_med)
+              << " px or points another way; the method needs the flow to be the motion during the exposure\n";
+    if (!a.json_out.empty()) {
+      json j = verdict_json("blur_motion_disagree");
+      j["directional_blur_px"] = blur_med;
+      j["flow_at_blur_px"] = flow_med;
+      j["unexplained_share"] = *est::median(share);
+      io::write_json(a.json_out, j);
+    }
+    throw Error(ErrorKind::Inconsistent, "blur and motion disagree in " + std::to_string(agg.frames_disagree) + " of " +
+                                             std::to_string(recs.size()) + " frame pairs (" + fmt("%.1f", blur_med) +
+                                             " px of blur, " + fmt("%.1f", flow_med) +
+                                             " px of flow): stabilised or edited footage? no alpha");
+  }
   if (agg.insufficient_blur) {
     // A verdict, not a failure to run: it is reported (and written) in full,
     // then the run exits with NoEstimate's code.
     const std::string bound = fmt("%.4f", agg.alpha_upper_bound);
+    // alpha <= 1 whatever the footage: a bound at or above 1 says nothing.
+    const bool informative = agg.alpha_upper_bound < 1;
     std::cout << "verdict                    insufficient blur: cannot tell alpha\n";
-    std::cout << "upper bound                alpha < " << bound << "   (shutter angle < "
-              << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
-              << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
+    if (informative)
+      std::cout << "upper bound                alpha < " << bound << "   (shutter angle < "
+                << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
+                << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
+    else
+      std::cout << "upper bound                none: alpha < " << bound
+                << " holds for any footage (alpha <= 1); the motion is too small for the blur to tell anything\n";
     std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
               << "below " << fmt("%.2f", agg.cutoff_px) << " px";
     if (agg.frames_unresolved > 0)
@@ -334,36 +418,43 @@ void run_estimate(EstimateArgs& a) {
               << fmt("%.2f", agg.cutoff_px + agg.length_margin_px) << " px at that motion means alpha < " << bound
               << "\n";
     if (!a.json_out.empty()) {
-      json j;
-      j["verdict"] = "insufficient_blur";
-      j["alpha"] = json();
+      json j = verdict_json("insufficient_blur");
       j["alpha_upper_bound"] = agg.alpha_upper_bound;
+      j["bound_informative"] = informative;
       j["shutter_angle_upper_bound_deg"] = 360 * agg.alpha_upper_bound;
       j["exposure_upper_bound_s"] = fps ? json(agg.alpha_upper_bound / *fps) : json();
       j["motion_px"] = agg.motion_px;
       j["cutoff_px"] = agg.cutoff_px;
       j["length_margin_px"] = agg.length_margin_px;
-      j["frames_short_blur"] = agg.frames_short_blur;
-      j["frames_unresolved"] = agg.frames_unresolved;
-      j["frames_used"] = agg.frames_used;
-      j["frames_skipped"] = agg.frames_skipped;
-      j["fps"] = fps ? json(*fps) : json();
-      j["settings"] = settings;
-      j["input"] = {{"path", a.input}, {"width", info.width}, {"height", info.height}};
       io::write_json(a.json_out, j);
     }
-    throw Error(ErrorKind::NoEstimate, "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
-                                           " px per frame, blur below " + fmt("%.2f", agg.cutoff_px) + " px)");
+    throw Error(ErrorKind::NoEstimate,
+                informative ? "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
+                                  " px per frame, blur below " + fmt("%.2f", agg.cutoff_px + agg.length_margin_px) +
+                                  " px)"
+                            : "insufficient blur: too little motion (" + fmt("%.1f", agg.motion_px) +
+                                  " px per frame) to bound alpha below 1");
   }
   if (!agg.alpha) {
     // The hint follows the test that excluded most pixels.
     int64_t flow_small = 0, total = 0;
     for (const auto& r : recs) {
       flow_small += r.test_counts[size_t(est::PixelTest::FlowTooSmall)];
-      for (size_t t = 1; t < r.test_counts.size(); ++t) total += r.test_counts[t];
+      // The border band is excluded whatever moves: it says nothing about motion.
+      for (size_t t = 1; t < r.test_counts.size(); ++t)
+        if (t != size_t(est::PixelTest::InBorder)) total += r.test_counts[t];
     }
-    const std::string hint = 2 * flow_small > total ? "is anything moving?"
-                                                     : "blur and flow disagree; try a larger --max-angle to diagnose";
+    const bool still = 2 * flow_small > total;
+    const std::string hint = still ? "is anything moving? (the method needs more than 1 px of motion per frame)"
+                                   : "blur and flow disagree; try a larger --max-angle to diagnose";
+    std::cout << "verdict                    no estimate: cannot tell alpha\n";
+    std::cout << "why                        no frame pair had a valid pixel (" << skip_summary(recs) << "); " << hint
+              << "\n";
+    if (!a.json_out.empty()) {
+      json j = verdict_json(still ? "too_little_motion" : "no_valid_pixel");
+      j["reason"] = hint;
+      io::write_json(a.json_out, j);
+    }
     throw Error(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
                                            " frame pairs had a valid pixel (excluded: " + skip_summary(recs) + "); " +
                                            hint);
@@ -409,26 +500,7 @@ void run_estimate(EstimateArgs& a) {
     j["weights"] = {{"flow", weight_identity(flow_w, flow_model->name())},
                     {"blur", weight_identity(blur_w, blur_source->name())}};
     json fr = json::array();
-    for (const auto& r : recs) {
-      json e;
-      e["frame"] = r.frame;
-      e["alpha_patch"] = r.alpha ? json(*r.alpha) : json();
-      e["reason"] = r.alpha ? json() : json(r.reason);
-      e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}};
-      e["valid_in_patch"] = r.patch_valid;
-      e["valid_in_frame"] = r.valid_pixels;
-      e["mean_flow_px"] = r.mean_flow_px;
-      e["mean_blur_px"] = r.mean_blur_px;
-      e["measured_pixels"] = r.measured_pixels;
-      e["motion_q90_px"] = r.motion_q90_px;
-      e["border_px"] = r.border_px;
-      e["anisotropy"] = r.evidence.probes == 0 ? json()
-                                               : json{{"probes", r.evidence.probes},
-                                                      {"along_median_px", r.evidence.along_median_px},
-                                                      {"across_median_px", r.evidence.across_median_px},
-                                                      {"anisotropy_median_px", r.evidence.anisotropy_median_px}};
-      fr.push_back(e);
-    }
+    for (const auto& r : recs) fr.push_back(frame_json(r));
     j["frames"] = fr;
     io::write_json(a.json_out, j);
   }
@@ -488,6 +560,7 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
   c->add_option("--min-anisotropy", a->method.min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
   c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
+  c->add_option("--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
       ->capture_default_str();
   c->add_option("--max-samples", a->guided.max_samples,

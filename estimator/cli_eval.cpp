@@ -78,7 +78,8 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
     s << "|" << c.label << ":" << c.params.patch << ":" << c.params.max_angle_deg << ":" << c.params.patches << ":"
       << int(c.params.ratio) << ":" << c.params.min_blur_px << ":" << c.params.whole_frame << ":"
       << c.params.short_blur_rule << ":" << c.params.border_px << ":" << c.params.border_from_flow << ":"
-      << c.params.min_anisotropy_px << ":" << a.guided.across_probes;
+      << c.params.min_anisotropy_px << ":" << a.guided.across_probes << ":" << c.params.disagreement_rule << ":"
+      << a.guided.motion_points;
   char b[32];
   std::snprintf(b, sizeof b, "%016zx", std::hash<std::string>{}(s.str()));
   return b;
@@ -124,6 +125,7 @@ void run_eval(EvalArgs& a) {
   for (auto& c : cells) {
     c.params.min_blur_px = a.min_blur_px;
     c.params.short_blur_rule = guided;
+    c.params.disagreement_rule = guided;
     est::apply_border_option(a.border, chosen.kind, c.params);
     c.params.min_anisotropy_px = guided ? a.min_anisotropy_px : 0;
   }
@@ -278,6 +280,7 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
   c->add_option("--min-anisotropy", a->min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
   c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
+  c->add_option("--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
   c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);
   c->add_option("--stride", a->sel.stride, "Every S-th pair of each clip")->check(CLI::PositiveNumber);
   c->add_option("--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)")->check(CLI::NonNegativeNumber);

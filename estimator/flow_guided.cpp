@@ -150,7 +150,8 @@ FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& 
     st[k] = s.dir_y;
   }
   std::vector<models::LengthEstimate> est(idx.size());
-  const nn::Tensor grey = idx.empty() ? nn::Tensor() : models::grey_of(img);  // (1,H,W)
+  const bool check_motion = p.motion_points > 0;
+  const nn::Tensor grey = idx.empty() && !check_motion ? nn::Tensor() : models::grey_of(img);  // (1,H,W)
   auto measure = [&](std::vector<double>& x, std::vector<double>& y, std::vector<double>& c, std::vector<double>& s,
                      models::LengthEstimate* e) {
     kernels::OrientedPatches op;
@@ -208,6 +209,70 @@ FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& 
     out.evidence.along_median_px = *median(along_l);
     out.evidence.across_median_px = *median(across_l);
     out.evidence.anisotropy_median_px = *median(aniso);
+  }
+  // Step 6: the motion check, on a grid inset so that the patch fits in
+  // every direction (a disc of the footprint's half-diagonal).
+  if (check_motion) {
+    const double reach = std::hypot((model.along() - 1) / 2.0, (model.across() - 1) / 2.0) + p.border_px + 1;
+    const double x0 = reach, x1 = W - 1 - reach, y0 = reach, y1 = H - 1 - reach;
+    if (x1 > x0 && y1 > y0) {
+      // nx x ny points in proportion to the inset area, nx * ny <= motion_points.
+      const double aspect = (x1 - x0) / (y1 - y0);
+      int ny = std::max(1, int(std::sqrt(p.motion_points / aspect)));
+      int nx = std::max(1, p.motion_points / ny);
+      std::vector<double> mx, my, mc, ms;
+      for (int j = 0; j < ny; ++j)
+        for (int i = 0; i < nx; ++i)
+          for (int k = 0; k < 4; ++k) {
+            mx.push_back(x0 + (x1 - x0) * (i + 0.5) / nx);
+            my.push_back(y0 + (y1 - y0) * (j + 0.5) / ny);
+            mc.push_back(std::cos(k * M_PI / 4));
+            ms.push_back(std::sin(k * M_PI / 4));
+          }
+      std::vector<models::LengthEstimate> dir(mx.size());
+      measure(mx, my, mc, ms, dir.data());
+      std::vector<double> blur_px, flow_px;
+      int points = 0, unexplained = 0;
+      for (size_t q = 0; q + 3 < dir.size(); q += 4) {
+        bool ok = true;
+        for (int k = 0; k < 4; ++k) ok = ok && dir[q + k].contrast >= p.min_contrast;
+        double u, v;
+        flow_at(flow, mx[q], my[q], u, v);
+        const double f = std::hypot(u, v);
+        if (!ok || !std::isfinite(f)) continue;
+        ++points;
+        // a + b cos 2(theta - theta0) through L(0), L(45), L(90), L(135):
+        // 2b cos 2theta0 = L0 - L90, 2b sin 2theta0 = L45 - L135.
+        const double c2 = dir[q].length - dir[q + 2].length, s2 = dir[q + 1].length - dir[q + 3].length;
+        const double aniso = std::hypot(c2, s2);  // 2b
+        // Motion blur is a box along one direction and leaves the other
+        // sharp; a smooth gradient (sky, a soft photo) reads long in some
+        // direction too, but broadly (a wide length distribution) and long
+        // across as well.
+        int longest = 0;
+        double shortest = dir[q].length;
+        for (int k = 1; k < 4; ++k) {
+          if (dir[q + k].length > dir[q + longest].length) longest = k;
+          shortest = std::min(shortest, double(dir[q + k].length));
+        }
+        if (aniso < kDirectionalBlurPx || dir[q + longest].spread > kDirectionalMaxSpreadPx ||
+            shortest > kDirectionalMaxAcrossPx)
+          continue;
+        blur_px.push_back(aniso);
+        flow_px.push_back(f);
+        const double theta0 = 0.5 * std::atan2(s2, c2);
+        // Angle between the blur's axis and the flow's, folded to [0, 90] deg.
+        double off = f > 0 ? std::abs(std::remainder(std::atan2(v, u) - theta0, M_PI)) * 180 / M_PI : 90;
+        if (f < aniso - kMotionLengthTolPx || off > kMotionAngleTolDeg) ++unexplained;
+      }
+      out.evidence.motion_points = points;
+      out.evidence.directional_points = int(blur_px.size());
+      out.evidence.unexplained_points = unexplained;
+      if (!blur_px.empty()) {
+        out.evidence.directional_blur_px = *median(blur_px);
+        out.evidence.directional_flow_px = *median(flow_px);
+      }
+    }
   }
   // Step 4: per-pixel fields.
   const float nan = std::numeric_limits<float>::quiet_NaN();

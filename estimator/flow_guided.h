@@ -22,7 +22,14 @@
 //      that reading is the image's own softness (upscaling, focus, codec) as
 //      the model sees it. The frame's median of along - across (the
 //      anisotropy) says whether the blur along the flow is resolved at all:
-//      the model reads a soft photo as 1-1.5 px of blur in every direction.
+//      the model reads a soft photo as 1-1.5 px of blur in every direction;
+//   6. the motion check: on a grid of up to `motion_points` points, whatever
+//      the flow, reads the model in four directions (0, 45, 90, 135 deg),
+//      fits a + b cos 2(theta - theta0) to the four lengths and compares the
+//      blur it finds (2b along theta0) with the flow at the point
+//      (method.h, kDirectionalBlurPx and after). Electronic stabilisation
+//      moves the frame after the exposure: the blur stays and the flow goes,
+//      and steps 1-5 would only see "nothing moves".
 #pragma once
 #include <cstdint>
 #include <string>
@@ -52,6 +59,9 @@ struct FlowGuidedParams {
   // Step 5: measured samples also read across the flow (0: none). With the
   // defaults the model runs 972 + 128 = 1100 patches per 640x480 frame.
   int across_probes = 128;
+  // Step 6: grid points read in four directions (0: no check); 48 points
+  // cost 192 patches per frame.
+  int motion_points = 48;
 };
 
 enum class SampleFate : uint8_t {

@@ -216,6 +216,15 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
     r.motion_q90_px = quantile_sorted(measured_flow, 0.9);
   }
   r.valid_pixels = r.test_counts[0];
+  if (p.disagreement_rule && evidence.motion_points >= kMinMotionPoints &&
+      evidence.unexplained_points >= kDisagreeShare * evidence.motion_points) {
+    r.motion_disagrees = true;
+    r.reason = "blur and motion disagree: " + std::to_string(evidence.unexplained_points) + " of " +
+               std::to_string(evidence.motion_points) + " textured points show " +
+               format_number("%.1f", evidence.directional_blur_px) + " px of directional blur where the flow is " +
+               format_number("%.1f", evidence.directional_flow_px) + " px (median) or points elsewhere";
+    return r;
+  }
   const int64_t short_px = r.test_counts[size_t(PixelTest::BlurTooSmall)];
   if (p.short_blur_rule && short_px > 0 && short_px >= r.valid_pixels) {
     r.short_blur = true;
@@ -375,6 +384,11 @@ std::vector<std::string> evidence_warnings(const std::vector<FrameRecord>& recor
     w.push_back("blur near the cutoff: the selected patches' blur is " + format_number("%.2f", blur) +
                 " px (median), close to the 1 px below which the method drops pixels; alpha is unreliable "
                 "(more motion per frame would be measured better)");
+  if (a.frames_disagree > 0)
+    w.push_back("blur and motion disagree in " + std::to_string(a.frames_disagree) + " of " +
+                std::to_string(a.frames_skipped + a.frames_used) +
+                " frame pairs (blur the flow does not explain: stabilised or edited footage?); those frames give no "
+                "estimate");
   if (a.frames_skipped > a.frames_used)
     w.push_back("most frames without estimate: " + std::to_string(a.frames_skipped) + " of " +
                 std::to_string(a.frames_skipped + a.frames_used) + " frame pairs had no valid pixel");
@@ -393,6 +407,7 @@ Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams&
       ++a.frames_used;
     } else {
       ++a.frames_skipped;
+      a.frames_disagree += r.motion_disagrees;
       // (With the rule on, a frame with short blur and no valid pixel is a short_blur frame too.)
       if (p.short_blur_rule && r.short_blur) {
         ++a.frames_short_blur;
@@ -400,6 +415,13 @@ Aggregate aggregate(const std::vector<FrameRecord>& records, const MethodParams&
         if (r.motion_q90_px > 0) short_motion.push_back(r.motion_q90_px);
       }
     }
+  }
+  // At least as many frames whose blur the flow cannot explain as frames
+  // that measure anything: the flow is not the motion during the exposure.
+  if (p.disagreement_rule && a.frames_disagree > 0 && a.frames_disagree >= a.frames_used &&
+      a.frames_disagree >= a.frames_short_blur) {
+    a.motion_disagrees = true;
+    return a;
   }
   // More frames with too little blur than frames with an estimate: the
   // estimates are the exceptions (blur read long by error), not the rule.

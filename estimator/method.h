@@ -92,6 +92,14 @@ struct MethodParams {
   // model was trained on, so a long along-reading is trusted as it is).
   // 0: off. The flow-guided default is kFlowGuidedMinAnisotropyPx.
   double min_anisotropy_px = 0;
+  // Not the paper (with a source that gives BlurEvidence's motion check): a
+  // frame where most textured points show a directional blur that their
+  // flow does not explain (BlurEvidence::unexplained_points) gives no
+  // alpha_patch but "blur and motion disagree". The method's premise is that
+  // the flow between F_i and F_i+1 is the motion during F_i's exposure;
+  // electronic stabilisation (the frame moved after the exposure) and edits
+  // break it, and alpha would then be a ratio of unrelated numbers.
+  bool disagreement_rule = false;
 };
 
 // At least this many across-flow probes before the anisotropy rule speaks.
@@ -110,7 +118,39 @@ struct BlurEvidence {
   double along_median_px = 0;    // median length along the flow over them
   double across_median_px = 0;   // median length across the flow (the image's own softness)
   double anisotropy_median_px = 0;  // median of along - across
+  // The motion check (flow_guided.h, step 6): points on a grid read in four
+  // directions whatever the flow, so that blur is seen where the flow says
+  // nothing moves, or moves another way. `motion_points` == 0: no check.
+  int motion_points = 0;          // points measurable in all four directions
+  int directional_points = 0;     // of those, blur with a direction: fitted anisotropy >= kDirectionalBlurPx
+  int unexplained_points = 0;     // of those, blur their flow cannot explain (see kMotionAngleTolDeg)
+  double directional_blur_px = 0; // median fitted anisotropy (px) of the directional points
+  double directional_flow_px = 0; // median |f| (px) at the directional points
 };
+
+// The motion check's rules. A point's four readings L(theta) are fitted by
+// a + b cos 2(theta - theta0); 2b (the anisotropy: along minus across the
+// blur, i.e. the blur beyond the image's own softness) is its blur length.
+// A point is directional when 2b >= kDirectionalBlurPx, its longest reading
+// is confident (spread <= kDirectionalMaxSpreadPx) and its shortest is sharp
+// (<= kDirectionalMaxAcrossPx): motion blur leaves the image sharp across
+// it, while the smooth gradients of sky or of a soft photo read long, with a
+// broad distribution, in more than one direction. A directional point's blur
+// is unexplained when its flow |f| is below 2b - kMotionLengthTolPx (a blur
+// longer than the motion: alpha > 1) or its direction is more than
+// kMotionAngleTolDeg from theta0. A frame disagrees when at least
+// kMinMotionPoints points are measurable and at least kDisagreeShare of them
+// are unexplained. Measured (docs/RESULTS.md, "Blur and motion disagree"):
+// 0.41-0.55 of the points on a stabilised 8 px blur, at most 0.19 on the
+// GoPro Karma drone clip and 0.15 on the GoPro MAX clip (real, sub-pixel
+// blur) and on a clip moving 0.6 px per frame, 0 on the same clip unstabilised.
+inline constexpr double kDirectionalBlurPx = 2.0;
+inline constexpr double kDirectionalMaxSpreadPx = 3.0;
+inline constexpr double kDirectionalMaxAcrossPx = 2.0;
+inline constexpr double kMotionLengthTolPx = 1.5;
+inline constexpr double kMotionAngleTolDeg = 30.0;
+inline constexpr int kMinMotionPoints = 16;
+inline constexpr double kDisagreeShare = 0.3;
 
 // Per-pixel classification, row-major (H*W). flow, blur: (2,H,W), same shape.
 std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor& blur, double max_angle_deg,
@@ -159,6 +199,7 @@ struct FrameRecord {
   int border_px = 0;               // the border margin of this pair (MethodParams::border_px)
   BlurEvidence evidence;           // the blur source's (probes == 0: none)
   bool unresolved = false;         // short_blur because the anisotropy rule fired
+  bool motion_disagrees = false;   // no alpha: the disagreement rule fired (MethodParams::disagreement_rule)
 };
 
 FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index,
@@ -222,6 +263,12 @@ struct Aggregate {
   int frames_skipped = 0;
   int frames_short_blur = 0;    // frames whose measured blur was mostly at or below the cutoff, or unresolved
   int frames_unresolved = 0;    // of those, the frames the anisotropy rule stopped
+  int frames_disagree = 0;      // frames whose blur the motion does not explain (disagreement rule)
+  // "Blur and motion disagree" (only with MethodParams::disagreement_rule): at
+  // least as many frames disagree as give an estimate or short blur. No
+  // alpha then: the flow is not the motion during the exposure (stabilised
+  // or edited footage). With fewer such frames a warning says how many.
+  bool motion_disagrees = false;
   // "Insufficient blur" (only with MethodParams::short_blur_rule; the
   // paper's path is unchanged): no alpha, but the evidence bounds it. When the
   // motion is N px per frame (motion_px: the median over those frames of

@@ -96,6 +96,9 @@ inline constexpr const char* kMinAnisotropyOptionHelp =
     "(px) has no resolved blur and gives 'insufficient blur' (0: off)";
 inline constexpr const char* kAcrossProbesOptionHelp =
     "Flow-guided: measured samples read across the flow as well, for the anisotropy test (0: none)";
+inline constexpr const char* kMotionPointsOptionHelp =
+    "Flow-guided: grid points read in four directions whatever the flow, to find blur the motion does not explain "
+    "(stabilised or edited footage: 'blur and motion disagree', exit 8; 0: no check)";
 inline constexpr const char* kBorderOptionHelp =
     "No pixel within this many px of the frame's edge counts, and no patch overlaps it: auto (the blur source's "
     "own margin, widened to the pair's largest displacement) or a number (0: none, the paper)";

@@ -50,46 +50,71 @@ nn::Tensor grey_of(const RgbImage& img) {
   return g;
 }
 
-// The layer table: PyTorch's LAYERS in model.py, with the engine's stride
-// for the collapsing c3 (header) and each output's rows per patch.
-std::vector<BlurLength::Layer> BlurLength::make_layers() {
+// The layer tables: PyTorch's LAYERS_V2 / LAYERS_V3 in model.py, with the
+// engine's stride for the collapsing conv (header) and each output's rows
+// per patch and rows between patches in the stacked chunk.
+std::vector<BlurLength::Layer> BlurLength::make_layers(const std::string& variant) {
   using nn::Norm;
-  return {
-      {"c1", nn::Conv2d("c1.conv", shape(1, 16, 3, 3, 2, 1), Norm::Batch, "c1.bn"), 7, 8},
-      {"c2", nn::Conv2d("c2.conv", shape(16, 32, 3, 3, 1, 1), Norm::Batch, "c2.bn"), 5, 8},
-      {"c3", nn::Conv2d("c3.conv", shape(32, 64, 5, 3, 8, 1), Norm::Batch, "c3.bn"), 1, 1},
-      {"c4", nn::Conv2d("c4.conv", shape(64, 64, 1, 3, 1, 2), Norm::Batch, "c4.bn"), 1, 1},
-      {"c5", nn::Conv2d("c5.conv", shape(64, 96, 1, 3, 1, 1), Norm::Batch, "c5.bn"), 1, 1},
-      {"c6", nn::Conv2d("c6.conv", shape(96, 96, 1, 3, 1, 2), Norm::Batch, "c6.bn"), 1, 1},
-      {"fc1", nn::Conv2d("fc1.conv", shape(96, 128, 1, 12, 1, 1)), 1, 1},
-      {"fc2", nn::Conv2d("fc2.conv", shape(128, kBins, 1, 1, 1, 1)), 1, 1},
+  auto bn = [](const char* name, Conv2dShape s, int rows, int stride) {
+    const std::string n(name);
+    return Layer{name, nn::Conv2d(n + ".conv", s, Norm::Batch, n + ".bn"), rows, stride};
   };
+  auto plain = [](const char* name, Conv2dShape s) { return Layer{name, nn::Conv2d(std::string(name) + ".conv", s), 1, 1}; };
+  if (variant == "v2")
+    return {
+        bn("c1", shape(1, 16, 3, 3, 2, 1), 7, 8),
+        bn("c2", shape(16, 32, 3, 3, 1, 1), 5, 8),
+        bn("c3", shape(32, 64, 5, 3, 8, 1), 1, 1),
+        bn("c4", shape(64, 64, 1, 3, 1, 2), 1, 1),
+        bn("c5", shape(64, 96, 1, 3, 1, 1), 1, 1),
+        bn("c6", shape(96, 96, 1, 3, 1, 2), 1, 1),
+        plain("fc1", shape(96, 128, 1, 12, 1, 1)),
+        plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
+    };
+  if (variant == "v3")
+    return {
+        bn("c1", shape(1, 16, 3, 3, 2, 1), 23, 24),
+        bn("c2", shape(16, 32, 3, 3, 2, 1), 11, 12),
+        bn("c3", shape(32, 48, 3, 3, 2, 1), 5, 6),
+        bn("c4", shape(48, 64, 5, 3, 6, 1), 1, 1),
+        bn("c5", shape(64, 64, 1, 3, 1, 2), 1, 1),
+        bn("c6", shape(64, 96, 1, 3, 1, 1), 1, 1),
+        bn("c7", shape(96, 96, 1, 3, 1, 2), 1, 1),
+        plain("fc1", shape(96, 128, 1, 12, 1, 1)),
+        plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
+    };
+  throw Error(ErrorKind::BadWeights, "blurlength variant '" + variant + "' is not one this engine runs (v2, v3)");
 }
 
-BlurLength::BlurLength(const nn::WeightStore& ws) : layers_(make_layers()) {
-  ws.validate("blurlength", "v2", manifest());
-  const std::pair<const char*, double> geometry[] = {{"across", kAcross}, {"along", kAlong},     {"bins", kBins},
+int BlurLength::across_of(const std::string& variant) {
+  return variant == "v2" ? kAcrossV2 : variant == "v3" ? kAcrossV3 : 0;
+}
+
+BlurLength::BlurLength(const nn::WeightStore& ws)
+    : variant_(ws.attr("variant")), across_(across_of(variant_)), layers_(make_layers(variant_)) {
+  ws.validate("blurlength", variant_, manifest(variant_));
+  const std::pair<const char*, double> geometry[] = {{"across", across_}, {"along", kAlong},     {"bins", kBins},
                                                      {"bin_step", kBinStep}, {"l_max", kMaxLength}, {"norm_eps", kNormEps}};
   for (const auto& [key, want] : geometry) {
     const double got = required_number(ws, key);
     if (std::abs(got - want) > 1e-6 * std::max(1.0, std::abs(want)))
       throw Error(ErrorKind::BadWeights, ws.path() + ": attribute " + key + " = " + ws.attr(key) +
-                                             ", this engine runs the blur-length geometry with " + key + " = " +
-                                             std::to_string(want));
+                                             ", this engine runs the blur-length geometry " + variant_ + " with " +
+                                             key + " = " + std::to_string(want));
   }
   for (Layer& l : layers_) l.conv.load(ws);
 }
 
-nn::Manifest BlurLength::manifest() {
+nn::Manifest BlurLength::manifest(const std::string& variant) {
   nn::Manifest m;
-  for (const Layer& l : make_layers()) l.conv.manifest(m);
+  for (const Layer& l : make_layers(variant)) l.conv.manifest(m);
   return m;
 }
 
 // The single list of buffers for a chunk of n patches; run once planning,
 // once carving (nn::ArenaPass), so plan and layout cannot disagree.
 void BlurLength::layout(nn::ArenaPass& al, int n) {
-  x_ = al.alloc_uninit({1, n * kAcross, kAlong});  // (1, n*16, 64)
+  x_ = al.alloc_uninit({1, n * across_, kAlong});  // (1, n*across, 64)
   out_.clear();
   std::size_t scratch = 0;
   int h = x_.h(), w = x_.w();
@@ -117,7 +142,7 @@ void BlurLength::carve(int n) {
 
 nn::Tensor BlurLength::logits(const float* patches, int n, std::map<std::string, nn::Tensor>* blobs) {
   carve(n);
-  if (patches != x_.data()) std::memcpy(x_.data(), patches, sizeof(float) * std::size_t(n) * kAcross * kAlong);
+  if (patches != x_.data()) std::memcpy(x_.data(), patches, sizeof(float) * std::size_t(n) * across_ * kAlong);
   nn::ScopedStage st("blur length", flops_per_patch() * n);
   const nn::Tensor* in = &x_;
   for (size_t i = 0; i < layers_.size(); ++i) {
@@ -170,13 +195,13 @@ void BlurLength::measure(const float* grey, int H, int W, const kernels::Oriente
     part.cy += s;
     part.cos_t += s;
     part.sin_t += s;
-    part.across = kAcross;
+    part.across = across_;
     part.along = kAlong;
     carve(n);  // the patches are resampled straight into the net's input
     {
       nn::ScopedStage st("resample");
       kernels::resample_along_f32(grey, H, W, part, x_.data());
-      kernels::normalise_patches_f32(x_.data(), n, kAcross * kAlong, kNormEps, contrast.data());
+      kernels::normalise_patches_f32(x_.data(), n, across_ * kAlong, kNormEps, contrast.data());
     }
     const nn::Tensor lg = logits(x_.data(), n);  // (41, n, 1)
     for (int i = 0; i < n; ++i) {
@@ -189,9 +214,9 @@ void BlurLength::measure(const float* grey, int H, int W, const kernels::Oriente
 double BlurLength::flops_per_patch() const {
   // PyTorch's shapes (one patch): the valid rows only.
   double f = 0;
-  int h = kAcross, w = kAlong;
+  int h = across_, w = kAlong;
   for (const Layer& l : layers_) {
-    const int ho = l.conv.shape().stride_h == 8 ? 1 : l.conv.out_h(h), wo = l.conv.out_w(w);
+    const int ho = l.rows_per_patch, wo = l.conv.out_w(w);
     const auto& s = l.conv.shape();
     f += 2.0 * s.out_c * s.in_c * s.kh * s.kw * ho * wo;
     h = ho;

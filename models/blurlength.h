@@ -1,7 +1,8 @@
 // The blur-length model: how long a linear blur is along a known direction.
 // Twin of weights-tools/blurlength/model.py; read the shapes there. Every
 // convolution is 'valid' (no padding), which lets the engine run a chunk of
-// N patches as ONE tall image (1, N*16, 64) through the stock conv kernel:
+// N patches as ONE tall image (1, N*A, 64) (A: the variant's rows across)
+// through the stock conv kernel. Variant v2 (A = 16):
 //
 //   x   (1, N*16, 64)        patch n in rows [16n, 16n+16)
 //   c1  3x3 /(2,1)  (16, N*8-1, 62)  rows 8n..8n+6 are patch n's; the row
@@ -15,9 +16,20 @@
 //   c4  1x3 /(1,2) (64, N, 28);  c5 1x3 (96, N, 26);  c6 1x3 /(1,2) (96, N, 12)
 //   fc1 1x12 (128, N, 1);  fc2 1x1 (41, N, 1): logits of patch n in column n.
 //
-// BatchNorm is folded into c1..c6 at load time, ReLU fused into each conv.
-// Weight file: model "blurlength", variant "v2"; attributes across, along,
-// bins, bin_step, l_max, norm_eps must equal the geometry compiled here.
+// Variant v3 (A = 48: three times as much image across the flow):
+//
+//   x   (1, N*48, 64)
+//   c1  3x3 /(2,1)  (16, N*24-1, 62)  rows 24n..24n+22 are patch n's
+//   c2  3x3 /(2,1)  (32, N*12-1, 60)  rows 12n..12n+10
+//   c3  3x3 /(2,1)  (48, N*6-1, 58)   rows 6n..6n+4
+//   c4  5x3, stride (6,1) here (64, N, 56): one row per patch
+//   c5  1x3 /(1,2) (64, N, 27);  c6 1x3 (96, N, 25);  c7 1x3 /(1,2) (96, N, 12)
+//   fc1 1x12 (128, N, 1);  fc2 1x1 (41, N, 1)
+//
+// BatchNorm is folded into the convolutions at load time, ReLU fused into
+// each conv. Weight file: model "blurlength", variant "v2" or "v3" (the file
+// says which); attributes across, along, bins, bin_step, l_max, norm_eps
+// must equal the variant's geometry.
 #pragma once
 #include <map>
 #include <string>
@@ -32,20 +44,24 @@ namespace ss::models {
 
 class BlurLength : public BlurLengthModel {
  public:
-  static constexpr int kAcross = 16, kAlong = 64, kBins = 41;
+  static constexpr int kAlong = 64, kBins = 41;
   static constexpr float kBinStep = 0.5f, kMaxLength = 20.f, kNormEps = 0.01f;
   static constexpr int kChunk = 256;  // patches per pass through the net
+  static constexpr int kAcrossV2 = 16, kAcrossV3 = 48;
 
+  // The variant is the weight file's ("v2", "v3"); anything else is refused.
   explicit BlurLength(const nn::WeightStore& ws);
-  static nn::Manifest manifest();
+  static nn::Manifest manifest(const std::string& variant);
+  static int across_of(const std::string& variant);  // 0: no such variant
 
-  std::string name() const override { return "blurlength-v2"; }
-  int across() const override { return kAcross; }
+  std::string name() const override { return "blurlength-" + variant_; }
+  const std::string& variant() const { return variant_; }
+  int across() const override { return across_; }
   int along() const override { return kAlong; }
   float max_length() const override { return kMaxLength; }
   void measure(const float* grey, int H, int W, const kernels::OrientedPatches& p, LengthEstimate* out) override;
 
-  // Logits (kBins, n) of n normalised patches (n, 16, 64), n <= kChunk. With
+  // Logits (kBins, n) of n normalised patches (n, across, 64), n <= kChunk. With
   // `blobs`, a copy of every layer's output by its PyTorch name (c1 ... fc2),
   // each cut back to what PyTorch computes: (n*C, h, w) with patch-major
   // channels, i.e. the (n, C, h, w) tensor flattened.
@@ -63,12 +79,14 @@ class BlurLength : public BlurLengthModel {
     int rows_per_patch;   // output rows that belong to one patch (PyTorch's height)
     int patch_stride;     // output rows between two patches
   };
-  static std::vector<Layer> make_layers();
+  static std::vector<Layer> make_layers(const std::string& variant);
   void layout(nn::ArenaPass& al, int n);
   void carve(int n);  // plans once, then lays out a chunk of n in the arena
 
+  std::string variant_;
+  int across_ = 0;
   std::vector<Layer> layers_;
-  nn::Tensor x_;                    // (1, n*16, 64): the chunk's input
+  nn::Tensor x_;                    // (1, n*across, 64): the chunk's input
   std::vector<nn::Tensor> out_;     // each layer's output
   float* scratch_ = nullptr;
   nn::Arena arena_;

@@ -14,6 +14,7 @@ enum class ErrorKind {
   BadInput = 5,        // readable input with unusable content (sizes, too small, one frame)
   NoEstimate = 6,      // the method ran but no frame gave an estimate
   OutputFailed = 7,    // an output file or directory cannot be written
+  Inconsistent = 8,    // the method ran, and the evidence contradicts its assumptions (blur the motion cannot explain)
 };
 
 // Exit codes are part of the CLI contract (documented in README.md).

@@ -64,7 +64,9 @@ def main():
             r = subprocess.run(cmd, capture_output=True, text=True)
             row = {"clip": os.path.relpath(clip, a.dir), "alpha": truth["alpha"], "blur_px": true_blur_px(truth),
                    "subset": truth.get("subset", "%.3f" % truth["alpha"]), "exit": r.returncode}
-            if r.returncode not in (0, 6):
+            # 0: an estimate; 6: insufficient blur or no estimate; 8: blur and
+            # motion disagree (a wrong verdict on these unstabilised clips).
+            if r.returncode not in (0, 6, 8):
                 sys.exit("alpha_benchmark: %s failed (exit %d): %s" % (clip, r.returncode, r.stderr.strip()))
             res = json.load(open(out)) if os.path.exists(out) else {}
             row["verdict"] = res.get("verdict", "no estimate")
@@ -130,6 +132,7 @@ def main():
         lines.append("| %s | %d | %s | %s | %s |" % ((sub, len(sb) + len(sl)) + cell(s)))
     s = stats(big, low)
     summary["all"] = s
+    summary["verdicts"] = {v: sum(1 for r in rows if r["verdict"] == v) for v in sorted({r["verdict"] for r in rows})}
     lines.append("| **all** | %d | %s | %s | %s |" % ((len(rows),) + cell(s)))
     text = "\n".join(lines)
     print(text)

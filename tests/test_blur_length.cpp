@@ -26,21 +26,30 @@ using ss::models::BlurLength;
 
 std::string shipped_weights() { return ss::test::source_dir() + "/weights/blurlength.h5"; }
 
-class BlurLengthGolden : public ::testing::Test {
+// Parity with PyTorch for the shipped weights, and for seeded-random
+// weights of every variant (so a variant that is not shipped stays exact).
+class BlurLengthGolden : public ::testing::TestWithParam<std::string> {
  protected:
   void SetUp() override {
     std::string why;
     const std::string py = ss::test::torch_python(&why);
     if (py.empty()) GTEST_SKIP() << "no PyTorch reference: " << why;
-    dir_ = fs::path(::testing::TempDir()) /
-           ("blurlength_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    std::string name = ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    std::replace(name.begin(), name.end(), '/', '_');
+    dir_ = fs::path(::testing::TempDir()) / ("blurlength_" + name);
     fs::remove_all(dir_);
     fs::create_directories(dir_);
+    const std::string tool = py + " " + ss::test::source_dir() + "/weights-tools/blurlength/make_fixtures.py ";
+    weights_ = shipped_weights();
+    if (GetParam() != "shipped") {
+      weights_ = (dir_ / "random.h5").string();
+      ASSERT_EQ(ss::test::run_command(tool + "--random " + GetParam() + " " + weights_), 0);
+    }
     const std::string out = (dir_ / "golden.h5").string();
-    ASSERT_EQ(ss::test::run_command(py + " " + ss::test::source_dir() + "/weights-tools/blurlength/make_fixtures.py " +
-                                    shipped_weights() + " " + out),
-              0);
+    ASSERT_EQ(ss::test::run_command(tool + weights_ + " " + out), 0);
     g_ = ss::test::GoldenFile::load(out);
+    across_ = BlurLength::across_of(ss::nn::WeightStore::load(weights_).attr("variant"));
+    ASSERT_GT(across_, 0);
   }
   void TearDown() override { fs::remove_all(dir_); }
 
@@ -61,7 +70,7 @@ class BlurLengthGolden : public ::testing::Test {
       g.s.push_back(std::sin(double(th[i])));
     }
     g.p.n = int(cx.size());
-    g.p.across = BlurLength::kAcross;
+    g.p.across = across_;
     g.p.along = BlurLength::kAlong;
     g.p.cx = g.cx.data();
     g.p.cy = g.cy.data();
@@ -71,6 +80,8 @@ class BlurLengthGolden : public ::testing::Test {
   }
 
   fs::path dir_;
+  std::string weights_;
+  int across_ = 0;
   ss::test::GoldenFile g_;
 };
 
@@ -80,26 +91,26 @@ double max_abs_diff(const float* a, const std::vector<float>& b) {
   return m;
 }
 
-TEST_F(BlurLengthGolden, GreyAndOrientedPatchesMatchNumpy) {
+TEST_P(BlurLengthGolden, GreyAndOrientedPatchesMatchNumpy) {
   const ss::models::RgbImage img = g_.get("rgb").rgb();
   const ss::nn::Tensor grey = ss::models::grey_of(img);  // (1,100,120)
   EXPECT_LT(max_abs_diff(grey.data(), g_.get("grey").f32), 1e-6);
   Geometry geo = geometry();
-  const auto& ref = g_.get("patches_raw").f32;  // (7,16,64)
+  const auto& ref = g_.get("patches_raw").f32;  // (7,across,64)
   std::vector<float> got(ref.size());
   // The numpy grey, so this compares the resampling alone.
   const std::vector<float>& g = g_.get("grey").f32;
   ss::kernels::resample_along_f32(g.data(), img.height, img.width, geo.p, got.data());
   EXPECT_LT(max_abs_diff(got.data(), ref), 2e-6);
   std::vector<float> contrast(geo.p.n);
-  ss::kernels::normalise_patches_f32(got.data(), geo.p.n, 16 * 64, BlurLength::kNormEps, contrast.data());
+  ss::kernels::normalise_patches_f32(got.data(), geo.p.n, geo.p.across * 64, BlurLength::kNormEps, contrast.data());
   EXPECT_LT(max_abs_diff(got.data(), g_.get("patches").f32), 2e-4);
   EXPECT_LT(max_abs_diff(contrast.data(), g_.get("contrast").f32), 1e-6);
 }
 
-TEST_F(BlurLengthGolden, EveryLayerMatchesPyTorch) {
-  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
-  const auto& x = g_.get("patches").f32;  // (7,16,64), PyTorch's own input
+TEST_P(BlurLengthGolden, EveryLayerMatchesPyTorch) {
+  BlurLength net(ss::nn::WeightStore::load(weights_));
+  const auto& x = g_.get("patches").f32;  // (7,across,64), PyTorch's own input
   std::map<std::string, ss::nn::Tensor> blobs;
   const ss::nn::Tensor lg = net.logits(x.data(), 7, &blobs);  // (41, 7, 1)
   int compared = 0;
@@ -120,7 +131,7 @@ TEST_F(BlurLengthGolden, EveryLayerMatchesPyTorch) {
     EXPECT_LT(m, 1e-4 * std::max(1.0, r)) << "max |diff| " << m << ", max |ref| " << r;
   }
   EXPECT_EQ(compared, int(blobs.size()));  // every PyTorch layer, and no C++ layer without a twin
-  EXPECT_EQ(compared, 8);
+  EXPECT_EQ(compared, net.variant() == "v2" ? 8 : 9);  // model.py's LAYERS_V2 / LAYERS_V3
   // Logits (41, n) against PyTorch's (n, 41), then the decoder.
   const auto& ref = g_.get("logits").f32;
   for (int i = 0; i < 7; ++i) {
@@ -134,10 +145,10 @@ TEST_F(BlurLengthGolden, EveryLayerMatchesPyTorch) {
   }
 }
 
-TEST_F(BlurLengthGolden, MeasureRunsTheWholeChainFromPixels) {
+TEST_P(BlurLengthGolden, MeasureRunsTheWholeChainFromPixels) {
   // From the RGB image to decoded lengths, chunking included: the same
   // numbers as PyTorch's chain.
-  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  BlurLength net(ss::nn::WeightStore::load(weights_));
   const ss::models::RgbImage img = g_.get("rgb").rgb();
   const ss::nn::Tensor grey = ss::models::grey_of(img);
   Geometry geo = geometry();
@@ -148,6 +159,9 @@ TEST_F(BlurLengthGolden, MeasureRunsTheWholeChainFromPixels) {
     EXPECT_NEAR(e[i].contrast, g_.get("contrast").f32[i], 1e-6) << i;
   }
 }
+
+INSTANTIATE_TEST_SUITE_P(Weights, BlurLengthGolden, ::testing::Values("shipped", "v2", "v3"),
+                         [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
 
 TEST(BlurLengthKernel, OrientedPatchOfALinearRampIsTheRampAtTheRotatedPoints) {
   // Independent ground truth: bilinear interpolation reproduces a linear
@@ -195,8 +209,8 @@ TEST(BlurLengthWeights, WrongModelOrGeometryIsRefusedLoudly) {
   const ss::nn::WeightStore ws = ss::nn::WeightStore::load(shipped_weights());
   BlurLength ok(ws);  // the shipped file passes
   for (const auto& [key, value] :
-       std::vector<std::pair<std::string, std::string>>{{"model", "blurnet"}, {"along", "48"}, {"bins", "abc"},
-                                                        {"l_max", "24"}}) {
+       std::vector<std::pair<std::string, std::string>>{{"model", "blurnet"}, {"variant", "v9"}, {"along", "48"},
+                                                        {"bins", "abc"}, {"l_max", "24"}}) {
     SCOPED_TRACE(key);
     auto attrs = ws.attrs();
     attrs[key] = value;
@@ -208,6 +222,12 @@ TEST(BlurLengthWeights, WrongModelOrGeometryIsRefusedLoudly) {
       EXPECT_EQ(e.kind(), ss::ErrorKind::BadWeights);
       EXPECT_NE(std::string(e.what()).find(key == "model" ? "model" : key), std::string::npos) << e.what();
     }
+  }
+  // A file of one variant labelled as the other: its tensors are not the other's.
+  {
+    auto relabelled = ws.attrs();
+    relabelled["variant"] = ws.attr("variant") == "v2" ? "v3" : "v2";
+    EXPECT_THROW(BlurLength(ss::nn::WeightStore::from_tensors(ws.tensors(), relabelled)), ss::Error);
   }
   auto attrs = ws.attrs();
   attrs.erase("norm_eps");
@@ -280,26 +300,30 @@ TEST(FlowGuided, IncoherentFlowIsNotMeasured) {
 // about as long across the flow as along it when nothing moves during the
 // exposure (anisotropy near 0), and much longer along it under an 8 px box
 // blur along the flow.
-TEST(FlowGuided, AcrossProbesTellBlurFromTheImagesOwnSoftness) {
-  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
-  const int W = 240, H = 180;
-  // Hash noise, softened by two 3x3 box passes (isotropic).
-  std::vector<float> g(size_t(W) * H), t(g.size());
-  std::mt19937 rng(11);
-  std::uniform_real_distribution<float> U(0.f, 1.f);
-  for (float& v : g) v = U(rng);
-  for (int pass = 0; pass < 2; ++pass) {
-    for (int y = 0; y < H; ++y)
-      for (int x = 0; x < W; ++x) {
-        float acc = 0;
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dx = -1; dx <= 1; ++dx)
-            acc += g[size_t(std::clamp(y + dy, 0, H - 1)) * W + std::clamp(x + dx, 0, W - 1)];
-        t[size_t(y) * W + x] = acc / 9;
-      }
-    g.swap(t);
+// A texture for the evidence tests: uniform noise (mt19937), softened by
+// two 3x3 box passes (isotropic), then a horizontal box blur of `box` px
+// (integer shifts: exact), grey in [40, 215].
+struct SoftNoise {
+  int W, H;
+  std::vector<float> g;
+  SoftNoise(int w, int h, unsigned seed) : W(w), H(h), g(size_t(w) * h) {
+    std::vector<float> t(g.size());
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<float> U(0.f, 1.f);
+    for (float& v : g) v = U(rng);
+    for (int pass = 0; pass < 2; ++pass) {
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          float acc = 0;
+          for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx)
+              acc += g[size_t(std::clamp(y + dy, 0, H - 1)) * W + std::clamp(x + dx, 0, W - 1)];
+          t[size_t(y) * W + x] = acc / 9;
+        }
+      g.swap(t);
+    }
   }
-  auto image = [&](int box) {  // a horizontal box blur of `box` px (integer shifts: exact)
+  ss::models::RgbImage image(int box) const {
     ss::models::RgbImage img;
     img.width = W;
     img.height = H;
@@ -312,7 +336,14 @@ TEST(FlowGuided, AcrossProbesTellBlurFromTheImagesOwnSoftness) {
         for (int c = 0; c < 3; ++c) img.rgb[3 * (size_t(y) * W + x) + c] = v;
       }
     return img;
-  };
+  }
+};
+
+TEST(FlowGuided, AcrossProbesTellBlurFromTheImagesOwnSoftness) {
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  const int W = 240, H = 180;
+  const SoftNoise noise(W, H, 11);
+  auto image = [&](int box) { return noise.image(box); };
   ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, H, W});
   std::fill_n(flow.channel(0), flow.plane(), 10.f);  // 10 px to the right
   ss::est::FlowGuidedParams p;
@@ -331,6 +362,46 @@ TEST(FlowGuided, AcrossProbesTellBlurFromTheImagesOwnSoftness) {
   // No probes asked for: no evidence.
   p.across_probes = 0;
   EXPECT_EQ(ss::est::flow_guided_blur(image(8), flow, net, p).evidence.probes, 0);
+}
+
+// The motion check (step 6) reads blur whatever the flow says: an 8 px blur
+// along x is explained by a 10 px flow along x, and not by no flow (a
+// stabilised frame) or by a flow along y; a sharp texture has little
+// directional blur at all.
+TEST(FlowGuided, MotionCheckFindsBlurTheFlowDoesNotExplain) {
+  BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
+  const int W = 240, H = 180;
+  const SoftNoise noise(W, H, 12);
+  auto flow_of = [&](float u, float v) {
+    ss::nn::Tensor f = ss::nn::Tensor::zeros({2, H, W});  // (2,H,W)
+    std::fill_n(f.channel(0), f.plane(), u);
+    std::fill_n(f.channel(1), f.plane(), v);
+    return f;
+  };
+  ss::est::FlowGuidedParams p;
+  p.across_probes = 0;
+  auto check = [&](int box, float u, float v) { return ss::est::flow_guided_blur(noise.image(box), flow_of(u, v), net, p).evidence; };
+  const ss::est::BlurEvidence matching = check(8, 10, 0), still = check(8, 0, 0), crossing = check(8, 0, 10),
+                              sharp = check(1, 0, 0);
+  for (const auto* e : {&matching, &still, &crossing, &sharp}) {
+    ASSERT_GE(e->motion_points, 32) << "the grid should fit 48 points, textured everywhere";
+    EXPECT_LE(e->motion_points, p.motion_points);
+  }
+  EXPECT_GE(matching.directional_points, 0.75 * matching.motion_points);
+  EXPECT_NEAR(matching.directional_blur_px, 8.0, 2.5);
+  EXPECT_LE(matching.unexplained_points, 0.25 * matching.motion_points);
+  EXPECT_GE(still.unexplained_points, 0.75 * still.motion_points);
+  EXPECT_GE(crossing.unexplained_points, 0.75 * crossing.motion_points);
+  EXPECT_LE(sharp.directional_points, 0.25 * sharp.motion_points);
+  // The method: most points unexplained -> no alpha, "blur and motion disagree".
+  ss::est::MethodParams mp;
+  mp.disagreement_rule = true;
+  const ss::est::FrameRecord r = ss::est::estimate_frame(flow_of(0, 0), flow_of(0, 0), mp, 0, still);
+  EXPECT_TRUE(r.motion_disagrees);
+  EXPECT_FALSE(r.alpha);
+  EXPECT_NE(r.reason.find("blur and motion disagree"), std::string::npos) << r.reason;
+  p.motion_points = 0;
+  EXPECT_EQ(check(8, 0, 0).motion_points, 0);
 }
 
 }  // namespace

@@ -167,7 +167,13 @@ TEST(CliEstimate, StaticSceneGivesNoEstimate) {
   EXPECT_EQ(lines(r.err), 1) << r.err;
   EXPECT_NE(r.err.find("no estimate"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("flow<=1px"), std::string::npos) << r.err;
-  EXPECT_TRUE(fs::is_empty(o));
+  // The verdict, not an estimate, is the report: no alpha in it.
+  ASSERT_TRUE(fs::exists(o / "r.json"));
+  const nlohmann::json j = nlohmann::json::parse(std::ifstream(o / "r.json"));
+  EXPECT_EQ(j["verdict"], "too_little_motion");
+  EXPECT_TRUE(j["alpha"].is_null());
+  EXPECT_EQ(j["frames"].size(), 3u);
+  EXPECT_EQ(std::distance(fs::directory_iterator(o), fs::directory_iterator()), 1);
 }
 
 TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {

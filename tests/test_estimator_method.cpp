@@ -408,3 +408,52 @@ TEST(EstimatorMethod, UnresolvedBlurIsInsufficientWithTheWiderBound) {
   EXPECT_EQ(b.frames_unresolved, 0);
   EXPECT_NEAR(b.alpha_upper_bound, (1.0 + kShortBlurMarginPx) / 10.0, 1e-9);
 }
+
+// The disagreement rule: a frame where most textured points show blur their
+// flow cannot explain gives no alpha; the clip gives the verdict when such
+// frames are at least as many as those that measure anything, and a warning
+// otherwise.
+TEST(EstimatorMethod, BlurTheMotionDoesNotExplainIsAVerdictNotAnAlpha) {
+  nn::Tensor f = field(40, 40, 10, 0);  // (2,40,40): 10 px per frame
+  nn::Tensor k = field(40, 40, 3, 0);   // (2,40,40): 3 px along the flow: alpha 0.3
+  MethodParams p;
+  p.patch = 10;
+  p.disagreement_rule = true;
+  BlurEvidence stabilised;
+  stabilised.motion_points = 40;
+  stabilised.directional_points = 36;
+  stabilised.unexplained_points = 30;
+  stabilised.directional_blur_px = 6;
+  stabilised.directional_flow_px = 0.1;
+  const FrameRecord bad = estimate_frame(f, k, p, 0, stabilised);
+  EXPECT_TRUE(bad.motion_disagrees);
+  EXPECT_FALSE(bad.alpha.has_value());
+  EXPECT_NE(bad.reason.find("30 of 40"), std::string::npos) << bad.reason;
+  // Each condition matters: fewer than kDisagreeShare unexplained, too few points, the rule off.
+  BlurEvidence half = stabilised;  // just under kDisagreeShare of the points
+  half.unexplained_points = 11;
+  EXPECT_NEAR(*estimate_frame(f, k, p, 0, half).alpha, 0.3, 1e-6);
+  BlurEvidence few = stabilised;
+  few.motion_points = kMinMotionPoints - 1;
+  few.unexplained_points = few.motion_points;
+  EXPECT_TRUE(estimate_frame(f, k, p, 0, few).alpha.has_value());
+  MethodParams off = p;
+  off.disagreement_rule = false;
+  EXPECT_TRUE(estimate_frame(f, k, off, 0, stabilised).alpha.has_value());
+
+  const FrameRecord good = estimate_frame(f, k, p, 1, half);
+  const Aggregate verdict = aggregate({bad, bad, good}, p);
+  EXPECT_TRUE(verdict.motion_disagrees);
+  EXPECT_FALSE(verdict.alpha.has_value());
+  EXPECT_EQ(verdict.frames_disagree, 2);
+  const Aggregate tie = aggregate({bad, good}, p);
+  EXPECT_TRUE(tie.motion_disagrees);
+  const Aggregate warned = aggregate({bad, good, good}, p);
+  EXPECT_FALSE(warned.motion_disagrees);
+  ASSERT_TRUE(warned.alpha.has_value());
+  EXPECT_NEAR(*warned.alpha, 0.3, 1e-9);
+  bool said = false;
+  for (const auto& w : warned.warnings) said = said || w.find("blur and motion disagree in 1 of 3") != std::string::npos;
+  EXPECT_TRUE(said);
+  EXPECT_FALSE(aggregate({bad, bad}, off).motion_disagrees);
+}

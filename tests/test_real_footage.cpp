@@ -108,12 +108,19 @@ TEST_F(RealFootage, LowBitrateH264KeepsAlpha) {
 }
 
 // The blur of a 22.8 px pan is in every frame, the motion between frames is
-// gone: whatever the tool says, it must not be an alpha.
-TEST_F(RealFootage, StabilisedClipGivesNoAlpha) {
+// gone: the verdict is "blur and motion disagree", with its own exit code,
+// and no alpha.
+TEST_F(RealFootage, StabilisedClipIsBlurAndMotionDisagree) {
   const std::string stab = synth("stab", 22, 6, "--stabilise");
   const Result r = estimate(stab);
-  EXPECT_EQ(r.rc, ss::exit_code(ss::ErrorKind::NoEstimate)) << r.err;
-  EXPECT_FALSE(fs::exists(dir_ / "r.json") && r.json.contains("alpha") && !r.json["alpha"].is_null()) << r.json.dump();
+  EXPECT_EQ(r.rc, ss::exit_code(ss::ErrorKind::Inconsistent)) << r.err;
+  EXPECT_NE(r.err.find("blur and motion disagree"), std::string::npos) << r.err;
+  ASSERT_TRUE(fs::exists(dir_ / "r.json"));
+  EXPECT_EQ(r.json["verdict"], "blur_motion_disagree");
+  EXPECT_TRUE(r.json["alpha"].is_null());
+  EXPECT_GE(r.json["frames_disagree"].get<int>(), 3);
+  EXPECT_GT(r.json["directional_blur_px"].get<double>(), 4.0);  // 8.2 px of true blur
+  EXPECT_LT(r.json["flow_at_blur_px"].get<double>(), 1.0);
 }
 
 TEST_F(RealFootage, MotionUnderOnePixelGivesNoAlpha) {
@@ -121,6 +128,10 @@ TEST_F(RealFootage, MotionUnderOnePixelGivesNoAlpha) {
   const Result r = estimate(slow);
   EXPECT_EQ(r.rc, ss::exit_code(ss::ErrorKind::NoEstimate)) << r.err;
   EXPECT_NE(r.err.find("flow<=1px"), std::string::npos) << r.err;
+  ASSERT_TRUE(fs::exists(dir_ / "r.json"));
+  EXPECT_EQ(r.json["verdict"], "too_little_motion");
+  EXPECT_TRUE(r.json["alpha"].is_null());
+  EXPECT_EQ(r.json["frames_disagree"], 0);
 }
 
 }  // namespace

@@ -1,5 +1,5 @@
 """Exports a BlurLengthNet (or its checkpoint) to the shutterscope weight
-scheme: model "blurlength", variant "v2", the state dict's tensors under
+scheme: model "blurlength", the net's variant ("v2", "v3"), the state dict's tensors under
 their PyTorch names (BatchNorm counters dropped), the patch geometry and
 length bins as attributes, so models/blurlength.cpp can check that it runs
 the geometry the weights were trained for.
@@ -21,8 +21,6 @@ import model as M  # noqa: E402
 import patches as PT  # noqa: E402
 
 CONVERTER_VERSION = "blurlength-export-1"
-VARIANT = "v2"
-
 
 def tensors_of(net):
     """The state dict without BatchNorm counters, plus a zero bias for every
@@ -45,17 +43,17 @@ def export(net, out, meta):
         h.update(k.encode())
         h.update(t[k].tobytes())
     attrs = {"converter_version": CONVERTER_VERSION, "source_sha256": h.hexdigest(),
-             "across": PT.ACROSS, "along": PT.ALONG, "bin_step": PT.BIN_STEP, "l_max": PT.L_MAX,
+             "across": net.across, "along": PT.ALONG, "bin_step": PT.BIN_STEP, "l_max": PT.L_MAX,
              "norm_eps": PT.NORM_EPS, "bins": len(PT.BINS)}
     attrs.update(meta)
-    h5_writer.write_weights(out, "blurlength", VARIANT, attrs, t, compress=True)
+    h5_writer.write_weights(out, "blurlength", net.variant, attrs, t, compress=True)
 
 
 def main():
     if len(sys.argv) != 3:
         sys.exit("usage: export.py CKPT.pt OUT.h5")
     st = torch.load(sys.argv[1], map_location="cpu")
-    net = M.BlurLengthNet()
+    net = M.BlurLengthNet(st.get("args", {}).get("variant", "v2"))
     net.load_state_dict(st["model"])
     export(net, sys.argv[2], {"train_step": int(st["step"])})
 

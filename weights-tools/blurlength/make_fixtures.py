@@ -9,6 +9,11 @@ confidence). tests/test_blur_length.cpp compares the C++ engine with it
 tensor by tensor.
 
   /usr/bin/python3 weights-tools/blurlength/make_fixtures.py WEIGHTS.h5 OUT.h5
+  /usr/bin/python3 weights-tools/blurlength/make_fixtures.py --random VARIANT WEIGHTS_OUT.h5
+
+The second form writes a seeded-random net of VARIANT (batch-norm statistics
+included, so the engine's folding is exercised): the parity test of a
+variant that is not the shipped one.
 """
 import os
 import sys
@@ -28,12 +33,17 @@ import patches as PT  # noqa: E402
 def load_net(path):
     """A BlurLengthNet from an export; the zero conv biases the engine's
     layer format carries beside batch norm are checked and dropped."""
-    net = M.BlurLengthNet()
-    want = net.state_dict()
-    st = {}
     with h5py.File(path, "r") as f:
         if f.attrs.get("model") not in ("blurlength", b"blurlength"):
             raise SystemExit("%s is not a blurlength weight file" % path)
+        variant = f.attrs.get("variant")
+        variant = variant.decode() if isinstance(variant, bytes) else str(variant)
+    if variant not in M.VARIANTS:
+        raise SystemExit("%s: unknown blurlength variant %r" % (path, variant))
+    net = M.BlurLengthNet(variant)
+    want = net.state_dict()
+    st = {}
+    with h5py.File(path, "r") as f:
         for k in f.keys():
             a = np.asarray(f[k], np.float32)
             if k not in want:
@@ -72,9 +82,25 @@ def procedural_rgb(rng, H, W):
     return np.clip(img * 255 + 0.5, 0, 255).astype(np.uint8)
 
 
+def random_export(variant, out):
+    import export
+    torch.manual_seed(7)
+    net = M.BlurLengthNet(variant)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.2, 0.2)
+                m.running_var.uniform_(0.5, 2.0)
+                m.weight.uniform_(0.5, 1.5)
+                m.bias.uniform_(-0.2, 0.2)
+    export.export(net.eval(), out, {"train_step": 0, "note": "seeded random weights for the parity test"})
+
+
 def main():
+    if len(sys.argv) == 4 and sys.argv[1] == "--random":
+        return random_export(sys.argv[2], sys.argv[3])
     if len(sys.argv) != 3:
-        sys.exit("usage: make_fixtures.py WEIGHTS.h5 OUT.h5")
+        sys.exit("usage: make_fixtures.py WEIGHTS.h5 OUT.h5 | --random VARIANT WEIGHTS_OUT.h5")
     torch.manual_seed(0)
     rng = np.random.default_rng(2024)
     H, W = 100, 120
@@ -87,9 +113,9 @@ def main():
     # float32 as stored: both sides compute cos/sin and coordinates in double from these.
     cx, cy, th = cx.astype(np.float32), cy.astype(np.float32), th.astype(np.float32)
     g = PT.grey(rgb)
-    raw = PT.resample(g, cx, cy, th)
-    x, contrast = PT.normalise(raw)
     net = load_net(sys.argv[1]).double()
+    raw = PT.resample(g, cx, cy, th, net.across)
+    x, contrast = PT.normalise(raw)
     blobs = {}
     with torch.no_grad():
         lg = net(torch.from_numpy(x.astype(np.float64))[:, None], blobs)

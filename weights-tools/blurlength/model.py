@@ -24,7 +24,7 @@ import torch.nn as nn
 import patches as PT
 
 # (name, in, out, kernel, stride, batch norm)
-LAYERS = [
+LAYERS_V2 = [
     ("c1", 1, 16, (3, 3), (2, 1), True),
     ("c2", 16, 32, (3, 3), (1, 1), True),
     ("c3", 32, 64, (5, 3), (1, 1), True),
@@ -34,6 +34,34 @@ LAYERS = [
     ("fc1", 96, 128, (1, 12), (1, 1), False),
     ("fc2", 128, len(PT.BINS), (1, 1), (1, 1), False),
 ]
+
+# v3: a patch three times as wide across the flow (48 x 64), so that the
+# net sees the texture's own sharpness across the flow over as much image as
+# along it; the across axis is halved by c1..c3 and collapsed by c4.
+#   x  (N,1,48,64)
+#   c1 conv 3x3 /(2,1) -> (N,16,23,62)  BN ReLU
+#   c2 conv 3x3 /(2,1) -> (N,32,11,60)  BN ReLU
+#   c3 conv 3x3 /(2,1) -> (N,48,5,58)   BN ReLU
+#   c4 conv 5x3        -> (N,64,1,56)   BN ReLU   (the whole remaining height)
+#   c5 conv 1x3 /(1,2) -> (N,64,1,27)   BN ReLU
+#   c6 conv 1x3        -> (N,96,1,25)   BN ReLU
+#   c7 conv 1x3 /(1,2) -> (N,96,1,12)   BN ReLU
+#   fc1 conv 1x12      -> (N,128,1,1)   ReLU
+#   fc2 conv 1x1       -> (N,41,1,1)    logits
+LAYERS_V3 = [
+    ("c1", 1, 16, (3, 3), (2, 1), True),
+    ("c2", 16, 32, (3, 3), (2, 1), True),
+    ("c3", 32, 48, (3, 3), (2, 1), True),
+    ("c4", 48, 64, (5, 3), (1, 1), True),
+    ("c5", 64, 64, (1, 3), (1, 2), True),
+    ("c6", 64, 96, (1, 3), (1, 1), True),
+    ("c7", 96, 96, (1, 3), (1, 2), True),
+    ("fc1", 96, 128, (1, 12), (1, 1), False),
+    ("fc2", 128, len(PT.BINS), (1, 1), (1, 1), False),
+]
+
+# variant -> (layers, patch rows across the direction); along is PT.ALONG.
+VARIANTS = {"v2": (LAYERS_V2, 16), "v3": (LAYERS_V3, 48)}
 
 
 class Unit(nn.Module):
@@ -51,13 +79,15 @@ class Unit(nn.Module):
 
 
 class BlurLengthNet(nn.Module):
-    def __init__(self):
+    def __init__(self, variant="v2"):
         super().__init__()
-        for i, (name, cin, cout, k, s, bn) in enumerate(LAYERS):
-            setattr(self, name, Unit(cin, cout, k, s, bn, relu=i + 1 < len(LAYERS)))
+        self.variant = variant
+        self.layers, self.across = VARIANTS[variant]
+        for i, (name, cin, cout, k, s, bn) in enumerate(self.layers):
+            setattr(self, name, Unit(cin, cout, k, s, bn, relu=i + 1 < len(self.layers)))
 
     def forward(self, x, blobs=None):
-        for name, *_ in LAYERS:
+        for name, *_ in self.layers:
             x = getattr(self, name)(x)
             if blobs is not None:
                 blobs[name] = x

@@ -17,7 +17,7 @@ std; the std itself is the patch's contrast (too little: "not measurable").
 """
 import numpy as np
 
-ACROSS = 16
+ACROSS = 16  # v2's; each variant's own is model.VARIANTS[variant][1]
 ALONG = 64
 NORM_EPS = 0.01
 # Length bins: 0, 0.5, ..., L_MAX px; the decoded length is their expectation.
@@ -32,17 +32,18 @@ def grey(rgb_u8):
     return ((0.299 * r[..., 0] + 0.587 * r[..., 1] + 0.114 * r[..., 2]) / 255.0).astype(np.float32)
 
 
-def offsets():
+def offsets(across=ACROSS):
     a = np.arange(ALONG, dtype=np.float64) - (ALONG - 1) / 2.0
-    b = np.arange(ACROSS, dtype=np.float64) - (ACROSS - 1) / 2.0
+    b = np.arange(across, dtype=np.float64) - (across - 1) / 2.0
     return a, b
 
 
-def resample(g, cx, cy, th):
-    """g (H,W) float32; cx, cy, th (N,) -> (N, ACROSS, ALONG) float32."""
+def resample(g, cx, cy, th, across=ACROSS):
+    """g (H,W) float32; cx, cy, th (N,) -> (N, across, ALONG) float32. The
+    middle rows of a wider patch are the narrower patch (same offsets)."""
     cx, cy, th = (np.atleast_1d(np.asarray(v, np.float64)) for v in (cx, cy, th))
     H, W = g.shape
-    a, b = offsets()
+    a, b = offsets(across)
     c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
     A, B = a[None, None, :], b[None, :, None]
     x = cx[:, None, None] + A * c - B * s

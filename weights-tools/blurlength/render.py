@@ -125,8 +125,8 @@ def render_crop(rng, imgs, soft_prob=0.25, L=None, th=None, kind=None, noise=Tru
     return rgb, out
 
 
-def samples_from_crop(rng, rgb, centres, jitter_deg=JITTER_DEG):
-    """Resampled, normalised patches (n,16,64), lengths (n,), contrasts (n,)."""
+def samples_from_crop(rng, rgb, centres, jitter_deg=JITTER_DEG, across=PT.ACROSS):
+    """Resampled, normalised patches (n,across,64), lengths (n,), contrasts (n,)."""
     g = PT.grey(rgb)
     cx = np.array([c[0] for c in centres])
     cy = np.array([c[1] for c in centres])
@@ -140,18 +140,19 @@ def samples_from_crop(rng, rgb, centres, jitter_deg=JITTER_DEG):
         th = th + np.deg2rad(j)
     # A blur has no sign: half the samples look along -direction.
     th = th + np.pi * (rng.random(len(th)) < 0.5)
-    p, contrast = PT.normalise(PT.resample(g, cx, cy, th))
+    p, contrast = PT.normalise(PT.resample(g, cx, cy, th, across))
     return p, L, contrast
 
 
-def render_samples(seed, n, imgs, soft_prob=0.25, **kw):
-    """n samples from generator seeded with `seed`: (n,16,64) float16, (n,), (n,)."""
+def render_samples(seed, n, imgs, soft_prob=0.25, across=PT.ACROSS, **kw):
+    """n samples from generator seeded with `seed`: (n,across,64) float16
+    (normalised patches), lengths (n,), contrasts (n,)."""
     rng = np.random.default_rng(seed)
     ps, Ls, cs = [], [], []
     got = 0
     while got < n:
         rgb, centres = render_crop(rng, imgs, soft_prob, **kw)
-        p, L, c = samples_from_crop(rng, rgb, centres)
+        p, L, c = samples_from_crop(rng, rgb, centres, across=across)
         ps.append(p)
         Ls.append(L)
         cs.append(c)

@@ -43,11 +43,11 @@ VAL_LENGTHS = [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0]
 
 
 def _render_shard(job):
-    seed, i, n, path, soft_prob = job
+    seed, i, n, path, soft_prob, across = job
     import cv2
     cv2.setNumThreads(1)
     imgs = _render_shard.imgs
-    p, L, c = render.render_samples([seed, i], n, imgs, soft_prob=soft_prob)
+    p, L, c = render.render_samples([seed, i], n, imgs, soft_prob=soft_prob, across=across)
     tmp = path + ".tmp.npz"
     np.savez(tmp, x=p, L=L, contrast=c)
     os.replace(tmp, path)
@@ -61,7 +61,8 @@ def _init_worker(max_images):
 def render_shards(args):
     d = os.path.join(args.out, "shards")
     os.makedirs(d, exist_ok=True)
-    jobs = [(args.seed, i, args.shard_size, os.path.join(d, "shard_%04d.npz" % i), args.soft_prob)
+    jobs = [(args.seed, i, args.shard_size, os.path.join(d, "shard_%04d.npz" % i), args.soft_prob,
+             M.VARIANTS[args.variant][1])
             for i in range(args.shards) if not os.path.exists(os.path.join(d, "shard_%04d.npz" % i))]
     if not jobs:
         return
@@ -77,12 +78,15 @@ def load_shards(args):
     xs, Ls = [], []
     for i in range(args.shards):
         z = np.load(os.path.join(d, "shard_%04d.npz" % i))
+        if z["x"].shape[1] != M.VARIANTS[args.variant][1]:
+            sys.exit("train: shard %d holds patches %d rows across; variant %s reads %d" % (
+                i, z["x"].shape[1], args.variant, M.VARIANTS[args.variant][1]))
         xs.append(z["x"])
         Ls.append(z["L"])
     return np.concatenate(xs), np.concatenate(Ls)
 
 
-def make_val(seed=4242, per_length=160, stills=512, max_images=0):
+def make_val(seed=4242, per_length=160, stills=512, max_images=0, across=PT.ACROSS):
     """Held-out samples: bsds500-test photos, uniform blur at VAL_LENGTHS
     (no direction jitter), plus motionless patches of the same photos."""
     imgs = synth.load_images("val", limit=max_images)
@@ -92,7 +96,7 @@ def make_val(seed=4242, per_length=160, stills=512, max_images=0):
         got = 0
         while got < per_length:
             rgb, centres = render.render_crop(rng, imgs, soft_prob=0.25, L=L, kind="uniform")
-            p, l, _ = render.samples_from_crop(rng, rgb, centres, jitter_deg=0)
+            p, l, _ = render.samples_from_crop(rng, rgb, centres, jitter_deg=0, across=across)
             xs.append(p)
             Ls.append(np.full(len(l), L, np.float32))
             got += len(l)
@@ -137,6 +141,7 @@ def atomic_save(obj, path):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="build/blurlength-train")
+    ap.add_argument("--variant", default="v2", choices=sorted(M.VARIANTS))
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--shards", type=int, default=30)
     ap.add_argument("--shard-size", type=int, default=8192)
@@ -164,13 +169,16 @@ def main():
     torch.manual_seed(args.seed)
     x_all, L_all = load_shards(args)
     print("train: %d samples" % len(x_all), flush=True)
-    x_val, L_val = make_val(per_length=args.val_per_length, max_images=args.max_images)
-    net = M.BlurLengthNet()
+    x_val, L_val = make_val(per_length=args.val_per_length, max_images=args.max_images,
+                            across=M.VARIANTS[args.variant][1])
+    net = M.BlurLengthNet(args.variant)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     ckpt = os.path.join(args.out, "ckpt.pt")
     step, best = 0, float("inf")
     if os.path.exists(ckpt):
         st = torch.load(ckpt)
+        if st.get("args", {}).get("variant", "v2") != args.variant:
+            sys.exit("train: %s holds variant %s, not --variant %s" % (ckpt, st["args"].get("variant", "v2"), args.variant))
         net.load_state_dict(st["model"])
         opt.load_state_dict(st["opt"])
         step, best = st["step"], st["best"]
