@@ -172,9 +172,17 @@ class VideoSource : public FrameSource {
         if (decode && (m.cols != w_ || m.rows != h_))
           throw Error(ErrorKind::BadInput, "video frame " + std::to_string(pos_) + " changes size: " + path_);
         ++pos_;
+        failed_reads_ = 0;
         return true;
       }
       if (!ended_early()) return false;
+      // OpenCV's FFmpeg reader gives up on a frame after a fixed number of
+      // packets of other streams: camera files (GoPro: audio, timecode, GPMF
+      // telemetry, fdsc; measured on the HERO5 Karma and MAX samples) fail
+      // one read at frame 28-29 and then decode every remaining frame. So
+      // the same reader is asked again before it is declared stopped.
+      if (++failed_reads_ <= kReadRetries) continue;
+      failed_reads_ = 0;
       if (!reopen_further()) {
         std::string tried;
         for (const auto& n : tried_) tried += (tried.empty() ? "" : ", ") + n;
@@ -210,6 +218,8 @@ class VideoSource : public FrameSource {
   size_t backend_index_ = 0;
   std::string backend_name_;
   std::vector<std::string> tried_;
+  static constexpr int kReadRetries = 8;  // consecutive failed reads before the reader counts as stopped
+  int failed_reads_ = 0;
   cv::Mat pending_;  // the probe frame, delivered first
   int w_ = 0, h_ = 0;
   int64_t announced_ = -1;
