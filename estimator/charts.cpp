@@ -198,7 +198,8 @@ models::RgbImage box_chart(const std::vector<double>& values, const std::string&
 
 models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
                                 const std::string& title, const std::string& yl, std::optional<double> median,
-                                std::optional<std::pair<double, double>> band) {
+                                std::optional<std::pair<double, double>> band, const std::vector<TimelineSpan>& spans,
+                                const std::string& median_label) {
   cv::Mat m(kH, kW, CV_8UC3, cv::Scalar(255, 255, 255));
   std::vector<double> have;
   for (const auto& v : values)
@@ -208,6 +209,8 @@ models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::v
     return io::rgb_from_mat(m);
   }
   const double fmin = double(frames.front()), fmax = std::max(double(frames.back()), fmin + 1);
+  for (const auto& sp : spans)
+    if (sp.level) have.push_back(*sp.level);
   const double ymax = upper_range(have.empty() ? std::vector<double>{1.0} : have, band ? std::optional<double>(band->second) : std::nullopt);
   const Axes a{fmin, fmax, 0, ymax, true};
   draw_axes(m, a, title, "frame", yl, true);
@@ -217,9 +220,24 @@ models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::v
                   cv::FILLED);
     cv::addWeighted(over, 0.5, m, 0.5, 0, m);
   }
+  for (const auto& sp : spans) {
+    const int x0 = a.px(sp.first - 0.5), x1 = a.px(sp.last + 0.5);
+    if (sp.flagged) {
+      cv::Mat over = m.clone();
+      cv::rectangle(over, {std::max(kLeft, x0), a.py(ymax)}, {std::min(kW - kRight, x1), a.py(0)},
+                    cv::Scalar(255, 200, 200), cv::FILLED);  // RGB (these charts draw in RGB order): light red
+      cv::addWeighted(over, 0.45, m, 0.55, 0, m);
+    }
+    if (sp.level)
+      cv::line(m, {std::max(kLeft, x0), a.py(*sp.level)}, {std::min(kW - kRight, x1), a.py(*sp.level)},
+               sp.flagged ? cv::Scalar(200, 30, 30) : cv::Scalar(60, 140, 60), 3, cv::LINE_AA);
+    if (!sp.label.empty())
+      text(m, sp.label, {std::clamp((x0 + x1) / 2, kLeft + 30, kW - kRight - 30), a.py(ymax) + 14}, 0.4,
+           sp.flagged ? cv::Scalar(170, 0, 0) : cv::Scalar(60, 100, 60), 1);
+  }
   if (median) {
     cv::line(m, {kLeft, a.py(*median)}, {kW - kRight, a.py(*median)}, kMedian, 2, cv::LINE_AA);
-    text(m, "median " + fmt(*median), {kW - kRight - 4, a.py(*median) - 6}, 0.45, kMedian, 2);
+    text(m, median_label + " " + fmt(*median), {kW - kRight - 4, a.py(*median) - 6}, 0.45, kMedian, 2);
   }
   cv::Point prev(-1, -1);
   for (size_t i = 0; i < frames.size(); ++i) {

@@ -21,11 +21,22 @@ models::RgbImage histogram_chart(const std::vector<double>& values, const std::s
 // values within 1.5 IQR, points beyond them drawn individually.
 models::RgbImage box_chart(const std::vector<double>& values, const std::string& title, const std::string& x_label);
 
+// A stretch of frames [first, last] drawn on a timeline: shaded (red when
+// flagged, else not shaded), its level as a horizontal bar, its label above.
+struct TimelineSpan {
+  double first = 0, last = 0;
+  std::optional<double> level;
+  std::string label;
+  bool flagged = false;
+};
+
 // Per-frame values over frame index; frames without a value are marked by a
-// small cross on the x axis. `band` (lo, hi) shades an interval.
+// small cross on the x axis. `band` (lo, hi) shades an interval; `median` is
+// drawn as a line labelled `median_label`.
 models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
                                 const std::string& title, const std::string& y_label,
                                 std::optional<double> median = std::nullopt,
-                                std::optional<std::pair<double, double>> band = std::nullopt);
+                                std::optional<std::pair<double, double>> band = std::nullopt,
+                                const std::vector<TimelineSpan>& spans = {}, const std::string& median_label = "median");
 
 }  // namespace ss::viz

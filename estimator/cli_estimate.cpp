@@ -32,6 +32,7 @@
 #include "estimator/io.h"
 #include "estimator/method.h"
 #include "estimator/pipeline.h"
+#include "estimator/tamper.h"
 #include "estimator/weights_locator.h"
 #include "nn/error.h"
 #include "nn/profiler.h"
@@ -286,8 +287,32 @@ json frame_json(const est::FrameRecord& r) {
   return e;
 }
 
-void run_estimate(EstimateArgs& a) {
-  apply_common_options(a.common);
+// What estimate and tamper share: the options checked, the input opened,
+// every selected pair measured. Outputs are checked by the caller first.
+struct Measured {
+  est::InputInfo info;
+  std::string flow_w, blur_w;
+  std::unique_ptr<models::OpticalFlowModel> flow_model;
+  est::BlurSourceChoice blur;
+  std::vector<est::FrameRecord> recs;
+  std::vector<bool> still;  // per record: no pixel of the pair moves (a repeated frame)
+  est::Aggregate agg;
+  std::optional<double> fps;
+  std::string fps_source;
+  json settings;
+};
+
+// A pair in which nothing moves: the 99th percentile of |f| under 0.2 px
+// (RAFT on two identical frames gives a few thousandths of a pixel).
+bool still_pair(const nn::Tensor& flow) {
+  std::vector<float> m(flow.plane());
+  for (size_t i = 0; i < m.size(); ++i) m[i] = std::hypot(flow.channel(0)[i], flow.channel(1)[i]);
+  const size_t k = m.size() * 99 / 100;
+  std::nth_element(m.begin(), m.begin() + long(k), m.end());
+  return std::isfinite(m[k]) && m[k] < 0.2f;
+}
+
+void check_method_options(EstimateArgs& a) {
   if (a.method.patch < 1) throw Error(ErrorKind::Usage, "--patch must be >= 1");
   if (!(a.method.max_angle_deg > 0 && a.method.max_angle_deg < 90))
     throw Error(ErrorKind::Usage, "--max-angle must be in (0, 90) degrees");
@@ -301,16 +326,17 @@ void run_estimate(EstimateArgs& a) {
   if (a.guided.across_probes < 0) throw Error(ErrorKind::Usage, "--across-probes must be >= 0");
   if (a.guided.motion_points < 0) throw Error(ErrorKind::Usage, "--motion-points must be >= 0");
   if (a.guided.stride < 1) throw Error(ErrorKind::Usage, "--sample-stride must be >= 1");
-  if (!a.json_out.empty()) check_file_target(a.json_out);
-  if (!a.csv_out.empty()) check_file_target(a.csv_out);
-  if (!a.viz_dir.empty()) check_dir_target(a.viz_dir);
+}
 
-  est::InputInfo info;
+Measured measure(EstimateArgs& a, const char* what) {
+  Measured out;
+  est::InputInfo& info = out.info;
   auto src = est::open_input(a.input, &info, a.sel);
-  const std::string flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
-  auto flow_model = models::load_flow_model(flow_w, a.flow.to_flow_options());
-  est::BlurSourceChoice blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
-  const std::string& blur_w = blur.weights;
+  out.flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
+  out.flow_model = models::load_flow_model(out.flow_w, a.flow.to_flow_options());
+  out.blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
+  est::BlurSourceChoice& blur = out.blur;
+  out.blur_w = blur.weights;
   est::BlurSource* blur_source = blur.source.get();
   a.blur_source = blur.kind;
   const bool guided = blur.kind == "flow-guided";
@@ -324,15 +350,15 @@ void run_estimate(EstimateArgs& a) {
     a.method.pixels_per_sample = sample_stride * sample_stride;
     a.method.length_bias_px = kFlowGuidedLengthBiasPx;
   }
-  std::vector<est::FrameRecord> recs;
-  est::Progress progress(!a.common.quiet, info.expected_pairs, "estimate");
-  est::run_pairs(*src, a.sel, *flow_model, *blur_source, progress, [&](est::PairFields&& p) {
+  est::Progress progress(!a.common.quiet, info.expected_pairs, what);
+  est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
     nn::ScopedStage st("estimator");
-    recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
+    out.recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
+    out.still.push_back(still_pair(p.flow));
   });
-  const est::Aggregate agg = est::aggregate(recs, a.method);
-  std::optional<double> fps;
-  std::string fps_source;
+  out.agg = est::aggregate(out.recs, a.method);
+  std::optional<double>& fps = out.fps;
+  std::string& fps_source = out.fps_source;
   if (a.fps > 0) {
     fps = a.fps;
     fps_source = "--fps";
@@ -340,7 +366,7 @@ void run_estimate(EstimateArgs& a) {
     fps = info.fps;
     fps_source = "container";
   }
-  const json settings = {{"blur", a.blur_source},          {"patch", a.method.patch},
+  out.settings = {{"blur", a.blur_source},          {"patch", a.method.patch},
                          {"max_angle_deg", a.method.max_angle_deg}, {"patches", a.method.patches},
                          {"ratio", a.ratio},               {"aggregate", a.aggregate},
                          {"min_blur_px", a.method.min_blur_px}, {"sample_stride", guided ? json(sample_stride) : json()},
@@ -353,6 +379,26 @@ void run_estimate(EstimateArgs& a) {
                          {"corr", a.flow.corr},            {"corr_budget_mib", a.flow.corr_budget_mib},
                          {"start", a.sel.start},           {"stride", a.sel.stride},
                          {"max_frames", a.sel.max_pairs}};
+  return out;
+}
+
+void run_estimate(EstimateArgs& a) {
+  apply_common_options(a.common);
+  check_method_options(a);
+  if (!a.json_out.empty()) check_file_target(a.json_out);
+  if (!a.csv_out.empty()) check_file_target(a.csv_out);
+  if (!a.viz_dir.empty()) check_dir_target(a.viz_dir);
+  Measured run = measure(a, "estimate");
+  const est::InputInfo& info = run.info;
+  const std::vector<est::FrameRecord>& recs = run.recs;
+  const est::Aggregate& agg = run.agg;
+  const std::optional<double>& fps = run.fps;
+  const std::string& fps_source = run.fps_source;
+  const json& settings = run.settings;
+  const std::string& flow_w = run.flow_w;
+  const std::string& blur_w = run.blur_w;
+  auto& flow_model = run.flow_model;
+  est::BlurSource* blur_source = run.blur.source.get();
   auto verdict_json = [&](const std::string& verdict) {
     json j;
     j["verdict"] = verdict;
@@ -525,14 +571,130 @@ void run_estimate(EstimateArgs& a) {
   finish_common_options(a.common);
 }
 
-SubcommandRegistrar reg(30, [](CLI::App& app) {
-  auto a = std::make_shared<EstimateArgs>();
-  a->method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;  // the flow-guided default (off for paper)
-  CLI::App* c = app.add_subcommand("estimate", "Measure the shutter angle (exposure fraction) of a video or image folder");
-  c->add_option("INPUT", a->input, "Video file, or a folder of frames (sorted by name)")->required();
-  c->add_option("--json", a->json_out, "Write the result and per-frame records as JSON");
-  c->add_option("--csv", a->csv_out, "Write the per-frame table as CSV");
-  c->add_option("--viz", a->viz_dir, "Write pictures (patch, fields, histogram, box plot, timeline) into DIR");
+// `shutterscope tamper INPUT`: the per-frame alpha track, segmented and
+// compared with a reference (estimator/tamper.h).
+struct TamperArgs {
+  EstimateArgs m;
+  std::string plot;
+  double expected_alpha = 0, exposure_s = 0;
+  est::TamperParams params;
+};
+
+void run_tamper(TamperArgs& t) {
+  EstimateArgs& a = t.m;
+  apply_common_options(a.common);
+  check_method_options(a);
+  if (t.expected_alpha != 0 && !(t.expected_alpha > 0 && t.expected_alpha <= 1))
+    throw Error(ErrorKind::Usage, "--expected-alpha must be in (0, 1]");
+  if (t.exposure_s != 0 && !(t.exposure_s > 0)) throw Error(ErrorKind::Usage, "--exposure must be > 0 s");
+  if (t.expected_alpha > 0 && t.exposure_s > 0)
+    throw Error(ErrorKind::Usage, "give --expected-alpha or --exposure, not both");
+  if (!(t.params.threshold > 0)) throw Error(ErrorKind::Usage, "--threshold must be > 0");
+  if (t.params.min_points < 2) throw Error(ErrorKind::Usage, "--min-points must be >= 2");
+  if (!a.json_out.empty()) check_file_target(a.json_out);
+  if (!t.plot.empty()) check_file_target(t.plot);
+  Measured run = measure(a, "tamper");
+  std::optional<double> expected;
+  std::string expected_source;
+  if (t.expected_alpha > 0) {
+    expected = t.expected_alpha;
+    expected_source = "--expected-alpha";
+  } else if (t.exposure_s > 0) {
+    if (!run.fps) throw Error(ErrorKind::Usage, "--exposure needs a frame rate: the input has none; pass --fps F");
+    expected = t.exposure_s * *run.fps;
+    expected_source = "--exposure x " + run.fps_source + " fps";
+    if (*expected > 1)
+      throw Error(ErrorKind::Usage, "--exposure " + fmt("%g", t.exposure_s) + " s at " + fmt("%.3f", *run.fps) +
+                                        " fps is alpha " + fmt("%.3f", *expected) + " > 1: not a possible exposure");
+  }
+  std::vector<est::TrackPoint> track;
+  for (size_t i = 0; i < run.recs.size(); ++i) {
+    const est::FrameRecord& r = run.recs[i];
+    est::TrackPoint q;
+    q.frame = r.frame;
+    q.alpha = r.alpha;
+    q.sd = r.alpha_sd;
+    q.still = run.still[i];
+    track.push_back(q);
+  }
+  const est::TamperReport rep = est::analyse_track(track, t.params, expected);
+  const char* verdict = !rep.decided ? "cannot_decide" : rep.suspicious ? "suspicious" : "clean";
+  std::cout << "verdict                    "
+            << (!rep.decided ? "cannot decide" : rep.suspicious ? "SUSPICIOUS: exposure fraction not consistent" : "clean")
+            << "\n";
+  std::cout << "why                        " << rep.why << "\n";
+  if (rep.reference_alpha)
+    std::cout << "reference alpha            " << fmt("%.4f", *rep.reference_alpha) << " ("
+              << (expected ? expected_source : rep.reference_source) << ")\n";
+  for (const auto& s : rep.segments) {
+    std::cout << "  frames " << s.first << "-" << s.last << ": " << est::segment_kind_name(s.kind);
+    if (s.kind == est::SegmentKind::Deletion) std::cout << " (k = " << s.factor << ")";
+    std::cout << (s.alpha ? ", alpha " + fmt("%.4f", *s.alpha) + " (" + fmt("%.4f", s.interval.lo) + " - " +
+                                fmt("%.4f", s.interval.hi) + ")"
+                          : std::string())
+              << ", " << s.estimates << " of " << s.points << " pairs estimated: " << s.why << "\n";
+  }
+  if (!a.json_out.empty()) {
+    json j;
+    j["verdict"] = verdict;
+    j["why"] = rep.why;
+    j["reference_alpha"] = rep.reference_alpha ? json(*rep.reference_alpha) : json();
+    j["reference_source"] = expected ? json(expected_source) : json(rep.reference_source);
+    j["noise_log_alpha"] = rep.noise_log;
+    json segs = json::array();
+    for (const auto& s : rep.segments)
+      segs.push_back({{"first_frame", s.first},
+                      {"last_frame", s.last},
+                      {"pairs", s.points},
+                      {"estimates", s.estimates},
+                      {"kind", est::segment_kind_name(s.kind)},
+                      {"factor", s.factor},
+                      {"alpha", s.alpha ? json(*s.alpha) : json()},
+                      {"interval", s.alpha ? json{s.interval.lo, s.interval.hi} : json()},
+                      {"ratio", s.alpha ? json(s.ratio) : json()},
+                      {"score", s.score},
+                      {"why", s.why}});
+    j["segments"] = segs;
+    json fr = json::array();
+    for (size_t i = 0; i < run.recs.size(); ++i) {
+      json e = frame_json(run.recs[i]);
+      e["still"] = bool(run.still[i]);
+      fr.push_back(e);
+    }
+    j["frames"] = fr;
+    j["fps"] = run.fps ? json(*run.fps) : json();
+    j["settings"] = run.settings;
+    j["tamper_settings"] = {{"threshold", t.params.threshold}, {"min_points", t.params.min_points}};
+    j["input"] = {{"path", a.input}, {"width", run.info.width}, {"height", run.info.height}};
+    io::write_json(a.json_out, j);
+  }
+  if (!t.plot.empty()) {
+    std::vector<int64_t> frames;
+    std::vector<std::optional<double>> values;
+    for (const auto& r : run.recs) frames.push_back(r.frame), values.push_back(r.alpha);
+    std::vector<viz::TimelineSpan> spans;
+    for (const auto& s : rep.segments) {
+      viz::TimelineSpan sp;
+      sp.first = s.first;
+      sp.last = s.last;
+      sp.level = s.alpha;
+      sp.flagged = s.kind != est::SegmentKind::Consistent && s.kind != est::SegmentKind::Undecided;
+      sp.label = std::string(est::segment_kind_name(s.kind)) +
+                 (s.kind == est::SegmentKind::Deletion ? " k=" + std::to_string(s.factor) : std::string());
+      spans.push_back(sp);
+    }
+    const models::RgbImage img =
+        viz::timeline_chart(frames, values, std::string("tamper: ") + verdict, "alpha per frame pair",
+                            rep.reference_alpha, std::nullopt, spans, "reference");
+    io::save_rgb(img, t.plot);
+  }
+  finish_common_options(a.common);
+  if (!rep.decided) throw Error(ErrorKind::NoEstimate, rep.why);
+  if (rep.suspicious) throw Error(ErrorKind::Suspicious, "suspicious: " + rep.why);
+}
+
+// The measuring options estimate and tamper share (all but the input and the outputs).
+void add_measure_options(CLI::App* c, EstimateArgs* a) {
   c->add_option("--fps", a->fps, "Frame rate (overrides the container's; needed for image folders)");
   c->add_option("--patch", a->method.patch, "Patch side D, px")->capture_default_str();
   c->add_option("--max-angle", a->method.max_angle_deg, "Largest angle between flow and blur, degrees (phi)")
@@ -572,8 +734,41 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
   c->add_option("--max-frames", a->sel.max_pairs, "Estimate at most N frame pairs (0: all)")->check(CLI::NonNegativeNumber);
   c->add_flag("--quiet", a->common.quiet, "No progress on stderr");
   add_common_options(c, a->common);
+}
+
+SubcommandRegistrar reg(30, [](CLI::App& app) {
+  auto a = std::make_shared<EstimateArgs>();
+  a->method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;  // the flow-guided default (off for paper)
+  CLI::App* c = app.add_subcommand("estimate", "Measure the shutter angle (exposure fraction) of a video or image folder");
+  c->add_option("INPUT", a->input, "Video file, or a folder of frames (sorted by name)")->required();
+  c->add_option("--json", a->json_out, "Write the result and per-frame records as JSON");
+  c->add_option("--csv", a->csv_out, "Write the per-frame table as CSV");
+  c->add_option("--viz", a->viz_dir, "Write pictures (patch, fields, histogram, box plot, timeline) into DIR");
+  add_measure_options(c, a.get());
   c->callback([a]() { run_estimate(*a); });
 });
+
+SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
+  auto t = std::make_shared<TamperArgs>();
+  t->m.method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;
+  CLI::App* c = app.add_subcommand(
+      "tamper", "Find frame deletion, insertion, interpolation or duplication from the per-frame exposure fraction");
+  c->add_option("INPUT", t->m.input, "Video file, or a folder of frames (sorted by name)")->required();
+  c->add_option("--json", t->m.json_out, "Write the verdict, the segments and the per-frame track as JSON");
+  c->add_option("--plot", t->plot, "Write a PNG of alpha over time with the flagged segments shaded");
+  c->add_option("--expected-alpha", t->expected_alpha,
+                "The reference alpha (e.g. from the camera's settings); default: the clip's majority segment");
+  c->add_option("--exposure", t->exposure_s,
+                "The reference as an exposure time in seconds (alpha = exposure x fps, fps from the container or --fps)");
+  c->add_option("--threshold", t->params.threshold,
+                "A change point needs the two sides' median log alpha to differ by this many standard errors")
+      ->capture_default_str();
+  c->add_option("--min-points", t->params.min_points, "Estimated pairs a segment needs on each side of a change")
+      ->capture_default_str();
+  add_measure_options(c, &t->m);
+  c->callback([t]() { run_tamper(*t); });
+});
+
 
 }  // namespace
 }  // namespace ss::cli

@@ -90,6 +90,12 @@ SubcommandRegistrar reg(40, [](CLI::App& app) {
               "the motion between frames goes");
   c->add_option("--drop", s.drop, "Keep every K-th rendered frame (alpha' = alpha/K)")->capture_default_str();
   c->add_option("--duplicate", s.duplicate, "Repeat every K-th frame (0: off)")->capture_default_str();
+  c->add_option("--delete-factor", s.delete_factor,
+                "Delete K-1 of every K frames between output frames --delete-from and --delete-to (1: off)")
+      ->capture_default_str();
+  c->add_option("--delete-from", s.delete_from, "First output frame of the deleted segment")->capture_default_str();
+  c->add_option("--delete-to", s.delete_to, "Output frame where the deleted segment ends (exclusive)")
+      ->capture_default_str();
   c->add_option("--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")
       ->capture_default_str();
   c->add_option("--subset", args->subset, "Column name for `eval` (default: the alpha)");

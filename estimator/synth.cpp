@@ -109,7 +109,9 @@ SynthRenderer::SynthRenderer(const SynthSpec& spec, const models::RgbImage& sour
   // Sharpest view of the photo that still covers the frame (with margin for
   // the zoom/rotation corners); never below the photo's own resolution.
   base_scale_ = std::max({1.0, 1.1 * spec.width / source.width, 1.1 * spec.height / source.height});
-  const double T = double(spec.frames) * spec.drop + 1;
+  if (spec.delete_factor < 1 || (spec.delete_factor > 1 && !(0 <= spec.delete_from && spec.delete_from < spec.delete_to)))
+    throw Error(ErrorKind::Usage, "synth: need --delete-factor >= 1 and 0 <= --delete-from < --delete-to");
+  const double T = spec.time_of(spec.frames) + 1;
   const double r = 0.5 * std::hypot(spec.width, spec.height);
   const double rot = std::abs(spec.rotation_deg) * M_PI / 180;
   for (double t : {0.0, T}) {
@@ -248,6 +250,9 @@ SynthSpec spec_from_truth(const nlohmann::json& j) {
     s.stabilise = j.value("stabilised", false);
     s.duplicate = t.at("duplicate");
     s.insert_blended = t.at("insert_blended");
+    s.delete_factor = t.value("delete_factor", 1);
+    s.delete_from = t.value("delete_from", 0);
+    s.delete_to = t.value("delete_to", 0);
     s.frames = int(j.at("frames").size());
   } catch (const nlohmann::json::exception& e) {
     throw Error(ErrorKind::BadInput, std::string("ground truth lacks a field: ") + e.what());
@@ -309,12 +314,18 @@ models::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_see
   return out;
 }
 
+double SynthSpec::time_of(int k) const {
+  double t = double(k);
+  if (delete_factor > 1) t += double(delete_factor - 1) * (std::clamp(k, delete_from, delete_to) - delete_from);
+  return t * drop;
+}
+
 std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) const {
   using nlohmann::json;
   std::vector<models::RgbImage> out;
   json frames = json::array();
   const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
-  auto describe = [&](double t) {
+  auto describe = [&](double t, double dt) {  // dt: rendered time to the next output frame
     json f;
     f["t_open"] = t;
     f["t_close"] = t + spec_.alpha;
@@ -328,21 +339,21 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
       objs.push_back({{"x", o.x0 + o.vx * t + 0.5 * o.ax * t * t}, {"y", o.y0 + o.vy * t + 0.5 * o.ay * t * t}});
     f["objects"] = objs;
     double x1, y1;
-    background_position(cx, cy, t + spec_.drop, &x1, &y1);
+    background_position(cx, cy, t + dt, &x1, &y1);
     double x0, y0;
     background_position(cx, cy, t, &x0, &y0);
     // Motion of the frame centre's content to the next rendered frame (in
     // the output frames: after the stabiliser's translation).
     double s0x, s0y, s1x, s1y;
     stabiliser_shift(t, &s0x, &s0y);
-    stabiliser_shift(t + spec_.drop, &s1x, &s1y);
+    stabiliser_shift(t + dt, &s1x, &s1y);
     f["center_motion_px"] = {x1 - x0 - (s1x - s0x), y1 - y0 - (s1y - s0y)};
     return f;
   };
   for (int k = 0; k < spec_.frames; ++k) {
-    const double t = double(k) * spec_.drop;
+    const double t = spec_.time_of(k), dt = spec_.time_of(k + 1) - t;
     models::RgbImage img = finish(render_exposure_linear(t), spec_.seed * 1000003ULL + uint64_t(k));
-    json f = describe(t);
+    json f = describe(t, dt);
     f["kind"] = "rendered";
     f["index"] = out.size();
     out.push_back(img);
@@ -356,11 +367,11 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
     }
     if (spec_.insert_blended > 0 && (k + 1) % spec_.insert_blended == 0 && k + 1 < spec_.frames) {
       // Blend of 8-bit frames k and k+1, as a frame-rate converter would do.
-      const double tn = double(k + 1) * spec_.drop;
+      const double tn = spec_.time_of(k + 1);
       models::RgbImage next = finish(render_exposure_linear(tn), spec_.seed * 1000003ULL + uint64_t(k + 1));
       models::RgbImage b = img;
       for (size_t i = 0; i < b.rgb.size(); ++i) b.rgb[i] = uint8_t((int(img.rgb[i]) + next.rgb[i] + 1) / 2);
-      json d = describe(t);
+      json d = describe(t, dt);
       d["kind"] = "blend";
       d["blend_of_t"] = {t, tn};
       d["index"] = out.size();
@@ -391,7 +402,20 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
                       {"radius", o.radius}});
     j["objects"] = objs;
     j["noise"] = spec_.noise ? json{{"full_well_e", spec_.full_well}, {"read_noise_e", spec_.read_noise}} : json();
-    j["tampering"] = {{"drop", spec_.drop}, {"duplicate", spec_.duplicate}, {"insert_blended", spec_.insert_blended}};
+    j["tampering"] = {{"drop", spec_.drop},
+                      {"duplicate", spec_.duplicate},
+                      {"insert_blended", spec_.insert_blended},
+                      {"delete_factor", spec_.delete_factor},
+                      {"delete_from", spec_.delete_from},
+                      {"delete_to", spec_.delete_to}};
+    // Output pairs (k, k+1) whose frames were rendered delete_factor apart
+    // (the duplicates and blends above shift output indices; this list is
+    // for clips without them).
+    j["tampered_pairs"] = spec_.delete_factor > 1 ? json{{"first", spec_.delete_from},
+                                                          {"last", std::min(spec_.delete_to, spec_.frames - 1) - 1},
+                                                          {"kind", "deletion"},
+                                                          {"factor", spec_.delete_factor}}
+                                                    : json();
     j["stabilised"] = spec_.stabilise;
     j["frames"] = frames;
   }

@@ -50,6 +50,15 @@ struct SynthSpec {
   // insert_blended > 0 inserts the 50/50 blend of frames k and k+1 after every
   // insert_blended-th frame.
   int drop = 1, duplicate = 0, insert_blended = 0;
+  // Deletion over a segment: between output frames k and k+1 with
+  // delete_from <= k < delete_to, delete_factor rendered frames pass instead
+  // of one (delete_factor - 1 of every delete_factor frames deleted), so
+  // those pairs have alpha' = alpha / delete_factor; the others keep alpha.
+  // delete_factor 1: off. The truth lists the pairs (tampered_pairs).
+  int delete_factor = 1, delete_from = 0, delete_to = 0;
+  // Rendered time (in frame intervals) of output frame k, before duplicates
+  // and blends are inserted.
+  double time_of(int k) const;
   // Electronic stabilisation: every frame is translated AFTER its exposure
   // by the camera pan at its mid-exposure time, so the content stays in place
   // from frame to frame while the blur of the pan during the exposure

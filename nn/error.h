@@ -15,6 +15,7 @@ enum class ErrorKind {
   NoEstimate = 6,      // the method ran but no frame gave an estimate
   OutputFailed = 7,    // an output file or directory cannot be written
   Inconsistent = 8,    // the method ran, and the evidence contradicts its assumptions (blur the motion cannot explain)
+  Suspicious = 9,      // tamper: some segment's exposure fraction disagrees with the reference (edited footage?)
 };
 
 // Exit codes are part of the CLI contract (documented in README.md).

@@ -81,7 +81,7 @@ TEST(BlurLengthAccuracy, HeldOutPhotosMeetTheLengthAndFalseBlurGates) {
       co.push_back(std::cos(double(th[i])));
       si.push_back(std::sin(double(th[i])));
     }
-    ss::kernels::OrientedPatches op{int(idx.size()), 16, 64, x.data(), y.data(), co.data(), si.data()};
+    ss::kernels::OrientedPatches op{int(idx.size()), net.across(), net.along(), x.data(), y.data(), co.data(), si.data()};
     std::vector<ss::models::LengthEstimate> e(idx.size());
     net.measure(grey.data(), side, side, op, e.data());
     for (size_t k = 0; k < idx.size(); ++k) {

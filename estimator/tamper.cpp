@@ -1,0 +1,279 @@
+#include "estimator/tamper.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+namespace ss::est {
+
+const char* segment_kind_name(SegmentKind k) {
+  switch (k) {
+    case SegmentKind::Consistent: return "consistent";
+    case SegmentKind::Deletion: return "deletion";
+    case SegmentKind::Interpolation: return "interpolation";
+    case SegmentKind::Duplication: return "duplication";
+    case SegmentKind::Unexplained: return "unexplained";
+    case SegmentKind::Undecided: return "undecided";
+  }
+  return "?";
+}
+
+namespace {
+
+double median_of(std::vector<double> v) {
+  const size_t n = v.size(), h = n / 2;
+  std::nth_element(v.begin(), v.begin() + h, v.end());
+  if (n % 2) return v[h];
+  const double hi = v[h];
+  return 0.5 * (*std::max_element(v.begin(), v.begin() + h) + hi);
+}
+
+// The standard error of a median of n points of noise sigma (normal: sqrt(pi/2)).
+double median_se(double sigma, size_t n) { return 1.2533 * sigma / std::sqrt(double(std::max<size_t>(1, n))); }
+
+void split(const std::vector<double>& y, size_t a, size_t b, double sigma, double threshold, size_t min_points,
+           std::vector<size_t>& out) {
+  if (b - a < 2 * min_points) return;
+  // Where: the split with the least absolute deviation from the two sides'
+  // medians (a median difference alone is flat over a range of splits).
+  // Whether: that difference in standard errors of the two medians.
+  double best_cost = 1e300, z = 0;
+  size_t at = 0;
+  for (size_t t = a + min_points; t + min_points <= b; ++t) {
+    const std::vector<double> l(y.begin() + long(a), y.begin() + long(t)), r(y.begin() + long(t), y.begin() + long(b));
+    const double ml = median_of(l), mr = median_of(r);
+    double cost = 0;
+    for (double v : l) cost += std::abs(v - ml);
+    for (double v : r) cost += std::abs(v - mr);
+    if (cost < best_cost) {
+      best_cost = cost;
+      at = t;
+      z = std::abs(ml - mr) / std::hypot(median_se(sigma, l.size()), median_se(sigma, r.size()));
+    }
+  }
+  if (z <= threshold) return;
+  split(y, a, at, sigma, threshold, min_points, out);
+  out.push_back(at);
+  split(y, at, b, sigma, threshold, min_points, out);
+}
+
+std::string num(const char* f, double v) {
+  char b[64];
+  std::snprintf(b, sizeof b, f, v);
+  return b;
+}
+
+}  // namespace
+
+std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points) {
+  std::vector<size_t> out;
+  split(y, 0, y.size(), std::max(sigma, 1e-12), threshold, size_t(std::max(1, min_points)), out);
+  return out;
+}
+
+TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperParams& p,
+                           std::optional<double> expected_alpha) {
+  TamperReport rep;
+  // Log alpha of the points with an estimate, and where they sit in the track.
+  std::vector<double> y;
+  std::vector<size_t> pos;
+  for (size_t i = 0; i < track.size(); ++i)
+    if (track[i].alpha && *track[i].alpha > 0) {
+      y.push_back(std::log(*track[i].alpha));
+      pos.push_back(i);
+    }
+  if (int(y.size()) < p.min_points) {
+    rep.why = "cannot decide: " + std::to_string(y.size()) + " of " + std::to_string(track.size()) +
+              " frame pairs have an alpha estimate; at least " + std::to_string(p.min_points) + " are needed";
+    return rep;
+  }
+  // Noise of log alpha per point: the MAD of first differences (a step
+  // between segments is one difference among many), over sqrt(2).
+  std::vector<double> d;
+  for (size_t i = 1; i < y.size(); ++i) d.push_back(y[i] - y[i - 1]);
+  double sigma = p.min_noise;
+  if (d.size() >= 2) {
+    const double m = median_of(d);
+    std::vector<double> dev;
+    for (double v : d) dev.push_back(std::abs(v - m));
+    sigma = std::max(p.min_noise, 1.4826 * median_of(dev) / std::sqrt(2.0));
+  }
+  rep.noise_log = sigma;
+  const std::vector<size_t> cuts = segment_points(y, sigma, p.threshold, p.min_points);
+  // Label every track point: the estimate segment it belongs to (points
+  // without an estimate go with the preceding estimate; leading ones with
+  // the first), or -1 for a still pair (a duplicated frame).
+  std::vector<int> seg_of_estimate(y.size());
+  for (size_t i = 0, s = 0; i < y.size(); ++i) {
+    while (s < cuts.size() && i >= cuts[s]) ++s;
+    seg_of_estimate[i] = int(s);
+  }
+  std::vector<int> label(track.size());
+  bool moving_somewhere = false;
+  for (size_t i = 0, e = 0; i < track.size(); ++i) {
+    while (e + 1 < pos.size() && pos[e + 1] <= i) ++e;
+    label[i] = seg_of_estimate[e];
+    moving_somewhere = moving_somewhere || !track[i].still;
+  }
+  // Still runs between moving pairs (not at the very ends: a clip may start
+  // or stop with the camera at rest).
+  for (size_t i = 0; i < track.size();) {
+    if (!track[i].still) {
+      ++i;
+      continue;
+    }
+    size_t j = i;
+    while (j < track.size() && track[j].still) ++j;
+    if (moving_somewhere && i > 0 && j < track.size() && int(j - i) >= p.min_still_run)
+      for (size_t k = i; k < j; ++k) label[k] = -1;
+    i = j;
+  }
+  // Runs of equal labels are the segments.
+  for (size_t i = 0; i < track.size();) {
+    size_t j = i;
+    while (j < track.size() && label[j] == label[i]) ++j;
+    Segment s;
+    s.first = track[i].frame;
+    s.last = track[j - 1].frame;
+    s.points = int(j - i);
+    std::vector<double> v;
+    for (size_t k = i; k < j; ++k)
+      if (track[k].alpha && *track[k].alpha > 0) v.push_back(*track[k].alpha);
+    s.estimates = int(v.size());
+    if (label[i] < 0) {
+      s.kind = SegmentKind::Duplication;
+      s.why = std::to_string(s.points) + " frame pair(s) without any motion between moving ones: a repeated frame";
+    } else if (!v.empty()) {
+      s.alpha = median_of(v);
+      s.interval = bootstrap_median_interval(v);
+    }
+    rep.segments.push_back(s);
+    i = j;
+  }
+  // The reference: the user's, else the segment with the most estimates.
+  if (expected_alpha && *expected_alpha > 0) {
+    rep.reference_alpha = expected_alpha;
+    rep.reference_source = "expected";
+  } else {
+    // The majority: the segments that agree with one another (within
+    // consistent_tol) and hold the most estimates together; a tampered
+    // middle can be longer than either untampered side.
+    size_t best_n = 0;
+    std::vector<double> pooled;
+    for (const auto& s : rep.segments) {
+      if (!s.alpha) continue;
+      size_t n = 0;
+      for (const auto& o : rep.segments)
+        if (o.alpha && std::abs(std::log(*o.alpha / *s.alpha)) <= p.consistent_tol) n += size_t(o.estimates);
+      if (n > best_n) {
+        best_n = n;
+        pooled.clear();
+        for (size_t i = 0; i < track.size(); ++i) {
+          const auto& t = track[i];
+          if (t.alpha && *t.alpha > 0 && label[i] >= 0) {
+            // The pair's own segment must be one of the agreeing ones.
+            for (const auto& o : rep.segments)
+              if (o.alpha && t.frame >= o.first && t.frame <= o.last &&
+                  std::abs(std::log(*o.alpha / *s.alpha)) <= p.consistent_tol)
+                pooled.push_back(*t.alpha);
+          }
+        }
+      }
+    }
+    if (pooled.empty()) {
+      rep.why = "cannot decide: no segment holds an alpha estimate";
+      return rep;
+    }
+    rep.reference_alpha = median_of(pooled);
+    rep.reference_source = "majority segment";
+  }
+  const double ref = *rep.reference_alpha;
+  // The reference's own uncertainty: none for the user's value.
+  size_t ref_n = 0;
+  if (rep.reference_source != "expected")
+    for (const auto& s : rep.segments)
+      if (s.alpha && std::abs(std::log(*s.alpha / ref)) <= p.consistent_tol) ref_n += size_t(s.estimates);
+  const double ref_se = ref_n ? median_se(sigma, ref_n) : 0.0;
+  rep.decided = true;
+  for (auto& s : rep.segments) {
+    if (s.kind == SegmentKind::Duplication) {
+      rep.suspicious = true;
+      s.score = double(s.points);
+      continue;
+    }
+    if (!s.alpha || s.estimates < p.min_points) {
+      s.kind = SegmentKind::Undecided;
+      s.why = std::to_string(s.estimates) + " estimate(s): too few to compare with the reference";
+      continue;
+    }
+    s.ratio = *s.alpha / ref;
+    const double lr = std::log(s.ratio);
+    const double se = std::hypot(median_se(sigma, size_t(s.estimates)), ref_se);
+    s.score = std::abs(lr) / se;
+    const double tol = std::max(p.consistent_tol, 2 * se);
+    const std::string cmp = "alpha " + num("%.3f", *s.alpha) + " is " + num("%.2f", s.ratio) + " x the reference " +
+                            num("%.3f", ref) + " (" + num("%.1f", s.score) + " standard errors)";
+    if (std::abs(lr) <= tol) {
+      s.kind = SegmentKind::Consistent;
+      s.why = cmp + ": consistent";
+      continue;
+    }
+    if (lr > 0) {
+      s.kind = SegmentKind::Interpolation;
+      s.factor = s.ratio >= 1.5 ? int(std::lround(s.ratio)) : 1;
+      s.why = cmp + ": less motion per frame for the same blur, as frame interpolation or insertion gives" +
+              (s.factor >= 2 ? " (about " + std::to_string(s.factor) + "x)" : std::string()) +
+              (*s.alpha > 1 ? "; alpha above 1 is impossible for a camera" : "");
+      continue;
+    }
+    int k_best = 0;
+    double miss = 1e9;
+    for (int k = 2; k <= p.max_factor; ++k)
+      if (std::abs(std::log(s.ratio * k)) < miss) miss = std::abs(std::log(s.ratio * k)), k_best = k;
+    if (miss <= std::max(p.deletion_tol, 2 * se)) {
+      s.kind = SegmentKind::Deletion;
+      s.factor = k_best;
+      s.why = cmp + ": close to 1/" + std::to_string(k_best) + ", as deleting " + std::to_string(k_best - 1) +
+              " of every " + std::to_string(k_best) + " frames gives";
+    } else {
+      s.kind = SegmentKind::Unexplained;
+      s.why = cmp + ": lower, but not close to 1/k for any integer k";
+    }
+  }
+  // Neighbours that both agree with the reference are one segment: the
+  // scene's own drift can split a clip where nothing was done to it.
+  std::vector<Segment> merged;
+  for (const auto& s : rep.segments) {
+    if (!merged.empty() && merged.back().kind == SegmentKind::Consistent && s.kind == SegmentKind::Consistent) {
+      Segment& m = merged.back();
+      m.last = s.last;
+      m.points += s.points;
+      std::vector<double> v;
+      for (const auto& t : track)
+        if (t.frame >= m.first && t.frame <= m.last && t.alpha && *t.alpha > 0) v.push_back(*t.alpha);
+      m.estimates = int(v.size());
+      m.alpha = median_of(v);
+      m.interval = bootstrap_median_interval(v);
+      m.ratio = *m.alpha / ref;
+      const double se = std::hypot(median_se(sigma, v.size()), ref_se);
+      m.score = std::abs(std::log(m.ratio)) / se;
+      m.why = "alpha " + num("%.3f", *m.alpha) + " is " + num("%.2f", m.ratio) + " x the reference " +
+              num("%.3f", ref) + ": consistent (" + std::to_string(m.estimates) + " estimates)";
+      continue;
+    }
+    merged.push_back(s);
+  }
+  rep.segments = merged;
+  for (const auto& s : rep.segments)
+    rep.suspicious = rep.suspicious || (s.kind != SegmentKind::Consistent && s.kind != SegmentKind::Undecided);
+  int flagged = 0;
+  for (const auto& s : rep.segments) flagged += s.kind != SegmentKind::Consistent && s.kind != SegmentKind::Undecided;
+  rep.why = rep.suspicious ? std::to_string(flagged) + " of " + std::to_string(rep.segments.size()) +
+                                 " segments disagree with the reference alpha " + num("%.3f", ref) + " (" +
+                                 rep.reference_source + ")"
+                           : "every segment agrees with the reference alpha " + num("%.3f", ref) + " (" +
+                                 rep.reference_source + ")";
+  return rep;
+}
+
+}  // namespace ss::est

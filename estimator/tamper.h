@@ -1,0 +1,88 @@
+// Forensics on the per-frame exposure-fraction track (the issue "Forensics").
+// The physics: deleting frames by a factor k multiplies the motion between
+// frames by k and leaves the blur alone, so the apparent alpha' = alpha / k;
+// interpolating or inserting frames shrinks the motion and raises alpha'
+// (possibly above 1, which no camera can expose); a duplicated frame gives a
+// pair with no motion at all next to pairs with normal blur. Because these
+// change |f| and not the blur, the RATIO of alpha between parts of a clip
+// moves even where the absolute alpha is biased.
+//
+//   1. the track: one point per frame pair, alpha_patch (or none) and its
+//      statistical sd (FrameRecord::alpha_sd), plus whether the pair is
+//      "still" (a repeated frame: no pixel moves);
+//   2. segmentation: binary segmentation of log alpha over the points with an
+//      estimate. A split is kept when the two sides' medians differ by more
+//      than `threshold` robust standard errors (the noise scale is the MAD of
+//      the first differences, so a step does not inflate it) and both sides
+//      hold at least `min_points` estimates; each side is split again;
+//   3. runs of still pairs between moving ones are segments of their own;
+//   4. each segment is compared with the reference alpha (the user's, or the
+//      majority segment's: the one with the most estimates) and classified.
+#pragma once
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "estimator/method.h"
+
+namespace ss::est {
+
+struct TrackPoint {
+  int frame = 0;                 // index of F_i
+  std::optional<double> alpha;   // alpha_patch; nullopt: no estimate
+  double sd = 0;                 // its statistical sd (0: unknown)
+  bool still = false;            // the pair does not move at all (a repeated frame)
+};
+
+enum class SegmentKind {
+  Consistent,     // alpha' agrees with the reference
+  Deletion,       // alpha' / alpha close to 1/k, k >= 2 (frames deleted)
+  Interpolation,  // alpha' > alpha: frames interpolated or inserted (above 1: impossible for a camera)
+  Duplication,    // a run of pairs without motion between moving pairs
+  Unexplained,    // alpha' differs from the reference in a way none of the above explains
+  Undecided,      // too few estimates to say
+};
+const char* segment_kind_name(SegmentKind k);
+
+struct Segment {
+  int first = 0, last = 0;       // frame indices (inclusive) of its first and last pair
+  int points = 0;                // pairs in it
+  int estimates = 0;             // pairs with an alpha
+  std::optional<double> alpha;   // median alpha (nullopt: no estimate)
+  Interval interval;             // 95% bootstrap interval of that median
+  SegmentKind kind = SegmentKind::Undecided;
+  int factor = 1;                // Deletion: k; Interpolation: round(alpha'/alpha) when it is >= 2, else 1
+  double ratio = 0;              // alpha' / reference alpha (0: no estimate)
+  double score = 0;              // |log ratio| in robust standard errors of the segment's median
+  std::string why;               // how it was decided, in words
+};
+
+struct TamperParams {
+  double threshold = 5.0;        // split: median difference in robust standard errors
+  int min_points = 4;            // estimates on each side of a split (and in a segment to classify it)
+  double min_noise = 0.03;       // floor of the per-point noise of log alpha
+  double consistent_tol = 0.18;  // |log ratio| within which a segment is consistent (about +-20%)
+  double deletion_tol = 0.18;    // |log(ratio k)| within which a segment is deletion by k
+  int max_factor = 8;
+  int min_still_run = 1;         // still pairs in a row that make a duplication segment
+};
+
+struct TamperReport {
+  std::vector<Segment> segments;  // in frame order
+  std::optional<double> reference_alpha;
+  std::string reference_source;   // "expected" (the user's), "majority segment", or "" (none)
+  double noise_log = 0;           // the robust noise scale of log alpha per point
+  bool decided = false;           // false: too few estimates to say anything
+  bool suspicious = false;        // some segment is not consistent
+  std::string why;                // a sentence for the summary
+};
+
+// The track of one clip. `expected_alpha` (> 0) is the reference when given.
+TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperParams& p = {},
+                           std::optional<double> expected_alpha = std::nullopt);
+
+// The split points (indices into `y`, each the first index of a new part)
+// of binary segmentation on y with per-point noise sigma: exposed for tests.
+std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points);
+
+}  // namespace ss::est

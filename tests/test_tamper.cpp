@@ -1,0 +1,245 @@
+// The forensic segmentation (estimator/tamper.h) on planted alpha tracks:
+// known segments, known factors, seeded noise and outliers; and the false
+// alarm rate on untampered tracks.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "estimator/tamper.h"
+#include "nn/error.h"
+#include "test_env.h"
+
+namespace {
+
+using namespace ss::est;
+namespace fs = std::filesystem;
+
+// A track of n pairs at alpha, each multiplied by exp(N(0, noise)), with a
+// share of outliers (x1.6 or x0.6); `factor` applies over [from, to).
+std::vector<TrackPoint> planted(int n, double alpha, double noise, unsigned seed, int from = 0, int to = 0,
+                                double factor = 1, double outliers = 0.05) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0, noise);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<TrackPoint> t(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) {
+    t[size_t(i)].frame = i;
+    double a = alpha * std::exp(g(rng)) * (i >= from && i < to ? factor : 1.0);
+    const double o = u(rng);
+    if (o < outliers / 2) a *= 1.6;
+    else if (o < outliers) a *= 0.6;
+    t[size_t(i)].alpha = a;
+    t[size_t(i)].sd = noise * a;
+  }
+  return t;
+}
+
+double iou(const Segment& s, int from, int to_exclusive) {
+  const int lo = std::max(s.first, from), hi = std::min(s.last + 1, to_exclusive);
+  const int inter = std::max(0, hi - lo);
+  const int uni = (s.last + 1 - s.first) + (to_exclusive - from) - inter;
+  return double(inter) / uni;
+}
+
+const Segment* flagged(const TamperReport& r) {
+  for (const auto& s : r.segments)
+    if (s.kind != SegmentKind::Consistent && s.kind != SegmentKind::Undecided) return &s;
+  return nullptr;
+}
+
+TEST(Tamper, SegmentPointsFindANoiselessStep) {
+  std::vector<double> y(30, 0.0);
+  for (int i = 12; i < 30; ++i) y[size_t(i)] = 0.7;
+  const auto cuts = segment_points(y, 0.03, 5.0, 4);
+  ASSERT_EQ(cuts.size(), 1u);
+  EXPECT_EQ(cuts[0], 12u);
+  EXPECT_TRUE(segment_points(std::vector<double>(30, 0.2), 0.03, 5.0, 4).empty());
+}
+
+TEST(Tamper, UntamperedTrackIsOneConsistentSegment) {
+  const TamperReport r = analyse_track(planted(60, 0.36, 0.1, 1));
+  ASSERT_TRUE(r.decided);
+  EXPECT_FALSE(r.suspicious) << r.why;
+  ASSERT_EQ(r.segments.size(), 1u);
+  EXPECT_EQ(r.segments[0].kind, SegmentKind::Consistent);
+  EXPECT_NEAR(*r.reference_alpha, 0.36, 0.03);
+  EXPECT_EQ(r.reference_source, "majority segment");
+}
+
+TEST(Tamper, MiddleDeletionIsFoundClassifiedAndLocalised) {
+  for (int k : {2, 3}) {
+    SCOPED_TRACE(k);
+    const TamperReport r = analyse_track(planted(70, 0.36, 0.1, 7 + k, 25, 50, 1.0 / k));
+    ASSERT_TRUE(r.suspicious) << r.why;
+    const Segment* s = flagged(r);
+    ASSERT_NE(s, nullptr);
+    EXPECT_EQ(s->kind, SegmentKind::Deletion) << s->why;
+    EXPECT_EQ(s->factor, k) << s->why;
+    EXPECT_GE(iou(*s, 25, 50), 0.7) << s->first << "-" << s->last;
+    EXPECT_NEAR(*r.reference_alpha, 0.36, 0.03);
+  }
+}
+
+TEST(Tamper, InterpolationRaisesAlphaAndIsNamed) {
+  const TamperReport r = analyse_track(planted(60, 0.3, 0.1, 21, 20, 42, 2.0));
+  const Segment* s = flagged(r);
+  ASSERT_NE(s, nullptr) << r.why;
+  EXPECT_EQ(s->kind, SegmentKind::Interpolation) << s->why;
+  EXPECT_EQ(s->factor, 2);
+  EXPECT_GE(iou(*s, 20, 42), 0.7);
+  // Above 1: said to be impossible for a camera.
+  const TamperReport hi = analyse_track(planted(60, 0.6, 0.1, 22, 20, 42, 2.0));
+  const Segment* h = flagged(hi);
+  ASSERT_NE(h, nullptr);
+  EXPECT_NE(h->why.find("impossible"), std::string::npos) << h->why;
+}
+
+TEST(Tamper, WholeClipDeletionNeedsTheExpectedAlpha) {
+  const auto t = planted(40, 0.36, 0.1, 31, 0, 40, 0.5);
+  EXPECT_FALSE(analyse_track(t).suspicious);  // its own majority is the whole clip
+  const TamperReport r = analyse_track(t, {}, 0.36);
+  ASSERT_EQ(r.segments.size(), 1u);
+  EXPECT_EQ(r.reference_source, "expected");
+  EXPECT_EQ(r.segments[0].kind, SegmentKind::Deletion) << r.segments[0].why;
+  EXPECT_EQ(r.segments[0].factor, 2);
+}
+
+TEST(Tamper, StillPairsBetweenMovingOnesAreDuplication) {
+  auto t = planted(40, 0.36, 0.1, 41);
+  for (int i = 18; i < 20; ++i) {
+    t[size_t(i)].alpha.reset();
+    t[size_t(i)].still = true;
+  }
+  t[0].still = true;  // a still pair at the very start is the camera at rest, not a duplicate
+  t[0].alpha.reset();
+  const TamperReport r = analyse_track(t);
+  ASSERT_TRUE(r.suspicious);
+  int dups = 0;
+  for (const auto& s : r.segments)
+    if (s.kind == SegmentKind::Duplication) {
+      ++dups;
+      EXPECT_EQ(s.first, 18);
+      EXPECT_EQ(s.last, 19);
+    } else {
+      EXPECT_EQ(s.kind, SegmentKind::Consistent) << s.why;
+    }
+  EXPECT_EQ(dups, 1);
+}
+
+TEST(Tamper, RatioNotNearOneOverKIsUnexplained) {
+  const TamperReport r = analyse_track(planted(60, 0.36, 0.05, 51, 20, 45, 0.72, 0));
+  const Segment* s = flagged(r);
+  ASSERT_NE(s, nullptr) << r.why;
+  EXPECT_EQ(s->kind, SegmentKind::Unexplained) << s->why;
+}
+
+TEST(Tamper, TooFewEstimatesCannotDecide) {
+  auto t = planted(20, 0.36, 0.1, 61);
+  for (size_t i = 0; i < t.size(); ++i)
+    if (i % 7) t[i].alpha.reset();
+  const TamperReport r = analyse_track(t);
+  EXPECT_FALSE(r.decided);
+  EXPECT_FALSE(r.suspicious);
+  EXPECT_NE(r.why.find("cannot decide"), std::string::npos) << r.why;
+}
+
+// False alarms on untampered tracks (noise 0.1-0.2 in log, 5% outliers,
+// 20-120 pairs): at most 5% flagged, as the issue asks of real clips.
+TEST(Tamper, FalseAlarmsOnUntamperedTracksStayUnderFivePercent) {
+  int alarms = 0;
+  const int runs = 200;
+  for (int i = 0; i < runs; ++i) {
+    const double noise = 0.1 + 0.1 * (i % 5) / 4.0;
+    const int n = 20 + (i * 37) % 101;
+    alarms += analyse_track(planted(n, 0.05 + 0.45 * (i % 9) / 8.0, noise, 1000 + unsigned(i))).suspicious;
+  }
+  std::printf("false alarms: %d of %d untampered tracks\n", alarms, runs);
+  EXPECT_LE(alarms, runs / 20) << alarms << " of " << runs;
+}
+
+// The whole chain on generated clips: `synth --delete-factor 2` over output
+// pairs 10-19 of 30 (a textured painting, 8.5 px/frame pan, alpha 0.5), and
+// the same clip untampered. The first is suspicious (exit 9) with a deletion
+// segment k = 2 over the true pairs; the control is clean (exit 0).
+class TamperCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    raft_ = ss::test::official_raft_small_h5(&why_);
+    if (raft_.empty()) GTEST_SKIP() << why_;
+    ASSERT_TRUE(ss::test::file_exists(kPhoto)) << kPhoto << " is missing: run scripts/setup.sh";
+    dir_ = fs::path(::testing::TempDir()) / "tamper" / ::testing::UnitTest::GetInstance()->current_test_info()->name();
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override {
+    if (!dir_.empty()) fs::remove_all(dir_);
+  }
+  std::string synth(const std::string& name, int frames, const std::string& extra) {
+    const std::string out = (dir_ / name).string();
+    const std::string cmd = ss::test::cli_path() + " synth " + out + " --source " + kPhoto +
+                            " --width 160 --height 120 --frames " + std::to_string(frames) +
+                            " --fps 15 --alpha 0.5 --pan-x 8 --pan-y 3 --seed 5 --quiet " + extra;
+    EXPECT_EQ(ss::test::run_command(cmd), 0) << cmd;
+    return out;
+  }
+  int tamper(const std::string& clip, const std::string& extra, nlohmann::json* j) {
+    const std::string js = (dir_ / "t.json").string();
+    fs::remove(js);
+    const int rc = ss::test::run_command(ss::test::cli_path() + " tamper " + clip + " --weights " + raft_ +
+                                         " --quiet --json " + js + " " + extra + " >/dev/null 2>&1");
+    if (fs::exists(js)) *j = nlohmann::json::parse(std::ifstream(js));
+    return rc;
+  }
+  static constexpr const char* kPhoto = "/usr/share/doc/opencv-doc/examples/data/starry_night.jpg";
+  std::string raft_, why_;
+  fs::path dir_;
+};
+
+TEST_F(TamperCli, MiddleDeletionIsSuspiciousAndLocalisedControlIsClean) {
+  nlohmann::json j;
+  const std::string del = synth("del", 30, "--delete-factor 2 --delete-from 10 --delete-to 20");
+  const std::string plot = (dir_ / "t.png").string();
+  ASSERT_EQ(tamper(del, "--plot " + plot, &j), ss::exit_code(ss::ErrorKind::Suspicious)) << j.dump();
+  EXPECT_EQ(j["verdict"], "suspicious");
+  EXPECT_TRUE(fs::exists(plot));
+  int deletions = 0;
+  for (const auto& s : j["segments"]) {
+    if (s["kind"] == "consistent") continue;
+    ASSERT_EQ(s["kind"], "deletion") << s.dump();
+    EXPECT_EQ(s["factor"], 2);
+    Segment seg;
+    seg.first = s["first_frame"];
+    seg.last = s["last_frame"];
+    EXPECT_GE(iou(seg, 10, 20), 0.7) << s.dump();
+    ++deletions;
+  }
+  EXPECT_EQ(deletions, 1);
+  // The control, with a reference twice the truth: the whole clip then reads
+  // as a deletion by 2 (Tamper.WholeClipDeletionNeedsTheExpectedAlpha checks
+  // the logic on planted tracks; here the clean majority verdict too).
+  const std::string ctl = synth("ctl", 30, "");
+  EXPECT_EQ(tamper(ctl, "", &j), 0) << j.dump();
+  EXPECT_EQ(j["verdict"], "clean");
+  ASSERT_EQ(j["segments"].size(), 1u) << j.dump();
+  EXPECT_NEAR(j["reference_alpha"].get<double>(), 0.5, 0.1);
+}
+
+TEST_F(TamperCli, BadOptionsAndTooShortClipsSayWhy) {
+  nlohmann::json j;
+  const std::string ctl = synth("short", 4, "");
+  EXPECT_EQ(tamper(ctl, "--expected-alpha 1.5", &j), ss::exit_code(ss::ErrorKind::Usage));
+  EXPECT_EQ(tamper(ctl, "--expected-alpha 0.5 --exposure 0.01", &j), ss::exit_code(ss::ErrorKind::Usage));
+  EXPECT_EQ(tamper(ctl, "--exposure 0.2 --fps 15", &j), ss::exit_code(ss::ErrorKind::Usage));  // alpha 3 > 1
+  EXPECT_EQ(tamper(ctl, "--exposure 0.01", &j), ss::exit_code(ss::ErrorKind::Usage));  // a folder has no fps
+  EXPECT_FALSE(fs::exists(dir_ / "t.json"));
+  // Three pairs: fewer than --min-points estimates: cannot decide, not "clean".
+  EXPECT_EQ(tamper(ctl, "", &j), ss::exit_code(ss::ErrorKind::NoEstimate));
+  EXPECT_EQ(j["verdict"], "cannot_decide");
+}
+
+}  // namespace
