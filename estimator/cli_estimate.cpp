@@ -615,6 +615,7 @@ void run_tamper(TamperArgs& t) {
     q.alpha = r.alpha;
     q.sd = r.alpha_sd;
     q.still = run.still[i];
+    q.disagrees = r.motion_disagrees;
     track.push_back(q);
   }
   const est::TamperReport rep = est::analyse_track(track, t.params, expected);

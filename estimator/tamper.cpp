@@ -12,6 +12,7 @@ const char* segment_kind_name(SegmentKind k) {
     case SegmentKind::Deletion: return "deletion";
     case SegmentKind::Interpolation: return "interpolation";
     case SegmentKind::Duplication: return "duplication";
+    case SegmentKind::MotionMismatch: return "blur_motion_disagree";
     case SegmentKind::Unexplained: return "unexplained";
     case SegmentKind::Undecided: return "undecided";
   }
@@ -85,6 +86,38 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   if (int(y.size()) < p.min_points) {
     rep.why = "cannot decide: " + std::to_string(y.size()) + " of " + std::to_string(track.size()) +
               " frame pairs have an alpha estimate; at least " + std::to_string(p.min_points) + " are needed";
+    // Without alphas, pairs where blur and motion disagree are evidence on
+    // their own (a blended clip gives no alpha at all): at least min_points
+    // of them in a row make the clip suspicious, with no reference needed.
+    int disagree = 0;
+    for (size_t i = 0; i < track.size();) {
+      size_t j = i;
+      while (j < track.size() && track[j].disagrees == track[i].disagrees) ++j;
+      Segment s;
+      s.first = track[i].frame;
+      s.last = track[j - 1].frame;
+      s.points = int(j - i);
+      for (size_t k = i; k < j; ++k) s.estimates += track[k].alpha && *track[k].alpha > 0;
+      if (track[i].disagrees && s.points >= std::max(p.min_points, p.min_mismatch_run)) {
+        s.kind = SegmentKind::MotionMismatch;
+        s.score = s.points;
+        s.why = std::to_string(s.points) +
+                " frame pairs whose blur the motion does not explain: blended or interpolated frames (two copies "
+                "of every edge), or stabilised or edited footage";
+        disagree += s.points;
+      } else {
+        s.why = "too few estimates to compare";
+      }
+      rep.segments.push_back(s);
+      i = j;
+    }
+    if (disagree > 0) {
+      rep.decided = rep.suspicious = true;
+      rep.why = "blur and motion disagree on " + std::to_string(disagree) + " of " + std::to_string(track.size()) +
+                " frame pairs (too few alpha estimates for a reference)";
+    } else {
+      rep.segments.clear();
+    }
     return rep;
   }
   // Noise of log alpha per point: the MAD of first differences (a step
@@ -128,6 +161,18 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       for (size_t k = i; k < j; ++k) label[k] = -1;
     i = j;
   }
+  // Runs of pairs where blur and motion disagree, anywhere.
+  for (size_t i = 0; i < track.size();) {
+    if (!track[i].disagrees) {
+      ++i;
+      continue;
+    }
+    size_t j = i;
+    while (j < track.size() && track[j].disagrees) ++j;
+    if (int(j - i) >= p.min_mismatch_run)
+      for (size_t k = i; k < j; ++k) label[k] = -2;
+    i = j;
+  }
   // Runs of equal labels are the segments.
   for (size_t i = 0; i < track.size();) {
     size_t j = i;
@@ -140,9 +185,14 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     for (size_t k = i; k < j; ++k)
       if (track[k].alpha && *track[k].alpha > 0) v.push_back(*track[k].alpha);
     s.estimates = int(v.size());
-    if (label[i] < 0) {
+    if (label[i] == -1) {
       s.kind = SegmentKind::Duplication;
       s.why = std::to_string(s.points) + " frame pair(s) without any motion between moving ones: a repeated frame";
+    } else if (label[i] == -2) {
+      s.kind = SegmentKind::MotionMismatch;
+      s.why = std::to_string(s.points) +
+              " frame pairs whose blur the motion does not explain: blended or interpolated frames (two copies of "
+              "every edge), or stabilised or edited footage";
     } else if (!v.empty()) {
       s.alpha = median_of(v);
       s.interval = bootstrap_median_interval(v);
@@ -196,7 +246,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   const double ref_se = ref_n ? median_se(sigma, ref_n) : 0.0;
   rep.decided = true;
   for (auto& s : rep.segments) {
-    if (s.kind == SegmentKind::Duplication) {
+    if (s.kind == SegmentKind::Duplication || s.kind == SegmentKind::MotionMismatch) {
       rep.suspicious = true;
       s.score = double(s.points);
       continue;

@@ -15,7 +15,9 @@
 //      than `threshold` robust standard errors (the noise scale is the MAD of
 //      the first differences, so a step does not inflate it) and both sides
 //      hold at least `min_points` estimates; each side is split again;
-//   3. runs of still pairs between moving ones are segments of their own;
+//   3. runs of still pairs between moving ones are segments of their own, and
+//      so are runs of pairs where blur and motion disagree (a blended frame
+//      holds two copies of every edge: docs/RESULTS.md, "Forensics");
 //   4. each segment is compared with the reference alpha (the user's, or the
 //      majority segment's: the one with the most estimates) and classified.
 #pragma once
@@ -32,6 +34,7 @@ struct TrackPoint {
   std::optional<double> alpha;   // alpha_patch; nullopt: no estimate
   double sd = 0;                 // its statistical sd (0: unknown)
   bool still = false;            // the pair does not move at all (a repeated frame)
+  bool disagrees = false;        // blur and motion disagree (FrameRecord::motion_disagrees)
 };
 
 enum class SegmentKind {
@@ -39,6 +42,8 @@ enum class SegmentKind {
   Deletion,       // alpha' / alpha close to 1/k, k >= 2 (frames deleted)
   Interpolation,  // alpha' > alpha: frames interpolated or inserted (above 1: impossible for a camera)
   Duplication,    // a run of pairs without motion between moving pairs
+  MotionMismatch, // a run of pairs whose blur the motion does not explain: blended or
+                  // interpolated frames (two copies of every edge), stabilised or edited footage
   Unexplained,    // alpha' differs from the reference in a way none of the above explains
   Undecided,      // too few estimates to say
 };
@@ -65,6 +70,7 @@ struct TamperParams {
   double deletion_tol = 0.18;    // |log(ratio k)| within which a segment is deletion by k
   int max_factor = 8;
   int min_still_run = 1;         // still pairs in a row that make a duplication segment
+  int min_mismatch_run = 2;      // disagreeing pairs in a row that make a motion-mismatch segment
 };
 
 struct TamperReport {

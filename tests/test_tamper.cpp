@@ -131,6 +131,41 @@ TEST(Tamper, StillPairsBetweenMovingOnesAreDuplication) {
   EXPECT_EQ(dups, 1);
 }
 
+// Pairs where blur and motion disagree (blended frames read so, docs/RESULTS.md)
+// make a segment of their own; a single such pair does not.
+TEST(Tamper, RunsOfPairsWhereBlurAndMotionDisagreeAreFlagged) {
+  auto t = planted(40, 0.36, 0.1, 71);
+  for (int i = 15; i < 22; ++i) {
+    t[size_t(i)].alpha.reset();
+    t[size_t(i)].disagrees = true;
+  }
+  t[30].alpha.reset();
+  t[30].disagrees = true;
+  const TamperReport r = analyse_track(t);
+  ASSERT_TRUE(r.suspicious);
+  int flagged_runs = 0;
+  for (const auto& s : r.segments)
+    if (s.kind == SegmentKind::MotionMismatch) {
+      ++flagged_runs;
+      EXPECT_EQ(s.first, 15);
+      EXPECT_EQ(s.last, 21);
+      EXPECT_NE(s.why.find("blended"), std::string::npos) << s.why;
+    } else {
+      EXPECT_EQ(s.kind, SegmentKind::Consistent) << s.why;
+    }
+  EXPECT_EQ(flagged_runs, 1);
+  // A clip where every pair disagrees (a 2x blended clip gives no alpha at
+  // all) is suspicious without any reference.
+  std::vector<TrackPoint> blended(12);
+  for (int i = 0; i < 12; ++i) blended[size_t(i)].frame = i, blended[size_t(i)].disagrees = true;
+  const TamperReport b = analyse_track(blended);
+  EXPECT_TRUE(b.decided);
+  EXPECT_TRUE(b.suspicious);
+  ASSERT_EQ(b.segments.size(), 1u);
+  EXPECT_EQ(b.segments[0].kind, SegmentKind::MotionMismatch);
+  EXPECT_FALSE(b.reference_alpha.has_value());
+}
+
 TEST(Tamper, RatioNotNearOneOverKIsUnexplained) {
   const TamperReport r = analyse_track(planted(60, 0.36, 0.05, 51, 20, 45, 0.72, 0));
   const Segment* s = flagged(r);
