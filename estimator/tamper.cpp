@@ -58,6 +58,30 @@ void split(const std::vector<double>& y, size_t a, size_t b, double sigma, doubl
   split(y, at, b, sigma, threshold, min_points, out);
 }
 
+// Labels of pairs that belong to no estimate segment.
+constexpr int kStillLabel = -1, kMismatchLabel = -2;
+
+// fn(i, j) for every maximal run [i, j) of points whose `flag` is set.
+template <class Fn>
+void for_each_run(const std::vector<TrackPoint>& t, bool TrackPoint::*flag, Fn fn) {
+  for (size_t i = 0; i < t.size();) {
+    if (!(t[i].*flag)) {
+      ++i;
+      continue;
+    }
+    size_t j = i;
+    while (j < t.size() && t[j].*flag) ++j;
+    fn(i, j);
+    i = j;
+  }
+}
+
+std::string mismatch_why(int pairs) {
+  return std::to_string(pairs) +
+         " frame pairs whose blur the motion does not explain: blended or interpolated frames (two copies of every "
+         "edge), or stabilised or edited footage";
+}
+
 std::string num(const char* f, double v) {
   char b[64];
   std::snprintf(b, sizeof b, f, v);
@@ -101,9 +125,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       if (track[i].disagrees && s.points >= std::max(p.min_points, p.min_mismatch_run)) {
         s.kind = SegmentKind::MotionMismatch;
         s.score = s.points;
-        s.why = std::to_string(s.points) +
-                " frame pairs whose blur the motion does not explain: blended or interpolated frames (two copies "
-                "of every edge), or stabilised or edited footage";
+        s.why = mismatch_why(s.points);
         disagree += s.points;
       } else {
         s.why = "too few estimates to compare";
@@ -150,29 +172,15 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   }
   // Still runs between moving pairs (not at the very ends: a clip may start
   // or stop with the camera at rest).
-  for (size_t i = 0; i < track.size();) {
-    if (!track[i].still) {
-      ++i;
-      continue;
-    }
-    size_t j = i;
-    while (j < track.size() && track[j].still) ++j;
+  for_each_run(track, &TrackPoint::still, [&](size_t i, size_t j) {
     if (moving_somewhere && i > 0 && j < track.size() && int(j - i) >= p.min_still_run)
-      for (size_t k = i; k < j; ++k) label[k] = -1;
-    i = j;
-  }
+      std::fill(label.begin() + long(i), label.begin() + long(j), kStillLabel);
+  });
   // Runs of pairs where blur and motion disagree, anywhere.
-  for (size_t i = 0; i < track.size();) {
-    if (!track[i].disagrees) {
-      ++i;
-      continue;
-    }
-    size_t j = i;
-    while (j < track.size() && track[j].disagrees) ++j;
+  for_each_run(track, &TrackPoint::disagrees, [&](size_t i, size_t j) {
     if (int(j - i) >= p.min_mismatch_run)
-      for (size_t k = i; k < j; ++k) label[k] = -2;
-    i = j;
-  }
+      std::fill(label.begin() + long(i), label.begin() + long(j), kMismatchLabel);
+  });
   // Runs of equal labels are the segments.
   for (size_t i = 0; i < track.size();) {
     size_t j = i;
@@ -185,14 +193,12 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     for (size_t k = i; k < j; ++k)
       if (track[k].alpha && *track[k].alpha > 0) v.push_back(*track[k].alpha);
     s.estimates = int(v.size());
-    if (label[i] == -1) {
+    if (label[i] == kStillLabel) {
       s.kind = SegmentKind::Duplication;
       s.why = std::to_string(s.points) + " frame pair(s) without any motion between moving ones: a repeated frame";
-    } else if (label[i] == -2) {
+    } else if (label[i] == kMismatchLabel) {
       s.kind = SegmentKind::MotionMismatch;
-      s.why = std::to_string(s.points) +
-              " frame pairs whose blur the motion does not explain: blended or interpolated frames (two copies of "
-              "every edge), or stabilised or edited footage";
+      s.why = mismatch_why(s.points);
     } else if (!v.empty()) {
       s.alpha = median_of(v);
       s.interval = bootstrap_median_interval(v);
