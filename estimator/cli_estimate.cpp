@@ -295,7 +295,7 @@ struct Measured {
   std::unique_ptr<models::OpticalFlowModel> flow_model;
   est::BlurSourceChoice blur;
   std::vector<est::FrameRecord> recs;
-  std::vector<bool> still;  // per record: no pixel of the pair moves (a repeated frame)
+  std::vector<bool> still;  // per record, when asked for: no pixel of the pair moves (a repeated frame)
   est::Aggregate agg;
   std::optional<double> fps;
   std::string fps_source;
@@ -328,7 +328,9 @@ void check_method_options(EstimateArgs& a) {
   if (a.guided.stride < 1) throw Error(ErrorKind::Usage, "--sample-stride must be >= 1");
 }
 
-Measured measure(EstimateArgs& a, const char* what) {
+// `still_pairs`: also classify every pair as still or not (tamper's
+// duplicated frames; a full pass over the flow that estimate does not need).
+Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   Measured out;
   est::InputInfo& info = out.info;
   auto src = est::open_input(a.input, &info, a.sel);
@@ -354,7 +356,7 @@ Measured measure(EstimateArgs& a, const char* what) {
   est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
     nn::ScopedStage st("estimator");
     out.recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
-    out.still.push_back(still_pair(p.flow));
+    if (still_pairs) out.still.push_back(still_pair(p.flow));
   });
   out.agg = est::aggregate(out.recs, a.method);
   std::optional<double>& fps = out.fps;
@@ -388,7 +390,7 @@ void run_estimate(EstimateArgs& a) {
   if (!a.json_out.empty()) check_file_target(a.json_out);
   if (!a.csv_out.empty()) check_file_target(a.csv_out);
   if (!a.viz_dir.empty()) check_dir_target(a.viz_dir);
-  Measured run = measure(a, "estimate");
+  Measured run = measure(a, "estimate", false);
   const est::InputInfo& info = run.info;
   const std::vector<est::FrameRecord>& recs = run.recs;
   const est::Aggregate& agg = run.agg;
@@ -593,7 +595,7 @@ void run_tamper(TamperArgs& t) {
   if (t.params.min_points < 2) throw Error(ErrorKind::Usage, "--min-points must be >= 2");
   if (!a.json_out.empty()) check_file_target(a.json_out);
   if (!t.plot.empty()) check_file_target(t.plot);
-  Measured run = measure(a, "tamper");
+  Measured run = measure(a, "tamper", true);
   std::optional<double> expected;
   std::string expected_source;
   if (t.expected_alpha > 0) {

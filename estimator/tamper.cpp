@@ -76,6 +76,14 @@ void for_each_run(const std::vector<TrackPoint>& t, bool TrackPoint::*flag, Fn f
   }
 }
 
+// The alpha estimates of the pairs whose frames lie in [first, last].
+std::vector<double> alphas_in(const std::vector<TrackPoint>& t, int first, int last) {
+  std::vector<double> v;
+  for (const auto& q : t)
+    if (q.frame >= first && q.frame <= last && q.alpha && *q.alpha > 0) v.push_back(*q.alpha);
+  return v;
+}
+
 std::string mismatch_why(int pairs) {
   return std::to_string(pairs) +
          " frame pairs whose blur the motion does not explain: blended or interpolated frames (two copies of every "
@@ -121,7 +129,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       s.first = track[i].frame;
       s.last = track[j - 1].frame;
       s.points = int(j - i);
-      for (size_t k = i; k < j; ++k) s.estimates += track[k].alpha && *track[k].alpha > 0;
+      s.estimates = int(alphas_in(track, s.first, s.last).size());
       if (track[i].disagrees && s.points >= std::max(p.min_points, p.min_mismatch_run)) {
         s.kind = SegmentKind::MotionMismatch;
         s.score = s.points;
@@ -189,9 +197,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     s.first = track[i].frame;
     s.last = track[j - 1].frame;
     s.points = int(j - i);
-    std::vector<double> v;
-    for (size_t k = i; k < j; ++k)
-      if (track[k].alpha && *track[k].alpha > 0) v.push_back(*track[k].alpha);
+    const std::vector<double> v = alphas_in(track, s.first, s.last);
     s.estimates = int(v.size());
     if (label[i] == kStillLabel) {
       s.kind = SegmentKind::Duplication;
@@ -224,16 +230,11 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       if (n > best_n) {
         best_n = n;
         pooled.clear();
-        for (size_t i = 0; i < track.size(); ++i) {
-          const auto& t = track[i];
-          if (t.alpha && *t.alpha > 0 && label[i] >= 0) {
-            // The pair's own segment must be one of the agreeing ones.
-            for (const auto& o : rep.segments)
-              if (o.alpha && t.frame >= o.first && t.frame <= o.last &&
-                  std::abs(std::log(*o.alpha / *s.alpha)) <= p.consistent_tol)
-                pooled.push_back(*t.alpha);
+        for (const auto& o : rep.segments)
+          if (o.alpha && std::abs(std::log(*o.alpha / *s.alpha)) <= p.consistent_tol) {
+            const std::vector<double> v = alphas_in(track, o.first, o.last);
+            pooled.insert(pooled.end(), v.begin(), v.end());
           }
-        }
       }
     }
     if (pooled.empty()) {
@@ -253,7 +254,6 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   rep.decided = true;
   for (auto& s : rep.segments) {
     if (s.kind == SegmentKind::Duplication || s.kind == SegmentKind::MotionMismatch) {
-      rep.suspicious = true;
       s.score = double(s.points);
       continue;
     }
@@ -304,9 +304,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       Segment& m = merged.back();
       m.last = s.last;
       m.points += s.points;
-      std::vector<double> v;
-      for (const auto& t : track)
-        if (t.frame >= m.first && t.frame <= m.last && t.alpha && *t.alpha > 0) v.push_back(*t.alpha);
+      const std::vector<double> v = alphas_in(track, m.first, m.last);
       m.estimates = int(v.size());
       m.alpha = median_of(v);
       m.interval = bootstrap_median_interval(v);
@@ -320,10 +318,9 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     merged.push_back(s);
   }
   rep.segments = merged;
-  for (const auto& s : rep.segments)
-    rep.suspicious = rep.suspicious || (s.kind != SegmentKind::Consistent && s.kind != SegmentKind::Undecided);
   int flagged = 0;
   for (const auto& s : rep.segments) flagged += s.kind != SegmentKind::Consistent && s.kind != SegmentKind::Undecided;
+  rep.suspicious = flagged > 0;
   rep.why = rep.suspicious ? std::to_string(flagged) + " of " + std::to_string(rep.segments.size()) +
                                  " segments disagree with the reference alpha " + num("%.3f", ref) + " (" +
                                  rep.reference_source + ")"
