@@ -31,6 +31,7 @@
 #include "estimator/format.h"
 #include "estimator/io.h"
 #include "estimator/method.h"
+#include "estimator/oracle.h"
 #include "estimator/pipeline.h"
 #include "estimator/tamper.h"
 #include "estimator/weights_locator.h"
@@ -55,6 +56,7 @@ struct EstimateArgs {
   std::string blur_source, aggregate = "patch", border = "auto";
   est::FlowGuidedParams guided;
   double fps = 0;
+  bool blur_oracle = false;  // synth clips: the exact blur from the ground truth (est::TruthBlurModel)
   est::MethodParams method;
   FlowCliOptions flow;
   est::PairSelection sel;
@@ -336,7 +338,14 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   auto src = est::open_input(a.input, &info, a.sel);
   out.flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
   out.flow_model = models::load_flow_model(out.flow_w, a.flow.to_flow_options());
-  out.blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
+  if (a.blur_oracle) {
+    // No file is read; the oracle's pixels follow --blur's rules (flow-guided unless --blur paper).
+    auto truth = std::make_unique<est::TruthBlurModel>(est::load_synth_truth(a.input), a.sel);
+    out.blur = est::BlurSourceChoice{a.blur_source == "paper" ? "paper" : "flow-guided", "synth-truth",
+                                     std::make_unique<est::PaperBlurSource>(std::move(truth))};
+  } else {
+    out.blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
+  }
   est::BlurSourceChoice& blur = out.blur;
   out.blur_w = blur.weights;
   est::BlurSource* blur_source = blur.source.get();
@@ -368,7 +377,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
     fps = info.fps;
     fps_source = "container";
   }
-  out.settings = {{"blur", a.blur_source},          {"patch", a.method.patch},
+  out.settings = {{"blur", a.blur_source},          {"blur_oracle", a.blur_oracle}, {"patch", a.method.patch},
                          {"max_angle_deg", a.method.max_angle_deg}, {"patches", a.method.patches},
                          {"ratio", a.ratio},               {"aggregate", a.aggregate},
                          {"min_blur_px", a.method.min_blur_px}, {"sample_stride", guided ? json(sample_stride) : json()},
@@ -716,6 +725,9 @@ void add_measure_options(CLI::App* c, EstimateArgs* a) {
       ->check(CLI::IsMember({"flow-guided", "paper"}));
   c->add_option("--blur-weights", a->blur_weights,
                 "Blur weight file (.h5); default: blurlength.h5 (flow-guided) or blurnet.h5 (paper)");
+  c->add_flag("--blur-oracle", a->blur_oracle,
+              "Synth clips only: exact blur vectors from the ground truth instead of the blur model (isolates RAFT + "
+              "method)");
   c->add_option("--min-blur", a->method.min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
       ->capture_default_str();
   c->add_option("--aggregate", a->aggregate,
@@ -754,6 +766,11 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
 SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
   auto t = std::make_shared<TamperArgs>();
   t->m.method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;
+  // Per pair, the median |K|/|f| over every valid pixel rather than the
+  // paper's single best patch: forensics compares pairs with one another, and
+  // the best patch is one location among many near-ties whose reading jumps
+  // with the texture under it (docs/RESULTS.md, "Forensics").
+  t->m.aggregate = "frame";
   CLI::App* c = app.add_subcommand(
       "tamper", "Find frame deletion, insertion, interpolation or duplication from the per-frame exposure fraction");
   c->add_option("INPUT", t->m.input, "Video file, or a folder of frames (sorted by name)")->required();

@@ -173,10 +173,7 @@ void run_eval(EvalArgs& a) {
       if (a.blur_oracle) {
         if (clip.truth_path.empty())
           throw Error(ErrorKind::BadInput, "--blur-oracle needs synth ground truth; " + clip.name + " has none");
-        std::ifstream tf(clip.truth_path);
-        json truth;
-        tf >> truth;
-        oracle = std::make_unique<est::TruthBlurModel>(truth, a.sel);
+        oracle = std::make_unique<est::TruthBlurModel>(est::load_synth_truth(clip.path), a.sel);
         oracle_source = std::make_unique<est::PaperBlurSource>(*oracle);
       }
       est::run_pairs(*src, a.sel, *flow, oracle_source ? *oracle_source : *blur.source, progress,

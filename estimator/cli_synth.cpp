@@ -9,13 +9,15 @@
 #include "estimator/io.h"
 #include "estimator/synth.h"
 #include "estimator/video.h"
+#include "estimator/weights_locator.h"
+#include "models/interfaces.h"
 #include "nn/error.h"
 
 namespace ss::cli {
 namespace {
 
 struct SynthArgs {
-  std::string out, source, subset;
+  std::string out, source, subset, interp_method = "blend", weights;
   est::SynthSpec spec;
   int objects = 2;
   double object_speed = 6;
@@ -52,9 +54,18 @@ void run_synth(SynthArgs& a) {
     o.tex_y = o.radius / bs + U(rng) * std::max(1.0, src.height - 2 * o.radius / bs);
     a.spec.objects.push_back(o);
   }
+  a.spec.interp_method = a.interp_method == "warp" ? est::SynthSpec::Interp::Warp : est::SynthSpec::Interp::Blend;
   est::SynthRenderer r(a.spec, src);
+  // Warping interpolation moves the frames along the project's own RAFT flow.
+  std::unique_ptr<models::OpticalFlowModel> raft;
+  est::FlowFunction flow;
+  if (a.spec.interp_factor > 1 && a.spec.interp_method == est::SynthSpec::Interp::Warp) {
+    raft = models::load_flow_model(a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights,
+                                   models::FlowOptions{});
+    flow = [&raft](const models::RgbImage& x, const models::RgbImage& y) { return raft->flow(x, y); };
+  }
   nlohmann::json truth;
-  const auto frames = r.render_clip(&truth);
+  const auto frames = r.render_clip(&truth, flow);
   if (!a.subset.empty()) truth["subset"] = a.subset;
   est::write_clip(frames, truth, a.spec.fps / a.spec.drop, a.out);
   if (!a.quiet)
@@ -98,6 +109,24 @@ SubcommandRegistrar reg(40, [](CLI::App& app) {
       ->capture_default_str();
   c->add_option("--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")
       ->capture_default_str();
+  c->add_option("--duplicate-from", s.duplicate_from, "--duplicate only from this rendered frame on")
+      ->capture_default_str();
+  c->add_option("--duplicate-to", s.duplicate_to, "--duplicate only before this rendered frame (0: to the end)")
+      ->capture_default_str();
+  c->add_option("--interpolate", s.interp_factor,
+                "Interpolate M-fold between rendered frames --interpolate-from and --interpolate-to (1: off)")
+      ->capture_default_str();
+  c->add_option("--interpolate-from", s.interp_from, "First rendered frame of the interpolated segment")
+      ->capture_default_str();
+  c->add_option("--interpolate-to", s.interp_to, "Rendered frame where the interpolated segment ends (exclusive)")
+      ->capture_default_str();
+  c->add_option("--interpolate-method", args->interp_method,
+                "blend (weighted average of the two frames) or warp (both frames moved along the RAFT flow)")
+      ->check(CLI::IsMember({"blend", "warp"}))
+      ->capture_default_str();
+  c->add_option("--weights", args->weights, "RAFT weight file for --interpolate-method warp (default: raft-small.h5)");
+  c->add_flag("--mirror-photo", s.mirror_photo,
+              "The photo continues mirrored beyond its edges, so a long pan never runs off it");
   c->add_option("--subset", args->subset, "Column name for `eval` (default: the alpha)");
   c->add_flag("--quiet", args->quiet, "Print nothing on success");
   c->callback([args]() { run_synth(*args); });

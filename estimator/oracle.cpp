@@ -1,5 +1,8 @@
 #include "estimator/oracle.h"
 
+#include <filesystem>
+#include <fstream>
+
 #include "nn/error.h"
 
 namespace ss::est {
@@ -15,9 +18,19 @@ models::RgbImage dummy_source() {
 
 TruthBlurModel::TruthBlurModel(const nlohmann::json& truth, const PairSelection& sel)
     : truth_(truth), sel_(sel), renderer_(spec_from_truth(truth), dummy_source()) {
-  const SynthSpec& s = renderer_.spec();
-  if (s.drop != 1 || s.duplicate != 0 || s.insert_blended != 0)
-    throw Error(ErrorKind::BadInput, "the blur oracle needs an untampered synth clip (no --drop/--duplicate/--insert-blended)");
+}
+
+nlohmann::json load_synth_truth(const std::string& clip) {
+  namespace fs = std::filesystem;
+  const fs::path p(clip);
+  const fs::path truth = fs::is_directory(p) ? p / "ground_truth.json" : p.parent_path() / (p.stem().string() + ".json");
+  std::ifstream f(truth);
+  if (!f) throw Error(ErrorKind::BadInput, "the blur oracle needs synth ground truth; there is no " + truth.string());
+  try {
+    return nlohmann::json::parse(f);
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(ErrorKind::BadInput, "cannot parse " + truth.string() + ": " + e.what());
+  }
 }
 
 models::BlurField TruthBlurModel::blur(const models::RgbImage& img) {

@@ -9,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
+#include <optional>
 #include <random>
 
 #include "estimator/io.h"
@@ -47,6 +48,17 @@ void sample_clamped(const nn::Tensor& img, double x, double y, float* out) {
     const float d = p[size_t(y1) * W + x0], e = p[size_t(y1) * W + x1];
     out[c] = (a * (1 - fx) + b * fx) * (1 - fy) + (d * (1 - fx) + e * fx) * fy;
   }
+}
+
+void sample_mirrored(const nn::Tensor& img, double x, double y, float* out) {
+  // Reflect into [0, n - 1] with period 2 (n - 1): the image continues as its mirror image.
+  auto reflect = [](double v, int n) {
+    if (n < 2) return 0.0;
+    const double period = 2.0 * (n - 1);
+    v = std::fmod(std::abs(v), period);
+    return v > n - 1 ? period - v : v;
+  };
+  sample_clamped(img, reflect(x, img.w()), reflect(y, img.h()), out);
 }
 
 models::RgbImage procedural_texture(int width, int height, uint64_t seed) {
@@ -111,6 +123,11 @@ SynthRenderer::SynthRenderer(const SynthSpec& spec, const models::RgbImage& sour
   base_scale_ = std::max({1.0, 1.1 * spec.width / source.width, 1.1 * spec.height / source.height});
   if (spec.delete_factor < 1 || (spec.delete_factor > 1 && !(0 <= spec.delete_from && spec.delete_from < spec.delete_to)))
     throw Error(ErrorKind::Usage, "synth: need --delete-factor >= 1 and 0 <= --delete-from < --delete-to");
+  if (spec.interp_factor < 1 || spec.interp_factor > 16 ||
+      (spec.interp_factor > 1 && !(0 <= spec.interp_from && spec.interp_from < spec.interp_to)))
+    throw Error(ErrorKind::Usage, "synth: need 1 <= --interpolate <= 16 and 0 <= --interpolate-from < --interpolate-to");
+  if (spec.duplicate_from < 0 || spec.duplicate_to < 0)
+    throw Error(ErrorKind::Usage, "synth: --duplicate-from and --duplicate-to must be >= 0");
   const double T = spec.time_of(spec.frames) + 1;
   const double r = 0.5 * std::hypot(spec.width, spec.height);
   const double rot = std::abs(spec.rotation_deg) * M_PI / 180;
@@ -146,6 +163,7 @@ void SynthRenderer::scene_at(double t, nn::Tensor& out, double shift_x, double s
   const int W = spec_.width, H = spec_.height;
   const double cx = 0.5 * (W - 1), cy = 0.5 * (H - 1);
   const double scx = 0.5 * (src_.w() - 1), scy = 0.5 * (src_.h() - 1);
+  const auto sample_background = spec_.mirror_photo ? sample_mirrored : sample_clamped;
   const double m = std::exp(spec_.zoom * t), th = spec_.rotation_deg * M_PI / 180 * t;
   const double s = t + 0.5 * spec_.accel * t * t;
   const double dx = spec_.pan_x * s, dy = spec_.pan_y * s;
@@ -164,7 +182,7 @@ void SynthRenderer::scene_at(double t, nn::Tensor& out, double shift_x, double s
       // Inverse camera: output pixel -> source point.
       const double X = x + shift_x, Y = y + shift_y;
       const double ux = X - cx - dx, uy = Y - cy - dy;
-      sample_clamped(src_, scx + k * (ct * ux + st * uy), scy + k * (-st * ux + ct * uy), px);
+      sample_background(src_, scx + k * (ct * ux + st * uy), scy + k * (-st * ux + ct * uy), px);
       for (const Obj& o : objs) {
         const double d = std::hypot(X - o.x, Y - o.y);
         // One pixel of anti-aliased edge keeps the object's boundary motion smooth.
@@ -250,6 +268,14 @@ SynthSpec spec_from_truth(const nlohmann::json& j) {
     s.stabilise = j.value("stabilised", false);
     s.duplicate = t.at("duplicate");
     s.insert_blended = t.at("insert_blended");
+    s.duplicate_from = t.value("duplicate_from", 0);
+    s.duplicate_to = t.value("duplicate_to", 0);
+    s.interp_factor = t.value("interpolate", 1);
+    s.interp_from = t.value("interpolate_from", 0);
+    s.interp_to = t.value("interpolate_to", 0);
+    s.interp_method = t.value("interpolate_method", std::string("blend")) == "warp" ? SynthSpec::Interp::Warp
+                                                                                      : SynthSpec::Interp::Blend;
+    s.mirror_photo = j.value("mirror_photo", false);
     s.delete_factor = t.value("delete_factor", 1);
     s.delete_from = t.value("delete_from", 0);
     s.delete_to = t.value("delete_to", 0);
@@ -320,8 +346,88 @@ double SynthSpec::time_of(int k) const {
   return t * drop;
 }
 
-std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) const {
+namespace {
+
+// Runs of output pairs (F_i, F_i+1) that are not two consecutive rendered
+// frames, from the frames' kinds and nominal times: a duplicate repeats its
+// predecessor; a pair touching a blend or warp frame is interpolation by
+// (rendered interval / its interval); two rendered frames further apart than
+// one rendered interval (`step`, the --drop factor) are deletion by that ratio.
+nlohmann::json tampered_segments(const nlohmann::json& frames, int step) {
   using nlohmann::json;
+  json segs = json::array();
+  for (size_t i = 0; i + 1 < frames.size(); ++i) {
+    const std::string a = frames[i].at("kind"), b = frames[i + 1].at("kind");
+    const double dt = double(frames[i + 1].at("t_open")) - double(frames[i].at("t_open"));
+    json seg;
+    if (b == "duplicate") {
+      seg = {{"kind", "duplicate"}, {"factor", 1}};
+    } else if (a == "blend" || a == "warp" || b == "blend" || b == "warp") {
+      const std::string method = (a == "rendered" || a == "duplicate") ? b : a;
+      seg = {{"kind", "interpolation"}, {"factor", int(std::lround(step / dt))}, {"method", method}};
+    } else if (std::abs(dt - step) > 1e-9) {
+      seg = {{"kind", "deletion"}, {"factor", int(std::lround(dt / step))}};
+    } else {
+      continue;
+    }
+    if (!segs.empty()) {
+      json& prev = segs.back();
+      const bool same = prev.at("kind") == seg.at("kind") && prev.at("factor") == seg.at("factor") &&
+                        prev.value("method", "") == seg.value("method", "");
+      if (same && size_t(prev.at("last")) + 1 == i) {
+        prev["last"] = i;
+        continue;
+      }
+    }
+    seg["first"] = i;
+    seg["last"] = i;
+    segs.push_back(seg);
+  }
+  return segs;
+}
+
+}  // namespace
+
+models::RgbImage warp_interpolate(const models::RgbImage& a, const models::RgbImage& b, const nn::Tensor& flow_ab,
+                                  const nn::Tensor& flow_ba, double tau) {
+  const int W = a.width, H = a.height;
+  if (b.width != W || b.height != H || flow_ab.c() != 2 || flow_ab.h() != H || flow_ab.w() != W ||
+      flow_ba.c() != 2 || flow_ba.h() != H || flow_ba.w() != W)
+    throw Error(ErrorKind::Internal, "warp_interpolate: frames and flows differ in size");
+  auto planar = [](const models::RgbImage& img) {
+    nn::Tensor t = nn::Tensor::zeros({3, img.height, img.width});  // (3,H,W), 8-bit values
+    const size_t n = size_t(img.width) * img.height;
+    for (size_t i = 0; i < n; ++i)
+      for (int c = 0; c < 3; ++c) t.channel(c)[i] = img.rgb[3 * i + c];
+    return t;
+  };
+  const nn::Tensor A = planar(a), B = planar(b);  // (3,H,W)
+  models::RgbImage out;
+  out.width = W;
+  out.height = H;
+  out.rgb.resize(size_t(W) * H * 3);
+  const double c_ab0 = -(1 - tau) * tau, c_ba0 = tau * tau;
+  const double c_ab1 = (1 - tau) * (1 - tau), c_ba1 = -tau * (1 - tau);
+#pragma omp parallel for schedule(static)
+  for (int y = 0; y < H; ++y) {
+    float pa[3], pb[3];
+    for (int x = 0; x < W; ++x) {
+      const double fabx = flow_ab.at(0, y, x), faby = flow_ab.at(1, y, x);
+      const double fbax = flow_ba.at(0, y, x), fbay = flow_ba.at(1, y, x);
+      sample_clamped(A, x + c_ab0 * fabx + c_ba0 * fbax, y + c_ab0 * faby + c_ba0 * fbay, pa);
+      sample_clamped(B, x + c_ab1 * fabx + c_ba1 * fbax, y + c_ab1 * faby + c_ba1 * fbay, pb);
+      for (int c = 0; c < 3; ++c)
+        out.rgb[(size_t(y) * W + x) * 3 + c] =
+            uint8_t(std::clamp(std::lround((1 - tau) * pa[c] + tau * pb[c]), 0L, 255L));
+    }
+  }
+  return out;
+}
+
+std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, const FlowFunction& flow) const {
+  using nlohmann::json;
+  const bool warp = spec_.interp_factor > 1 && spec_.interp_method == SynthSpec::Interp::Warp;
+  if (warp && !flow) throw Error(ErrorKind::Usage, "synth: warping interpolation needs a flow model");
   std::vector<models::RgbImage> out;
   json frames = json::array();
   const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
@@ -350,34 +456,63 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
     f["center_motion_px"] = {x1 - x0 - (s1x - s0x), y1 - y0 - (s1y - s0y)};
     return f;
   };
-  for (int k = 0; k < spec_.frames; ++k) {
-    const double t = spec_.time_of(k), dt = spec_.time_of(k + 1) - t;
-    models::RgbImage img = finish(render_exposure_linear(t), spec_.seed * 1000003ULL + uint64_t(k));
-    json f = describe(t, dt);
-    f["kind"] = "rendered";
+  auto rendered = [&](int k) {
+    return finish(render_exposure_linear(spec_.time_of(k)), spec_.seed * 1000003ULL + uint64_t(k));
+  };
+  auto emit = [&](const models::RgbImage& img, json f, const char* kind) {
+    f["kind"] = kind;
     f["index"] = out.size();
     out.push_back(img);
-    frames.push_back(f);
-    if (spec_.duplicate > 0 && (k + 1) % spec_.duplicate == 0) {
-      json d = f;
-      d["kind"] = "duplicate";
-      d["index"] = out.size();
-      out.push_back(img);
-      frames.push_back(d);
-    }
+    frames.push_back(std::move(f));
+  };
+  const bool dup_segment = spec_.duplicate_to > spec_.duplicate_from;
+  models::RgbImage cur = rendered(0);
+  for (int k = 0; k < spec_.frames; ++k) {
+    const double t = spec_.time_of(k), dt = spec_.time_of(k + 1) - t;
+    // Frame k + 1, rendered at most once whichever insertions need it.
+    std::optional<models::RgbImage> next;
+    auto get_next = [&]() -> const models::RgbImage& {
+      if (!next) next = rendered(k + 1);
+      return *next;
+    };
+    const json f = describe(t, dt);
+    emit(cur, f, "rendered");
+    if (spec_.duplicate > 0 && (k + 1) % spec_.duplicate == 0 &&
+        (!dup_segment || (spec_.duplicate_from <= k && k < spec_.duplicate_to)))
+      emit(cur, f, "duplicate");
     if (spec_.insert_blended > 0 && (k + 1) % spec_.insert_blended == 0 && k + 1 < spec_.frames) {
       // Blend of 8-bit frames k and k+1, as a frame-rate converter would do.
-      const double tn = spec_.time_of(k + 1);
-      models::RgbImage next = finish(render_exposure_linear(tn), spec_.seed * 1000003ULL + uint64_t(k + 1));
-      models::RgbImage b = img;
-      for (size_t i = 0; i < b.rgb.size(); ++i) b.rgb[i] = uint8_t((int(img.rgb[i]) + next.rgb[i] + 1) / 2);
-      json d = describe(t, dt);
-      d["kind"] = "blend";
-      d["blend_of_t"] = {t, tn};
-      d["index"] = out.size();
-      out.push_back(b);
-      frames.push_back(d);
+      const models::RgbImage& nb = get_next();
+      models::RgbImage b = cur;
+      for (size_t i = 0; i < b.rgb.size(); ++i) b.rgb[i] = uint8_t((int(cur.rgb[i]) + nb.rgb[i] + 1) / 2);
+      json d = describe(t + 0.5 * dt, 0.5 * dt);
+      d["blend_of_t"] = {t, t + dt};
+      emit(b, d, "blend");
     }
+    if (spec_.interp_factor > 1 && spec_.interp_from <= k && k < spec_.interp_to && k + 1 < spec_.frames) {
+      const int m = spec_.interp_factor;
+      const models::RgbImage& nb = get_next();
+      nn::Tensor f01, f10;
+      if (warp) {
+        f01 = flow(cur, nb);  // (2,H,W)
+        f10 = flow(nb, cur);  // (2,H,W)
+      }
+      for (int j = 1; j < m; ++j) {
+        const double tau = double(j) / m;
+        models::RgbImage img;
+        if (warp) {
+          img = warp_interpolate(cur, nb, f01, f10, tau);
+        } else {
+          img = cur;
+          for (size_t i = 0; i < img.rgb.size(); ++i)
+            img.rgb[i] = uint8_t(std::lround((1 - tau) * cur.rgb[i] + tau * nb.rgb[i]));
+        }
+        json d = describe(t + tau * dt, dt / m);
+        d["interpolated_from_t"] = {t, t + dt};
+        emit(img, d, warp ? "warp" : "blend");
+      }
+    }
+    if (k + 1 < spec_.frames) cur = next ? std::move(*next) : rendered(k + 1);
   }
   if (truth) {
     json& j = *truth;
@@ -405,17 +540,17 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth) 
     j["tampering"] = {{"drop", spec_.drop},
                       {"duplicate", spec_.duplicate},
                       {"insert_blended", spec_.insert_blended},
+                      {"duplicate_from", spec_.duplicate_from},
+                      {"duplicate_to", spec_.duplicate_to},
                       {"delete_factor", spec_.delete_factor},
                       {"delete_from", spec_.delete_from},
-                      {"delete_to", spec_.delete_to}};
-    // Output pairs (k, k+1) whose frames were rendered delete_factor apart
-    // (the duplicates and blends above shift output indices; this list is
-    // for clips without them).
-    j["tampered_pairs"] = spec_.delete_factor > 1 ? json{{"first", spec_.delete_from},
-                                                          {"last", std::min(spec_.delete_to, spec_.frames - 1) - 1},
-                                                          {"kind", "deletion"},
-                                                          {"factor", spec_.delete_factor}}
-                                                    : json();
+                      {"delete_to", spec_.delete_to},
+                      {"interpolate", spec_.interp_factor},
+                      {"interpolate_from", spec_.interp_from},
+                      {"interpolate_to", spec_.interp_to},
+                      {"interpolate_method", warp ? "warp" : "blend"}};
+    j["mirror_photo"] = spec_.mirror_photo;
+    j["tampered_segments"] = tampered_segments(frames, spec_.drop);
     j["stabilised"] = spec_.stabilise;
     j["frames"] = frames;
   }

@@ -13,6 +13,7 @@
 // Sampling is our own bilinear interpolation with edge clamping.
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -50,6 +51,19 @@ struct SynthSpec {
   // insert_blended > 0 inserts the 50/50 blend of frames k and k+1 after every
   // insert_blended-th frame.
   int drop = 1, duplicate = 0, insert_blended = 0;
+  // duplicate_to > duplicate_from: --duplicate repeats only rendered frames k
+  // with duplicate_from <= k < duplicate_to (a segment); else the whole clip.
+  int duplicate_from = 0, duplicate_to = 0;
+  // Interpolation over a segment: after every rendered frame k with
+  // interp_from <= k < interp_to (and k + 1 < frames), interp_factor - 1
+  // frames at fractions j / interp_factor of the way to frame k + 1 are
+  // inserted, so those pairs have alpha' = alpha * interp_factor. Blend: the
+  // weighted average of the two 8-bit frames (two copies of every edge, as a
+  // frame-rate converter without motion does); Warp: both frames moved along
+  // the RAFT flow between them (warp_interpolate below). 1: off.
+  enum class Interp { Blend, Warp };
+  int interp_factor = 1, interp_from = 0, interp_to = 0;
+  Interp interp_method = Interp::Blend;
   // Deletion over a segment: between output frames k and k+1 with
   // delete_from <= k < delete_to, delete_factor rendered frames pass instead
   // of one (delete_factor - 1 of every delete_factor frames deleted), so
@@ -65,7 +79,25 @@ struct SynthSpec {
   // remains. The flow then no longer describes the motion during the
   // exposure: no alpha can be measured, and the right answer is a verdict.
   bool stabilise = false;
+  // Beyond its edges the photo continues as its mirror image, so a long pan
+  // never reaches the repeated border (which has no texture). Changes no
+  // motion, only what is seen.
+  bool mirror_photo = false;
 };
+
+// Flow from the first image to the second, (2,H,W) px: what the warping
+// interpolator needs (the synth command passes the project's RAFT).
+using FlowFunction = std::function<nn::Tensor(const models::RgbImage&, const models::RgbImage&)>;
+
+// The frame a fraction tau in (0, 1) of the way from a to b, by flow-based
+// warping with the linear motion model of Jiang et al. (Super SloMo, CVPR
+// 2018): the flows from the new frame back to a and on to b are
+//   F_t0 = -(1 - tau) tau F_ab + tau^2 F_ba,  F_t1 = (1 - tau)^2 F_ab - tau (1 - tau) F_ba,
+// and the frame is (1 - tau) a(x + F_t0) + tau b(x + F_t1), bilinear, on the
+// 8-bit values. Each frame's blur moves with its pixels, so the blur stays
+// while the motion per output frame shrinks by tau.
+models::RgbImage warp_interpolate(const models::RgbImage& a, const models::RgbImage& b, const nn::Tensor& flow_ab,
+                                  const nn::Tensor& flow_ba, double tau);
 
 // Source image in linear light, (3, H, W), floats in [0, 1].
 nn::Tensor srgb_to_linear(const models::RgbImage& img);
@@ -79,6 +111,8 @@ double srgb_decode(double encoded);
 // Bilinear sample of a (C,H,W) image at (x, y), coordinates clamped to the
 // image so the border is repeated; out gets C values.
 void sample_clamped(const nn::Tensor& img, double x, double y, float* out);
+// The same with the image mirrored beyond its edges (SynthSpec::mirror_photo).
+void sample_mirrored(const nn::Tensor& img, double x, double y, float* out);
 
 class SynthRenderer {
  public:
@@ -97,8 +131,12 @@ class SynthRenderer {
   // Noise, sRGB, 8 bit.
   models::RgbImage finish(const nn::Tensor& linear, uint64_t frame_seed) const;
 
-  // The output clip (tampering applied), and the ground truth describing it.
-  std::vector<models::RgbImage> render_clip(nlohmann::json* truth) const;
+  // The output clip (tampering applied), and the ground truth describing it:
+  // per output frame its kind and nominal opening time, and
+  // "tampered_segments", the runs of output pairs (F_i, F_i+1) that are not
+  // two consecutive rendered frames: deletion (factor k), interpolation
+  // (factor, method) or duplicate. `flow` is needed for Interp::Warp.
+  std::vector<models::RgbImage> render_clip(nlohmann::json* truth, const FlowFunction& flow = {}) const;
 
   const SynthSpec& spec() const { return spec_; }
 

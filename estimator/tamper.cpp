@@ -33,7 +33,7 @@ double median_of(std::vector<double> v) {
 double median_se(double sigma, size_t n) { return 1.2533 * sigma / std::sqrt(double(std::max<size_t>(1, n))); }
 
 void split(const std::vector<double>& y, size_t a, size_t b, double sigma, double threshold, size_t min_points,
-           std::vector<size_t>& out) {
+           double min_step, std::vector<size_t>& out) {
   if (b - a < 2 * min_points) return;
   // Where: the split with the least absolute deviation from the two sides'
   // medians (a median difference alone is flat over a range of splits).
@@ -53,9 +53,21 @@ void split(const std::vector<double>& y, size_t a, size_t b, double sigma, doubl
     }
   }
   if (z <= threshold) return;
-  split(y, a, at, sigma, threshold, min_points, out);
+  // And a step where it splits: the medians of the (up to) 2 min_points
+  // estimates on either side of the split must differ as much. Tampering
+  // changes alpha' from one pair to the next; the scene drifting under a blur
+  // model whose bias depends on texture changes it gradually, which moves
+  // the two sides' medians apart without any step between neighbours.
+  const size_t w = std::min({2 * min_points, at - a, b - at});
+  const std::vector<double> ll(y.begin() + long(at - w), y.begin() + long(at)),
+      rr(y.begin() + long(at), y.begin() + long(at + w));
+  // The step must also be larger than min_step: a change no larger than
+  // what is called consistent cannot be tampering.
+  const double step = std::abs(median_of(ll) - median_of(rr));
+  if (step <= min_step || step / std::hypot(median_se(sigma, w), median_se(sigma, w)) <= threshold) return;
+  split(y, a, at, sigma, threshold, min_points, min_step, out);
   out.push_back(at);
-  split(y, at, b, sigma, threshold, min_points, out);
+  split(y, at, b, sigma, threshold, min_points, min_step, out);
 }
 
 // Labels of pairs that belong to no estimate segment.
@@ -98,9 +110,10 @@ std::string num(const char* f, double v) {
 
 }  // namespace
 
-std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points) {
+std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points,
+                                   double min_step) {
   std::vector<size_t> out;
-  split(y, 0, y.size(), std::max(sigma, 1e-12), threshold, size_t(std::max(1, min_points)), out);
+  split(y, 0, y.size(), std::max(sigma, 1e-12), threshold, size_t(std::max(1, min_points)), min_step, out);
   return out;
 }
 
@@ -162,7 +175,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     sigma = std::max(p.min_noise, 1.4826 * median_of(dev) / std::sqrt(2.0));
   }
   rep.noise_log = sigma;
-  const std::vector<size_t> cuts = segment_points(y, sigma, p.threshold, p.min_points);
+  const std::vector<size_t> cuts = segment_points(y, sigma, p.threshold, p.min_points, p.consistent_tol);
   // Label every track point: the estimate segment it belongs to (points
   // without an estimate go with the preceding estimate; leading ones with
   // the first), or -1 for a still pair (a duplicated frame).
@@ -279,7 +292,11 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       s.factor = s.ratio >= 1.5 ? int(std::lround(s.ratio)) : 1;
       s.why = cmp + ": less motion per frame for the same blur, as frame interpolation or insertion gives" +
               (s.factor >= 2 ? " (about " + std::to_string(s.factor) + "x)" : std::string()) +
-              (*s.alpha > 1 ? "; alpha above 1 is impossible for a camera" : "");
+              (*s.alpha > 1 ? "; alpha above 1 is impossible for a camera"
+               : *s.alpha > 0.85
+                   ? "; near 1, alpha' is a floor: only pixels whose blur is shorter than their motion count, so the "
+                     "factor may be larger"
+                   : "");
       continue;
     }
     int k_best = 0;

@@ -13,8 +13,11 @@
 //   2. segmentation: binary segmentation of log alpha over the points with an
 //      estimate. A split is kept when the two sides' medians differ by more
 //      than `threshold` robust standard errors (the noise scale is the MAD of
-//      the first differences, so a step does not inflate it) and both sides
-//      hold at least `min_points` estimates; each side is split again;
+//      the first differences, so a step does not inflate it), both sides
+//      hold at least `min_points` estimates, and the 2 min_points estimates
+//      next to the split on either side differ as much (a step, not a slow
+//      drift of the blur model's bias with the scene), by more than
+//      `consistent_tol`; each side is split again;
 //   3. runs of still pairs between moving ones are segments of their own, and
 //      so are runs of pairs where blur and motion disagree (a blended frame
 //      holds two copies of every edge: docs/RESULTS.md, "Forensics");
@@ -66,7 +69,12 @@ struct TamperParams {
   double threshold = 5.0;        // split: median difference in robust standard errors
   int min_points = 4;            // estimates on each side of a split (and in a segment to classify it)
   double min_noise = 0.03;       // floor of the per-point noise of log alpha
-  double consistent_tol = 0.18;  // |log ratio| within which a segment is consistent (about +-20%)
+  // |log ratio| within which a segment is consistent (about +-28%), and the
+  // smallest step a change point needs: the flow-guided blur model's bias
+  // moves with the texture, by up to 0.3 in log alpha over 20 pairs of one
+  // untampered pan (docs/RESULTS.md, "Forensics"); the nearest tampering,
+  // deletion or interpolation by 2, is 0.69 away.
+  double consistent_tol = 0.25;
   double deletion_tol = 0.18;    // |log(ratio k)| within which a segment is deletion by k
   int max_factor = 8;
   int min_still_run = 1;         // still pairs in a row that make a duplication segment
@@ -89,6 +97,8 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
 
 // The split points (indices into `y`, each the first index of a new part)
 // of binary segmentation on y with per-point noise sigma: exposed for tests.
-std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points);
+// min_step: the smallest step (in y) between the estimates next to a split.
+std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points,
+                                   double min_step = 0);
 
 }  // namespace ss::est

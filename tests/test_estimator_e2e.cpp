@@ -61,14 +61,32 @@ TEST(EstimatorEndToEnd, RaftSmallWithExactBlurMeasuresKnownAlpha) {
   }
 }
 
-TEST(EstimatorEndToEnd, TruthBlurRefusesTamperedClips) {
+// A tampered clip's frames (dropped, duplicated, blended) each get the blur
+// of the scene at their nominal opening time: for a pure pan that is the
+// rendered alpha times the pan, whatever was done to the frame order.
+TEST(EstimatorEndToEnd, TruthBlurOfTamperedFramesIsTheRenderedExposure) {
   SynthSpec s;
   s.width = 32;
   s.height = 24;
-  s.frames = 2;
+  s.frames = 6;
+  s.alpha = 0.3;
+  s.pan_x = 4;
+  s.pan_y = -2;
   s.drop = 2;
+  s.duplicate = 3;
+  s.interp_factor = 2;
+  s.interp_from = 1;
+  s.interp_to = 3;
   const SynthRenderer r(s, procedural_texture(32, 24, 1));
   nlohmann::json truth;
-  r.render_clip(&truth);
-  EXPECT_THROW(TruthBlurModel(truth, PairSelection{}), Error);
+  const auto frames = r.render_clip(&truth);
+  ASSERT_EQ(frames.size(), 6u + 2 + 2);  // 2 duplicates, 2 blends
+  TruthBlurModel blur(truth, PairSelection{});
+  for (size_t j = 0; j < frames.size(); ++j) {
+    const nn::Tensor k = blur.blur(frames[j]).blur;  // (2,24,32)
+    EXPECT_NEAR(k.at(0, 12, 16), 0.3 * 4, 1e-4) << "frame " << j << " " << truth["frames"][j]["kind"];
+    EXPECT_NEAR(k.at(1, 12, 16), 0.3 * -2, 1e-4) << "frame " << j;
+  }
+  // Past the last frame of the truth: an error, not a guess.
+  EXPECT_THROW(blur.blur(frames[0]), Error);
 }

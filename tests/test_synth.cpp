@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "estimator/synth.h"
+#include "nn/error.h"
 
 using namespace ss;
 using namespace ss::est;
@@ -183,6 +184,121 @@ TEST(Synth, TamperingChangesTheClaimedAlphaAndFrames) {
   EXPECT_EQ(std::string(t["frames"][2]["kind"]), "blend");
   for (size_t i = 0; i < fb[2].rgb.size(); ++i)
     ASSERT_EQ(int(fb[2].rgb[i]), (int(fb[1].rgb[i]) + fb[3].rgb[i] + 1) / 2);
+}
+
+// Segment tampering: every kind lands where it was asked for, and the
+// truth's tampered_segments name exactly those output pairs.
+TEST(Synth, SegmentTamperingIsWhereTheTruthSaysIt) {
+  SynthSpec s = still_spec(48, 32);
+  s.pan_x = 4;
+  s.frames = 10;
+  s.alpha = 0.3;
+  // 3x blending of rendered frames 2..4: two frames after each of 2, 3, 4.
+  s.interp_factor = 3;
+  s.interp_from = 2;
+  s.interp_to = 5;
+  const SynthRenderer r(s, procedural_texture(64, 48, 4));
+  nlohmann::json t;
+  const auto f = r.render_clip(&t);
+  ASSERT_EQ(f.size(), 16u);
+  // Output 2 is rendered frame 2, outputs 3, 4 its blends with rendered 3 (output 5).
+  EXPECT_EQ(std::string(t["frames"][3]["kind"]), "blend");
+  EXPECT_EQ(std::string(t["frames"][5]["kind"]), "rendered");
+  EXPECT_DOUBLE_EQ(double(t["frames"][4]["t_open"]), 2.0 + 2.0 / 3);
+  for (size_t i = 0; i < f[3].rgb.size(); ++i)
+    ASSERT_EQ(int(f[3].rgb[i]), int(std::lround((2.0 * f[2].rgb[i] + f[5].rgb[i]) / 3))) << i;
+  ASSERT_EQ(t["tampered_segments"].size(), 1u) << t["tampered_segments"].dump();
+  const auto& seg = t["tampered_segments"][0];
+  EXPECT_EQ(seg["kind"], "interpolation");
+  EXPECT_EQ(seg["factor"], 3);
+  EXPECT_EQ(seg["method"], "blend");
+  EXPECT_EQ(seg["first"], 2);
+  EXPECT_EQ(seg["last"], 10);  // 3 rendered pairs x 3 = 9 output pairs: 2..10
+  // Warping needs a flow model: a clear error, not a crash.
+  s.interp_method = SynthSpec::Interp::Warp;
+  const SynthRenderer rw(s, procedural_texture(64, 48, 4));
+  EXPECT_THROW(rw.render_clip(&t), ss::Error);
+
+  // Duplicates only inside rendered frames 4..7, deletion by 3 over outputs 1..3.
+  SynthSpec d = still_spec(48, 32);
+  d.pan_x = 4;
+  d.frames = 10;
+  d.duplicate = 2;
+  d.duplicate_from = 4;
+  d.duplicate_to = 8;
+  d.delete_factor = 3;
+  d.delete_from = 1;
+  d.delete_to = 3;
+  const SynthRenderer rd(d, procedural_texture(64, 48, 4));
+  const auto fd = rd.render_clip(&t);
+  ASSERT_EQ(fd.size(), 12u);  // rendered 5 and 7 are repeated
+  const auto& segs = t["tampered_segments"];
+  ASSERT_EQ(segs.size(), 3u) << segs.dump();
+  EXPECT_EQ(segs[0]["kind"], "deletion");
+  EXPECT_EQ(segs[0]["factor"], 3);
+  EXPECT_EQ(segs[0]["first"], 1);
+  EXPECT_EQ(segs[0]["last"], 2);
+  EXPECT_EQ(segs[1]["kind"], "duplicate");
+  EXPECT_EQ(segs[1]["first"], 5);  // output 5 is rendered 5, output 6 its copy
+  EXPECT_EQ(segs[1]["last"], 5);
+  EXPECT_EQ(fd[5].rgb, fd[6].rgb);
+  EXPECT_EQ(segs[2]["first"], 8);
+}
+
+// Warping interpolation with the exact flow reproduces the frame the camera
+// would have taken in between: the blur moves with the pixels. A 50/50 blend
+// of the same two frames (two copies of every edge) is far off.
+TEST(Synth, WarpWithTheExactFlowGivesTheFrameInBetween) {
+  SynthSpec s = still_spec(120, 90);
+  s.pan_x = 5.5;
+  s.pan_y = -2.25;
+  s.alpha = 0.3;
+  s.frames = 3;
+  const SynthRenderer r(s, procedural_texture(160, 120, 9));
+  const models::RgbImage a = r.finish(r.render_exposure_linear(0), 1);
+  const models::RgbImage b = r.finish(r.render_exposure_linear(1), 2);
+  const models::RgbImage mid = r.finish(r.render_exposure_linear(0.5), 3);  // the reference
+  const nn::Tensor f_ab = r.true_motion(0, 1), f_ba = r.true_motion(1, -1);  // (2,90,120) each
+  const models::RgbImage w = warp_interpolate(a, b, f_ab, f_ba, 0.5);
+  models::RgbImage blend = a;
+  for (size_t i = 0; i < blend.rgb.size(); ++i) blend.rgb[i] = uint8_t((a.rgb[i] + b.rgb[i] + 1) / 2);
+  auto mean_abs = [&](const models::RgbImage& img) {  // over the interior (the pan brings new content in)
+    double sum = 0;
+    int n = 0;
+    for (int y = 10; y < 80; ++y)
+      for (int x = 10; x < 110; ++x)
+        for (int c = 0; c < 3; ++c, ++n) {
+          const size_t i = (size_t(y) * 120 + x) * 3 + c;
+          sum += std::abs(int(img.rgb[i]) - int(mid.rgb[i]));
+        }
+    return sum / n;
+  };
+  const double e_warp = mean_abs(w), e_blend = mean_abs(blend);
+  std::printf("mean |difference| from the rendered middle frame: warp %.2f, blend %.2f levels\n", e_warp, e_blend);
+  EXPECT_LT(e_warp, 1.0) << "warp " << e_warp << ", blend " << e_blend;
+  EXPECT_GT(e_blend, 4 * e_warp) << "warp " << e_warp << ", blend " << e_blend;
+  // tau 0 and 1 give the two frames back.
+  EXPECT_EQ(warp_interpolate(a, b, f_ab, f_ba, 0).rgb, a.rgb);
+  EXPECT_EQ(warp_interpolate(a, b, f_ab, f_ba, 1).rgb, b.rgb);
+}
+
+// --mirror-photo: beyond the photo's edge the scene is its mirror image, so a
+// pan off the photo still sees texture (clamping repeats the edge pixel).
+TEST(Synth, MirroredPhotoContinuesBeyondItsEdges) {
+  nn::Tensor img = nn::Tensor::zeros({1, 4, 5});  // (1,4,5)
+  for (int y = 0; y < 4; ++y)
+    for (int x = 0; x < 5; ++x) img.at(0, y, x) = float(10 * y + x);
+  float v;
+  sample_mirrored(img, -1, 0, &v);
+  EXPECT_FLOAT_EQ(v, 1);  // x = -1 mirrors to 1
+  sample_mirrored(img, 5, 2, &v);
+  EXPECT_FLOAT_EQ(v, 23);  // x = 5 mirrors to 3
+  sample_mirrored(img, 6.5, 0, &v);
+  EXPECT_FLOAT_EQ(v, 1.5);  // 6.5 mirrors to 8 - 6.5
+  sample_mirrored(img, 9.5, 0, &v);
+  EXPECT_FLOAT_EQ(v, 1.5);  // the period is 2 (5 - 1) = 8
+  sample_clamped(img, -1, 0, &v);
+  EXPECT_FLOAT_EQ(v, 0);
 }
 
 TEST(Synth, TrueMotionMatchesTheRenderedImages) {

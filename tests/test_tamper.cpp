@@ -71,6 +71,23 @@ TEST(Tamper, UntamperedTrackIsOneConsistentSegment) {
   EXPECT_EQ(r.reference_source, "majority segment");
 }
 
+// The blur model's bias changes with the texture under it, so a panning
+// clip's alpha can drift by a third in 20 pairs (measured on the forensic
+// benchmark: 0.20 -> 0.27 at true alpha 0.24). That is no tampering: there
+// is no step between neighbouring pairs.
+TEST(Tamper, SlowDriftIsNotAChangePointButAStepOfTheSameSizeIs) {
+  std::vector<TrackPoint> t = planted(60, 0.2, 0.03, 5, 0, 0, 1, 0);
+  for (size_t i = 0; i < t.size(); ++i) *t[i].alpha *= std::exp(0.7 * double(i) / 59);  // x2 over the clip
+  const TamperReport r = analyse_track(t);
+  EXPECT_FALSE(r.suspicious) << r.why;
+  EXPECT_EQ(r.segments.size(), 1u) << r.why;
+  // The same total change as one step in the middle is found.
+  std::vector<TrackPoint> s = planted(60, 0.2, 0.03, 5, 30, 60, std::exp(0.7), 0);
+  const TamperReport rs = analyse_track(s);
+  EXPECT_TRUE(rs.suspicious) << rs.why;
+  EXPECT_EQ(rs.segments.size(), 2u) << rs.why;
+}
+
 TEST(Tamper, MiddleDeletionIsFoundClassifiedAndLocalised) {
   for (int k : {2, 3}) {
     SCOPED_TRACE(k);
@@ -262,6 +279,35 @@ TEST_F(TamperCli, MiddleDeletionIsSuspiciousAndLocalisedControlIsClean) {
   EXPECT_EQ(j["verdict"], "clean");
   ASSERT_EQ(j["segments"].size(), 1u) << j.dump();
   EXPECT_NEAR(j["reference_alpha"].get<double>(), 0.5, 0.1);
+}
+
+// 2x interpolation by warping along the project's own RAFT flow (synth
+// --interpolate-method warp) over rendered frames 10-14: output pairs 10-19
+// read alpha' = 2 alpha, with the blur model and with the exact blur.
+TEST_F(TamperCli, MiddleWarpInterpolationIsFoundWithTheModelAndTheOracle) {
+  const std::string clip =
+      synth("warp", 30, "--interpolate 2 --interpolate-method warp --interpolate-from 10 --interpolate-to 15 --weights " + raft_);
+  const nlohmann::json truth = nlohmann::json::parse(std::ifstream(fs::path(clip) / "ground_truth.json"));
+  ASSERT_EQ(truth["tampered_segments"].size(), 1u) << truth.dump();
+  EXPECT_EQ(truth["tampered_segments"][0]["first"], 10);
+  EXPECT_EQ(truth["tampered_segments"][0]["last"], 19);
+  for (const char* mode : {"", "--blur-oracle"}) {
+    nlohmann::json j;
+    ASSERT_EQ(tamper(clip, mode, &j), ss::exit_code(ss::ErrorKind::Suspicious)) << mode << j.dump();
+    EXPECT_EQ(j["settings"]["blur_oracle"], std::string(mode).empty() ? false : true);
+    int found = 0;
+    for (const auto& s : j["segments"]) {
+      if (s["kind"] == "consistent") continue;
+      ASSERT_EQ(s["kind"], "interpolation") << mode << s.dump();
+      EXPECT_EQ(s["factor"], 2) << mode << s.dump();
+      Segment seg;
+      seg.first = s["first_frame"];
+      seg.last = s["last_frame"];
+      EXPECT_GE(iou(seg, 10, 20), 0.7) << mode << s.dump();
+      ++found;
+    }
+    EXPECT_EQ(found, 1) << mode << j.dump();
+  }
 }
 
 TEST_F(TamperCli, BadOptionsAndTooShortClipsSayWhy) {
