@@ -28,6 +28,26 @@ find_package(OpenMP REQUIRED)
 # The flags are whole feature levels, and isa.cpp tests the same levels at
 # run time. These targets are created before -march=native is added below,
 # so each copy keeps exactly its own ISA even in a native build.
+# The layers, bottom up: core <- kernels <- nn <- models <- estimator (the
+# CLI is estimator/cli_*.cpp). Each layer's sources compile against an
+# include root of their own that holds only that layer and the ones below it
+# (symbolic links in the build tree), so `#include "nn/..."` in kernels/ or
+# `#include "estimator/..."` in models/ does not compile: header-only
+# dependencies are enforced too, not just the link order.
+# tests/check_layers.sh states the same rule for CI and names the offender.
+set(SS_LAYERS core kernels nn models estimator)
+set(SS_LAYER_BELOW)
+foreach(layer IN LISTS SS_LAYERS)
+  list(APPEND SS_LAYER_BELOW ${layer})
+  set(SS_ROOT_${layer} ${CMAKE_BINARY_DIR}/layer_roots/${layer})
+  file(MAKE_DIRECTORY ${SS_ROOT_${layer}})
+  foreach(visible IN LISTS SS_LAYER_BELOW)
+    if(NOT EXISTS ${SS_ROOT_${layer}}/${visible})
+      file(CREATE_LINK ${CMAKE_SOURCE_DIR}/${visible} ${SS_ROOT_${layer}}/${visible} SYMBOLIC)
+    endif()
+  endforeach()
+endforeach()
+
 file(GLOB SS_KERNELS_ISA_SRC CONFIGURE_DEPENDS kernels/*_isa.cpp)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   set(SS_KERNEL_ISAS avx512 avx2 scalar)
@@ -44,7 +64,7 @@ set(SS_KERNEL_ISA_DEFS)
 foreach(isa IN LISTS SS_KERNEL_ISAS)
   string(TOUPPER ${isa} ISA)
   add_library(ss_kernels_${isa} OBJECT ${SS_KERNELS_ISA_SRC})
-  target_include_directories(ss_kernels_${isa} PRIVATE ${CMAKE_SOURCE_DIR})
+  target_include_directories(ss_kernels_${isa} PRIVATE ${SS_ROOT_kernels})
   target_compile_definitions(ss_kernels_${isa} PRIVATE SS_KERNEL_ISA_${ISA})
   target_compile_options(ss_kernels_${isa} PRIVATE ${SS_ISA_FLAGS_${isa}})
   target_link_libraries(ss_kernels_${isa} PRIVATE OpenMP::OpenMP_CXX)
@@ -61,23 +81,25 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 
-# Every layer is its own library so the dependency direction is enforced by
-# the linker: kernels <- nn <- models <- estimator <- CLI.
+# Every layer is its own library (core is headers only) so the dependency
+# direction is enforced by the linker as well: kernels <- nn <- models <-
+# estimator <- CLI.
 file(GLOB SS_KERNELS_SRC CONFIGURE_DEPENDS kernels/*.cpp)
 list(REMOVE_ITEM SS_KERNELS_SRC ${SS_KERNELS_ISA_SRC})
 add_library(ss_kernels STATIC ${SS_KERNELS_SRC} ${SS_KERNEL_ISA_OBJECTS})
-target_include_directories(ss_kernels PUBLIC ${CMAKE_SOURCE_DIR})
+target_include_directories(ss_kernels PUBLIC ${SS_ROOT_kernels})
 target_compile_definitions(ss_kernels PRIVATE ${SS_KERNEL_ISA_DEFS})
 target_link_libraries(ss_kernels PUBLIC OpenMP::OpenMP_CXX)
 
 file(GLOB SS_NN_SRC CONFIGURE_DEPENDS nn/*.cpp)
 add_library(ss_nn STATIC ${SS_NN_SRC})
-target_include_directories(ss_nn PUBLIC ${CMAKE_SOURCE_DIR} ${HDF5_INCLUDE_DIRS})
+target_include_directories(ss_nn PUBLIC ${SS_ROOT_nn} ${HDF5_INCLUDE_DIRS})
 target_link_libraries(ss_nn PUBLIC ss_kernels ${HDF5_C_LIBRARIES})
 
 file(GLOB SS_MODELS_SRC CONFIGURE_DEPENDS models/*.cpp)
 if(SS_MODELS_SRC)
   add_library(ss_models STATIC ${SS_MODELS_SRC})
+  target_include_directories(ss_models PUBLIC ${SS_ROOT_models})
   target_link_libraries(ss_models PUBLIC ss_nn)
 else()
   add_library(ss_models INTERFACE)
@@ -90,7 +112,7 @@ list(FILTER SS_EST_LIB_SRC EXCLUDE REGEX ".*/cli_[^/]*\\.cpp$")
 set(SS_CLI_SRC ${SS_EST_ALL})
 list(FILTER SS_CLI_SRC INCLUDE REGEX ".*/cli_[^/]*\\.cpp$")
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
-target_include_directories(ss_estimator PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(ss_estimator PUBLIC ss_models ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                SS_VERSION="${PROJECT_VERSION}")
@@ -104,6 +126,7 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   include(GoogleTest)
   file(GLOB SS_TEST_SRC CONFIGURE_DEPENDS tests/*.cpp)
   add_executable(ss_tests ${SS_TEST_SRC})
+  target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR})  # tests/ and bench/ see every layer
   target_link_libraries(ss_tests PRIVATE ss_estimator GTest::gtest GTest::gtest_main)
   target_compile_definitions(ss_tests PRIVATE SS_BUILD_DIR="${CMAKE_BINARY_DIR}"
                                               SS_CLI_PATH="$<TARGET_FILE:shutterscope>")
@@ -116,6 +139,9 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   set_tests_properties(BlurLengthConvention PROPERTIES ENVIRONMENT "SHUTTERSCOPE_SHARED=${CMAKE_SOURCE_DIR}/../shared"
                        SKIP_RETURN_CODE 77)
   gtest_discover_tests(ss_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+  # No layer includes a header of a layer above it (the include roots above
+  # make the build fail; this names the file and the rule).
+  add_test(NAME LayerIncludes COMMAND bash ${CMAKE_SOURCE_DIR}/tests/check_layers.sh ${CMAKE_SOURCE_DIR})
   # Only the ISA copies may contain AVX/AVX-512/BMI instructions: a portable
   # binary whose baseline code picked up one (an inline function merged from
   # an ISA copy) would die with SIGILL on an older CPU. Meaningless in a
@@ -144,6 +170,7 @@ if(SHUTTERSCOPE_BUILD_BENCH)
     if(SS_BENCH_SRC)
       add_executable(ss_bench ${SS_BENCH_SRC})
       # benchmark_main supplies main(), so no bench file has to own it.
+      target_include_directories(ss_bench PRIVATE ${CMAKE_SOURCE_DIR})
       target_link_libraries(ss_bench PRIVATE ss_estimator benchmark::benchmark benchmark::benchmark_main)
     endif()
   endif()

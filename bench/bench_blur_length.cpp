@@ -25,7 +25,7 @@ void BM_FlowGuided(benchmark::State& st) {
   const int threads = int(st.range(0)), max_samples = int(st.range(1)), across = int(st.range(2)),
             motion_points = int(st.range(3));
   ss::models::BlurLength net(ss::nn::WeightStore::load(std::string(SS_SOURCE_DIR) + "/weights/blurlength.h5"));
-  const ss::models::RgbImage img = ss::bench::random_frame(640, 480, 5);
+  const ss::RgbImage img = ss::bench::random_frame(640, 480, 5);
   ss::nn::Tensor flow = ss::nn::Tensor::zeros({2, 480, 640});
   std::fill_n(flow.channel(0), flow.plane(), 12.f);
   ss::est::FlowGuidedParams p;

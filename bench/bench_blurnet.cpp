@@ -23,7 +23,7 @@ void BM_BlurNet(benchmark::State& st) {
   const std::string path = std::string(SS_SOURCE_DIR) + "/weights/blurnet.h5";
   const ss::nn::WeightStore ws = ss::nn::WeightStore::load(path);
   ss::models::BlurNet net(ws, {ss::models::BlurDecode::Subpixel, tile});
-  const ss::models::RgbImage img = ss::bench::random_frame(640, 480, 3);
+  const ss::RgbImage img = ss::bench::random_frame(640, 480, 3);
   const int saved = omp_get_max_threads();
   omp_set_num_threads(threads);
   net.blur(img);  // warm-up: first-touch of the arena

@@ -54,8 +54,8 @@ nn::WeightStore random_store(const std::string& variant, uint32_t seed) {
 }
 
 // A textured frame and the same texture shifted by (3, 2) px.
-models::RgbImage frame(int w, int h, int dx, int dy) {
-  models::RgbImage im;
+ss::RgbImage frame(int w, int h, int dx, int dy) {
+  ss::RgbImage im;
   im.width = w;
   im.height = h;
   im.rgb.resize(std::size_t(w) * h * 3);
@@ -75,7 +75,7 @@ void BM_Raft(benchmark::State& st, const std::string& variant) {
   const int W = 1024, H = 440, iters = 12;
   models::Raft model(random_store(variant, 1234));
   model.options().iterations = iters;
-  const models::RgbImage a = frame(W, H, 0, 0), b = frame(W, H, 3, 2);
+  const ss::RgbImage a = frame(W, H, 0, 0), b = frame(W, H, 3, 2);
   model.flow(a, b);  // plans the arena and warms caches
   nn::Profiler& prof = nn::Profiler::instance();
   prof.reset();

@@ -7,8 +7,8 @@
 namespace ss::bench {
 
 // w x h of seeded uniform noise: texture everywhere.
-inline models::RgbImage random_frame(int w, int h, unsigned seed = 3) {
-  models::RgbImage img;
+inline ss::RgbImage random_frame(int w, int h, unsigned seed = 3) {
+  ss::RgbImage img;
   img.width = w;
   img.height = h;
   img.rgb.resize(std::size_t(w) * h * 3);

@@ -98,14 +98,14 @@ cv::Mat key_mat(float max_len, int height) {
 
 }  // namespace
 
-models::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
+ss::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   if (max_len <= 0) max_len = blur_auto_max_len(blur);
   return io::rgb_from_mat(field_mat(blur, max_len, arrows, arrow_step));
 }
 
-models::RgbImage blur_key_rgb(float max_len, int height) { return io::rgb_from_mat(key_mat(max_len, height)); }
+ss::RgbImage blur_key_rgb(float max_len, int height) { return io::rgb_from_mat(key_mat(max_len, height)); }
 
-models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
+ss::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   if (max_len <= 0) max_len = blur_auto_max_len(blur);
   const cv::Mat field = field_mat(blur, max_len, arrows, arrow_step), key = key_mat(max_len, field.rows);
   cv::Mat img(key.rows, field.cols + key.cols, CV_8UC3, cv::Scalar(32, 32, 32));

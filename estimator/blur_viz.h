@@ -8,7 +8,7 @@
 #pragma once
 #include <array>
 
-#include "models/interfaces.h"
+#include "core/image.h"
 #include "nn/tensor.h"
 
 namespace ss::viz {
@@ -21,15 +21,15 @@ std::array<uint8_t, 3> blur_color(float kx, float ky, float max_len);
 // max(4, the 99th percentile of |K|) rounded up to a whole px. arrows: a
 // white segment of the blur's own extent (centred, undirected since K is
 // modulo pi) every `arrow_step` px.
-models::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
+ss::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
 // A copy of a blur field with its NaN ("not measured", the flow-guided
 // source) drawn as no blur.
 nn::Tensor blur_for_display(const nn::Tensor& blur);
 
 // The two halves of blur_to_rgb, for layouts that scale the field but not the
 // key: the field alone (H, W), and the key panel (max(height, 150), 120).
-models::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
-models::RgbImage blur_key_rgb(float max_len, int height);
+ss::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len = 0.f, bool arrows = false, int arrow_step = 24);
+ss::RgbImage blur_key_rgb(float max_len, int height);
 
 // The length that max_len <= 0 resolves to for this field.
 float blur_auto_max_len(const nn::Tensor& blur);

@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "estimator/io.h"
+#include "estimator/method.h"
 
 namespace ss::viz {
 
@@ -81,10 +82,7 @@ void draw_axes(cv::Mat& m, const Axes& a, const std::string& title, const std::s
 
 double quantile(std::vector<double> s, double q) {
   std::sort(s.begin(), s.end());
-  const double pos = q * double(s.size() - 1);
-  const size_t i = size_t(std::floor(pos));
-  if (i + 1 >= s.size()) return s.back();
-  return s[i] + (pos - double(i)) * (s[i + 1] - s[i]);
+  return est::quantile_sorted(s, q);
 }
 
 void no_data(cv::Mat& m, const std::string& title) {
@@ -118,7 +116,7 @@ std::vector<double> nice_ticks(double lo, double hi, int target, bool integer) {
   return t;
 }
 
-models::RgbImage histogram_chart(const std::vector<double>& values, const std::string& title, const std::string& xl,
+ss::RgbImage histogram_chart(const std::vector<double>& values, const std::string& title, const std::string& xl,
                                  std::optional<double> marker) {
   cv::Mat m(kH, kW, CV_8UC3, cv::Scalar(255, 255, 255));
   if (values.empty()) {
@@ -154,7 +152,7 @@ models::RgbImage histogram_chart(const std::vector<double>& values, const std::s
   return io::rgb_from_mat(m);
 }
 
-models::RgbImage box_chart(const std::vector<double>& values, const std::string& title, const std::string& xl) {
+ss::RgbImage box_chart(const std::vector<double>& values, const std::string& title, const std::string& xl) {
   cv::Mat m(kH / 2 + 60, kW, CV_8UC3, cv::Scalar(255, 255, 255));
   const int H = m.rows;
   if (values.empty()) {
@@ -196,7 +194,7 @@ models::RgbImage box_chart(const std::vector<double>& values, const std::string&
   return io::rgb_from_mat(m);
 }
 
-models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
+ss::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
                                 const std::string& title, const std::string& yl, std::optional<double> median,
                                 std::optional<std::pair<double, double>> band, const std::vector<TimelineSpan>& spans,
                                 const std::string& median_label) {

@@ -5,7 +5,7 @@
 #include <string>
 #include <vector>
 
-#include "models/interfaces.h"
+#include "core/image.h"
 
 namespace ss::viz {
 
@@ -14,12 +14,12 @@ std::vector<double> nice_ticks(double lo, double hi, int target = 6, bool intege
 
 // Histogram of values over [0, x_max] (x_max <= 0: from the data), with the
 // median drawn as a line and, when given, the true value as a dashed line.
-models::RgbImage histogram_chart(const std::vector<double>& values, const std::string& title,
+ss::RgbImage histogram_chart(const std::vector<double>& values, const std::string& title,
                                  const std::string& x_label, std::optional<double> marker = std::nullopt);
 
 // Horizontal box plot: quartiles box, median bar, whiskers at the most extreme
 // values within 1.5 IQR, points beyond them drawn individually.
-models::RgbImage box_chart(const std::vector<double>& values, const std::string& title, const std::string& x_label);
+ss::RgbImage box_chart(const std::vector<double>& values, const std::string& title, const std::string& x_label);
 
 // A stretch of frames [first, last] drawn on a timeline: shaded (red when
 // flagged, else not shaded), its level as a horizontal bar, its label above.
@@ -33,7 +33,7 @@ struct TimelineSpan {
 // Per-frame values over frame index; frames without a value are marked by a
 // small cross on the x axis. `band` (lo, hi) shades an interval; `median` is
 // drawn as a line labelled `median_label`.
-models::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
+ss::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vector<std::optional<double>>& values,
                                 const std::string& title, const std::string& y_label,
                                 std::optional<double> median = std::nullopt,
                                 std::optional<std::pair<double, double>> band = std::nullopt,

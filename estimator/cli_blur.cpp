@@ -25,13 +25,13 @@
 #include <memory>
 #include <vector>
 
+#include "core/error.h"
 #include "estimator/blur_viz.h"
 #include "estimator/cli.h"
 #include "estimator/flow_guided.h"
 #include "estimator/io.h"
 #include "estimator/weights_locator.h"
 #include "models/interfaces.h"
-#include "nn/error.h"
 #include "nn/hdf5_util.h"
 #include "nn/weights.h"
 
@@ -45,14 +45,6 @@ struct BlurArgs {
   int stride = est::FlowGuidedParams{}.stride;
   CommonOptions common;
 };
-
-void check_output_path(const std::string& path) {
-  namespace fs = std::filesystem;
-  const fs::path p(path);
-  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
-  if (fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
-}
 
 void put_attr(hid_t loc, const std::string& key, const std::string& value) {
   nn::h5::Id t{H5Tcopy(H5T_C_S1), H5Tclose};
@@ -142,7 +134,7 @@ nn::Tensor direction_field(const BlurArgs& a, int W, int H) {
   return f;
 }
 
-void run_blur_flow_guided(BlurArgs& a, const models::RgbImage& img) {
+void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   if (a.stride < 1) throw Error(ErrorKind::Usage, "--stride must be >= 1");
   const nn::Tensor dir = direction_field(a, img.width, img.height);  // (2,H,W)
   const std::string weights = a.weights.empty() ? io::find_default_weights("blurlength.h5") : a.weights;
@@ -199,12 +191,12 @@ void run_blur_flow_guided(BlurArgs& a, const models::RgbImage& img) {
 
 void run_blur(BlurArgs& a) {
   apply_common_options(a.common);
-  check_output_path(a.out);
-  if (!a.png.empty()) check_output_path(a.png);
+  io::check_output_file(a.out);
+  if (!a.png.empty()) io::check_output_file(a.png);
   if (a.tile < 0) throw Error(ErrorKind::Usage, "--tile must be >= 0");
   if (!a.direction.empty() && !a.along.empty()) throw Error(ErrorKind::Usage, "give --direction or --along, not both");
   if (!a.direction.empty()) parse_degrees(a.direction);  // before any file is read
-  const models::RgbImage img = io::load_rgb(a.img);
+  const ss::RgbImage img = io::load_rgb(a.img);
   if (!a.direction.empty() || !a.along.empty()) {
     run_blur_flow_guided(a, img);
     finish_common_options(a.common);

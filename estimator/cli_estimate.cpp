@@ -24,6 +24,7 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "core/error.h"
 #include "estimator/blur_viz.h"
 #include "estimator/charts.h"
 #include "estimator/cli.h"
@@ -35,7 +36,6 @@
 #include "estimator/pipeline.h"
 #include "estimator/tamper.h"
 #include "estimator/weights_locator.h"
-#include "nn/error.h"
 #include "nn/profiler.h"
 #include "nn/weights.h"
 
@@ -63,38 +63,22 @@ struct EstimateArgs {
   CommonOptions common;
 };
 
-void check_file_target(const std::string& path) {
-  const fs::path p(path);
-  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
-  if (access(dir.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + dir.string());
-  if (fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
-}
-
-void check_dir_target(const std::string& path) {
-  const fs::path p(path);
-  if (fs::exists(p)) {
-    if (!fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "--viz path exists and is not a directory: " + path);
-    if (access(p.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "--viz directory is not writable: " + path);
-    return;
-  }
-  const fs::path parent = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  if (!fs::is_directory(parent)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + parent.string());
-  if (access(parent.c_str(), W_OK) != 0)
-    throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + parent.string());
-}
-
+// What the report says about a weight file. The file was loaded and
+// validated before any compute, so reading its attributes again cannot fail
+// on a real file; the blur oracle has none ("synth-truth").
 json weight_identity(const std::string& path, const std::string& role) {
   json j;
   j["role"] = role;
+  if (path == "synth-truth") {
+    j["path"] = json();
+    j["model"] = path;
+    return j;
+  }
   j["path"] = fs::absolute(path).string();
-  try {
-    const auto a = nn::WeightStore::read_attrs(path);
-    for (const char* k : {"model", "variant", "source_sha256", "converter_version"}) {
-      auto it = a.find(k);
-      j[k] = it == a.end() ? json() : json(it->second);
-    }
-  } catch (const Error&) {
+  const auto a = nn::WeightStore::read_attrs(path);
+  for (const char* k : {"model", "variant", "source_sha256", "converter_version"}) {
+    auto it = a.find(k);
+    j[k] = it == a.end() ? json() : json(it->second);
   }
   return j;
 }
@@ -126,8 +110,8 @@ std::string skip_summary(const std::vector<est::FrameRecord>& recs) {
   return s.str();
 }
 
-models::RgbImage crop(const models::RgbImage& img, int x0, int y0, int w, int h) {
-  models::RgbImage c;
+ss::RgbImage crop(const ss::RgbImage& img, int x0, int y0, int w, int h) {
+  ss::RgbImage c;
   c.width = w;
   c.height = h;
   c.rgb.resize(size_t(w) * h * 3);
@@ -145,7 +129,7 @@ nn::Tensor crop(const nn::Tensor& t, int x0, int y0, int w, int h) {
 }
 
 // One labelled panel, scaled by an integer factor (nearest: pixels stay visible).
-cv::Mat panel(const models::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
+cv::Mat panel(const ss::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
              const std::vector<std::string>& caption = {}) {
   cv::Mat m = io::mat_from_rgb(img), big;
   cv::resize(m, big, {}, scale, scale, cv::INTER_NEAREST);
@@ -202,7 +186,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
   est::InputInfo info;
   auto src = est::open_input(a.input, &info, {});
   est::PairReader reader(*src, {pick->frame, 1, 1});
-  models::RgbImage f0, f1;
+  ss::RgbImage f0, f1;
   int64_t j;
   if (!reader.next(j, f0, f1)) return;
   const nn::Tensor flow = flow_model.flow(f0, f1);  // (2,H,W)
@@ -239,7 +223,7 @@ void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs,
     for (int x = 0; x < side; ++x)
       if (est::in_border(x0 + x, y0 + y, f0.width, f0.height, band)) tests[size_t(y) * side + x] = est::PixelTest::InBorder;
   const float blur_len = viz::blur_auto_max_len(bc);
-  models::RgbImage mask = crop(f0, x0, y0, side, side);
+  ss::RgbImage mask = crop(f0, x0, y0, side, side);
   static const uint8_t colors[est::kPixelTests][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40},
                                                        {240, 170, 0},  {255, 0, 255}, {60, 60, 60},
                                                        {0, 90, 200}};
@@ -396,9 +380,9 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
 void run_estimate(EstimateArgs& a) {
   apply_common_options(a.common);
   check_method_options(a);
-  if (!a.json_out.empty()) check_file_target(a.json_out);
-  if (!a.csv_out.empty()) check_file_target(a.csv_out);
-  if (!a.viz_dir.empty()) check_dir_target(a.viz_dir);
+  if (!a.json_out.empty()) io::check_output_file(a.json_out);
+  if (!a.csv_out.empty()) io::check_output_file(a.csv_out);
+  if (!a.viz_dir.empty()) io::check_output_folder(a.viz_dir);
   Measured run = measure(a, "estimate", false);
   const est::InputInfo& info = run.info;
   const std::vector<est::FrameRecord>& recs = run.recs;
@@ -602,8 +586,8 @@ void run_tamper(TamperArgs& t) {
     throw Error(ErrorKind::Usage, "give --expected-alpha or --exposure, not both");
   if (!(t.params.threshold > 0)) throw Error(ErrorKind::Usage, "--threshold must be > 0");
   if (t.params.min_points < 2) throw Error(ErrorKind::Usage, "--min-points must be >= 2");
-  if (!a.json_out.empty()) check_file_target(a.json_out);
-  if (!t.plot.empty()) check_file_target(t.plot);
+  if (!a.json_out.empty()) io::check_output_file(a.json_out);
+  if (!t.plot.empty()) io::check_output_file(t.plot);
   Measured run = measure(a, "tamper", true);
   std::optional<double> expected;
   std::string expected_source;
@@ -695,7 +679,7 @@ void run_tamper(TamperArgs& t) {
                  (s.kind == est::SegmentKind::Deletion ? " k=" + std::to_string(s.factor) : std::string());
       spans.push_back(sp);
     }
-    const models::RgbImage img =
+    const ss::RgbImage img =
         viz::timeline_chart(frames, values, std::string("tamper: ") + verdict, "alpha per frame pair",
                             rep.reference_alpha, std::nullopt, spans, "reference");
     io::save_rgb(img, t.plot);

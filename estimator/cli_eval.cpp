@@ -12,13 +12,13 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "core/error.h"
 #include "estimator/cli.h"
 #include "estimator/evaluation.h"
 #include "estimator/io.h"
 #include "estimator/oracle.h"
 #include "estimator/pipeline.h"
 #include "estimator/weights_locator.h"
-#include "nn/error.h"
 #include "nn/weights.h"
 
 namespace ss::cli {
@@ -92,12 +92,8 @@ void run_eval(EvalArgs& a) {
     if (d < 1) throw Error(ErrorKind::Usage, "--patch-grid values must be >= 1");
   for (double p : a.angles)
     if (!(p > 0 && p < 90)) throw Error(ErrorKind::Usage, "--angle-grid values must be in (0, 90)");
-  for (const auto& o : {a.csv_out, a.json_out}) {
-    if (o.empty()) continue;
-    const fs::path p(o);
-    const fs::path d = p.has_parent_path() ? p.parent_path() : fs::path(".");
-    if (!fs::is_directory(d)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + d.string());
-  }
+  for (const auto& o : {a.csv_out, a.json_out})
+    if (!o.empty()) io::check_output_file(o);
   if (!a.cache_dir.empty()) {
     std::error_code ec;
     fs::create_directories(a.cache_dir, ec);
@@ -157,7 +153,9 @@ void run_eval(EvalArgs& a) {
         f >> j;
         acc.per_cell = j["per_cell"].get<std::vector<std::vector<double>>>();
         cached = acc.per_cell.size() == cells.size();
-      } catch (const std::exception&) {
+      } catch (const std::exception& e) {
+        // A cache is disposable: an unreadable entry is measured again, and said.
+        std::cerr << "warning: ignoring unreadable cache entry " << cpath << ": " << e.what() << "\n";
         cached = false;
       }
       if (!cached) acc = est::ClipAccumulator(cells);

@@ -9,12 +9,12 @@
 #include <iostream>
 #include <memory>
 
+#include "core/error.h"
 #include "estimator/cli.h"
 #include "estimator/flow_viz.h"
 #include "estimator/io.h"
 #include "estimator/weights_locator.h"
 #include "models/interfaces.h"
-#include "nn/error.h"
 
 namespace ss::cli {
 namespace {
@@ -25,29 +25,20 @@ struct FlowArgs {
   CommonOptions common;
 };
 
-// Fails before any compute when an output could not be written, so a bad
-// path costs nothing and leaves nothing behind.
-void check_output_dir(const std::string& path) {
-  namespace fs = std::filesystem;
-  const fs::path p(path);
-  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
-  if (fs::is_directory(p)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
-}
-
 void run_flow(FlowArgs& a) {
   apply_common_options(a.common);
-  check_output_dir(a.out);
-  if (!a.png.empty()) check_output_dir(a.png);
-  const models::RgbImage im1 = io::load_rgb(a.img1);
-  const models::RgbImage im2 = io::load_rgb(a.img2);
+  io::check_output_file(a.out);
+  if (!a.png.empty()) io::check_output_file(a.png);
+  const ss::RgbImage im1 = io::load_rgb(a.img1);
+  const ss::RgbImage im2 = io::load_rgb(a.img2);
   if (im1.width != im2.width || im1.height != im2.height)
     throw Error(ErrorKind::BadInput, "images differ in size: " + a.img1 + " is " + std::to_string(im1.width) + "x" +
                                          std::to_string(im1.height) + ", " + a.img2 + " is " +
                                          std::to_string(im2.width) + "x" + std::to_string(im2.height));
-  if (im1.width < 16 || im1.height < 16)
+  if (im1.width < models::kFlowMinSide || im1.height < models::kFlowMinSide)
     throw Error(ErrorKind::BadInput, "images are " + std::to_string(im1.width) + "x" + std::to_string(im1.height) +
-                                         ", RAFT needs at least 16 px in each dimension");
+                                         ", RAFT needs at least " + std::to_string(models::kFlowMinSide) +
+                                         " px in each dimension");
   const models::FlowOptions opt = a.flow.to_flow_options();
   const std::string weights = a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights;
   auto model = models::load_flow_model(weights, opt);

@@ -6,11 +6,11 @@
 #include <cstdio>
 #include <iostream>
 
+#include "core/error.h"
 #include "estimator/cli.h"
 #include "kernels/isa.h"
-#include "kernels/peak.h"
 #include "kernels/kernel_path.h"
-#include "nn/error.h"
+#include "kernels/peak.h"
 #include "nn/heap.h"
 #include "nn/profiler.h"
 

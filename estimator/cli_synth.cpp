@@ -5,13 +5,13 @@
 #include <iostream>
 #include <random>
 
+#include "core/error.h"
 #include "estimator/cli.h"
 #include "estimator/io.h"
 #include "estimator/synth.h"
 #include "estimator/video.h"
 #include "estimator/weights_locator.h"
 #include "models/interfaces.h"
-#include "nn/error.h"
 
 namespace ss::cli {
 namespace {
@@ -26,7 +26,7 @@ struct SynthArgs {
 };
 
 void run_synth(SynthArgs& a) {
-  models::RgbImage src;
+  ss::RgbImage src;
   std::mt19937_64 rng(a.spec.seed);
   if (a.source.empty()) {
     src = est::procedural_texture(a.spec.width, a.spec.height, a.spec.seed);
@@ -62,7 +62,7 @@ void run_synth(SynthArgs& a) {
   if (a.spec.interp_factor > 1 && a.spec.interp_method == est::SynthSpec::Interp::Warp) {
     raft = models::load_flow_model(a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights,
                                    models::FlowOptions{});
-    flow = [&raft](const models::RgbImage& x, const models::RgbImage& y) { return raft->flow(x, y); };
+    flow = [&raft](const ss::RgbImage& x, const ss::RgbImage& y) { return raft->flow(x, y); };
   }
   nlohmann::json truth;
   const auto frames = r.render_clip(&truth, flow);

@@ -5,12 +5,13 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <nlohmann/json.hpp>
 #include <regex>
 #include <sstream>
 
+#include "core/error.h"
 #include "estimator/video.h"
-#include "nn/error.h"
 
 namespace ss::est {
 
@@ -35,7 +36,9 @@ std::optional<ClipSpec> from_truth(const fs::path& json_path, const fs::path& cl
   nlohmann::json j;
   try {
     f >> j;
-  } catch (const std::exception&) {
+  } catch (const std::exception& e) {
+    // Not a clip's truth (any JSON may sit in a dataset folder); said, not hidden.
+    std::cerr << "warning: skipping " << json_path.string() << ": not a ground-truth JSON (" << e.what() << ")\n";
     return std::nullopt;
   }
   if (!j.contains("alpha") || !j["alpha"].is_number()) return std::nullopt;

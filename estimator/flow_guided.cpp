@@ -4,8 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "core/error.h"
 #include "kernels/resample_along.h"
-#include "nn/error.h"
 #include "nn/profiler.h"
 
 namespace ss::est {
@@ -113,7 +113,7 @@ int effective_stride(int W, int H, const FlowGuidedParams& p) {
   return s;
 }
 
-FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& flow, models::BlurLengthModel& model,
+FlowGuidedField flow_guided_blur(const ss::RgbImage& img, const nn::Tensor& flow, models::BlurLengthModel& model,
                                  const FlowGuidedParams& p) {
   const int H = img.height, W = img.width;
   if (flow.shape() != nn::Shape{2, H, W})

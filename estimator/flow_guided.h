@@ -100,7 +100,7 @@ struct FlowGuidedField {
 // flow (2,H,W) gives the direction (and, for the tests, the magnitude) at
 // every pixel of img. For a direction-only use (shutterscope blur
 // --direction / --along) pass min_flow_px = 0 and a unit field.
-FlowGuidedField flow_guided_blur(const models::RgbImage& img, const nn::Tensor& flow, models::BlurLengthModel& model,
+FlowGuidedField flow_guided_blur(const ss::RgbImage& img, const nn::Tensor& flow, models::BlurLengthModel& model,
                                  const FlowGuidedParams& p);
 
 }  // namespace ss::est

@@ -2,7 +2,7 @@
 
 #include <cmath>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::viz {
 
@@ -52,7 +52,7 @@ static bool known(float u, float v) {
   return std::isfinite(u) && std::isfinite(v) && std::fabs(u) <= 1e9f && std::fabs(v) <= 1e9f;
 }
 
-models::RgbImage flow_to_rgb(const nn::Tensor& flow, float max_radius) {
+ss::RgbImage flow_to_rgb(const nn::Tensor& flow, float max_radius) {
   if (flow.c() != 2) throw Error(ErrorKind::Internal, "flow_to_rgb expects (2,H,W), got " + flow.shape().str());
   const int H = flow.h(), W = flow.w();
   float maxr = max_radius;
@@ -65,7 +65,7 @@ models::RgbImage flow_to_rgb(const nn::Tensor& flow, float max_radius) {
       }
   }
   const float inv = 1.f / (maxr + 1e-5f);  // eps keeps a zero field white, not NaN
-  models::RgbImage img;
+  ss::RgbImage img;
   img.width = W;
   img.height = H;
   img.rgb.assign(std::size_t(W) * H * 3, 0);

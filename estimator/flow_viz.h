@@ -5,7 +5,7 @@
 #include <array>
 #include <vector>
 
-#include "models/interfaces.h"
+#include "core/image.h"
 #include "nn/tensor.h"
 
 namespace ss::viz {
@@ -21,6 +21,6 @@ std::array<uint8_t, 3> flow_color(float u, float v);
 // flow (2,H,W) -> RGB image. max_radius <= 0 normalises by the largest finite
 // |f| in the field (Middlebury's convention); vectors that are NaN/Inf or
 // larger than 1e9 (Middlebury's "unknown") are drawn black.
-models::RgbImage flow_to_rgb(const nn::Tensor& flow, float max_radius = 0.f);
+ss::RgbImage flow_to_rgb(const nn::Tensor& flow, float max_radius = 0.f);
 
 }  // namespace ss::viz

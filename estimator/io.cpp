@@ -10,11 +10,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::io {
 
-models::RgbImage load_rgb(const std::string& path) {
+ss::RgbImage load_rgb(const std::string& path) {
   if (!std::filesystem::exists(path)) throw Error(ErrorKind::InputMissing, "no such file: " + path);
   if (std::filesystem::is_directory(path)) throw Error(ErrorKind::BadInput, "expected an image, got a directory: " + path);
   cv::Mat bgr;
@@ -23,7 +23,7 @@ models::RgbImage load_rgb(const std::string& path) {
   } catch (const cv::Exception&) {
   }
   if (bgr.empty()) throw Error(ErrorKind::BadInput, "cannot decode image (unsupported or corrupt): " + path);
-  models::RgbImage img;
+  ss::RgbImage img;
   img.width = bgr.cols;
   img.height = bgr.rows;
   img.rgb.resize(size_t(img.width) * img.height * 3);
@@ -32,25 +32,50 @@ models::RgbImage load_rgb(const std::string& path) {
   return img;
 }
 
-cv::Mat mat_from_rgb(const models::RgbImage& img) {
+cv::Mat mat_from_rgb(const ss::RgbImage& img) {
   return cv::Mat(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data())).clone();
 }
 
-models::RgbImage rgb_from_mat(const cv::Mat& m) {
+ss::RgbImage rgb_from_mat(const cv::Mat& m) {
   const cv::Mat c = m.isContinuous() ? m : m.clone();
-  models::RgbImage img;
+  ss::RgbImage img;
   img.width = c.cols;
   img.height = c.rows;
   img.rgb.assign(c.data, c.data + size_t(c.cols) * c.rows * 3);
   return img;
 }
 
+namespace {
+
+std::filesystem::path writable_parent(const std::filesystem::path& p) {
+  namespace fs = std::filesystem;
+  const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
+  if (access(dir.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + dir.string());
+  return dir;
+}
+
+}  // namespace
+
+void check_output_file(const std::string& path) {
+  writable_parent(path);
+  if (std::filesystem::is_directory(path)) throw Error(ErrorKind::OutputFailed, "output path is a directory: " + path);
+}
+
+void check_output_folder(const std::string& path) {
+  namespace fs = std::filesystem;
+  if (!fs::exists(path)) {
+    writable_parent(path);
+    return;
+  }
+  if (!fs::is_directory(path)) throw Error(ErrorKind::OutputFailed, "output folder path exists and is not a folder: " + path);
+  if (access(path.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output folder is not writable: " + path);
+}
+
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write) {
   namespace fs = std::filesystem;
   const fs::path target(path);
-  const fs::path dir = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir)) throw Error(ErrorKind::OutputFailed, "output directory does not exist: " + dir.string());
-  if (access(dir.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output directory is not writable: " + dir.string());
+  const fs::path dir = writable_parent(target);
   // Keep the extension last so format-by-extension writers (OpenCV) still work.
   const std::string tmp =
       (dir / ("." + target.stem().string() + ".tmp" + std::to_string(getpid()) + target.extension().string())).string();
@@ -74,7 +99,7 @@ void write_json(const std::string& path, const nlohmann::json& j) {
   });
 }
 
-void save_rgb(const models::RgbImage& img, const std::string& path) {
+void save_rgb(const ss::RgbImage& img, const std::string& path) {
   write_atomically(path, [&](const std::string& tmp) {
     cv::Mat rgb(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data()));
     cv::Mat bgr;

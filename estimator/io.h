@@ -4,7 +4,8 @@
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 
-#include "models/interfaces.h"
+#include "core/image.h"
+#include "nn/tensor.h"
 
 namespace cv {
 class Mat;
@@ -14,14 +15,21 @@ namespace ss::io {
 
 // Reads an image as 8-bit RGB. Throws Error(InputMissing) if the file is
 // absent, Error(BadInput) if it is not a decodable image.
-models::RgbImage load_rgb(const std::string& path);
+ss::RgbImage load_rgb(const std::string& path);
 // Writes an RGB image (PNG by extension) atomically.
-void save_rgb(const models::RgbImage& img, const std::string& path);
+void save_rgb(const ss::RgbImage& img, const std::string& path);
 
 // An RgbImage as an 8-bit 3-channel Mat (a copy) and back. Both keep the
 // channels in RGB order: the drawing code works in RGB throughout.
-cv::Mat mat_from_rgb(const models::RgbImage& img);
-models::RgbImage rgb_from_mat(const cv::Mat& m /* CV_8UC3 */);
+cv::Mat mat_from_rgb(const ss::RgbImage& img);
+ss::RgbImage rgb_from_mat(const cv::Mat& m /* CV_8UC3 */);
+
+// Every command checks its outputs with these before any compute, so a bad
+// path fails at once and leaves nothing behind. Error(OutputFailed) names
+// the problem: a missing or read-only directory, a file path that is a
+// directory, a folder path that is a file.
+void check_output_file(const std::string& path);
+void check_output_folder(const std::string& path);  // an existing writable folder, or one a writable parent can hold
 
 // Writes `path` by calling write(tmp_path) and then renaming tmp over path,
 // so a failure never leaves a partial file. Throws Error(OutputFailed).

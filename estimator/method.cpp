@@ -5,8 +5,8 @@
 #include <random>
 #include <sstream>
 
+#include "core/error.h"
 #include "estimator/format.h"
-#include "nn/error.h"
 
 namespace ss::est {
 
@@ -18,7 +18,8 @@ void check_fields(const nn::Tensor& flow, const nn::Tensor& blur) {
                                          " must both be (2,H,W) of one size");
 }
 
-// Linear-interpolated quantile of sorted values, q in [0,1].
+}  // namespace
+
 double quantile_sorted(const std::vector<double>& s, double q) {
   if (s.size() == 1) return s[0];
   const double pos = q * double(s.size() - 1);
@@ -27,8 +28,6 @@ double quantile_sorted(const std::vector<double>& s, double q) {
   const double t = pos - double(i);
   return s[i] * (1 - t) + s[i + 1] * t;
 }
-
-}  // namespace
 
 const char* pixel_test_name(PixelTest t) {
   switch (t) {

@@ -207,6 +207,8 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
 
 // Median; for an even count the mean of the two middle values. nullopt if empty.
 std::optional<double> median(std::vector<double> v);
+// Linear-interpolated quantile of ascending values, q in [0,1]; s non-empty.
+double quantile_sorted(const std::vector<double>& s, double q);
 
 struct Interval {
   double lo = 0, hi = 0;

@@ -3,13 +3,13 @@
 #include <filesystem>
 #include <fstream>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::est {
 
 namespace {
-models::RgbImage dummy_source() {
-  models::RgbImage img;
+ss::RgbImage dummy_source() {
+  ss::RgbImage img;
   img.width = img.height = 8;
   img.rgb.assign(8 * 8 * 3, 128);
   return img;
@@ -33,7 +33,7 @@ nlohmann::json load_synth_truth(const std::string& clip) {
   }
 }
 
-models::BlurField TruthBlurModel::blur(const models::RgbImage& img) {
+models::BlurField TruthBlurModel::blur(const ss::RgbImage& img) {
   const int64_t j = sel_.start + calls_ * sel_.stride;
   ++calls_;
   const auto& frames = truth_.at("frames");

@@ -26,7 +26,7 @@ class TruthBlurModel : public models::BlurModel {
   // each have that blur).
   TruthBlurModel(const nlohmann::json& truth, const PairSelection& sel);
   std::string name() const override { return "synth-truth-blur"; }
-  models::BlurField blur(const models::RgbImage& img) override;
+  models::BlurField blur(const ss::RgbImage& img) override;
   models::BlurOptions& options() override { return opt_; }
 
  private:

@@ -9,7 +9,7 @@
 #include <memory>
 #include <cstdio>
 
-#include "nn/error.h"
+#include "core/error.h"
 #include "estimator/weights_locator.h"
 #include "nn/profiler.h"
 #include "nn/weights.h"
@@ -77,9 +77,11 @@ void Progress::draw(bool final) {
 
 std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info, const PairSelection& sel) {
   auto src = FrameSource::open(path);
-  if (src->width() < 16 || src->height() < 16)
+  const int min_side = models::kFlowMinSide;
+  if (src->width() < min_side || src->height() < min_side)
     throw Error(ErrorKind::BadInput, "frames are " + std::to_string(src->width()) + "x" +
-                                         std::to_string(src->height()) + ", RAFT needs at least 16x16: " + path);
+                                         std::to_string(src->height()) + ", RAFT needs at least " +
+                                         std::to_string(min_side) + "x" + std::to_string(min_side) + ": " + path);
   if (src->announced_frames() >= 0 && src->announced_frames() < 2)
     throw Error(ErrorKind::BadInput, "need at least 2 frames, " + path + " has " +
                                          std::to_string(src->announced_frames()));
@@ -98,7 +100,7 @@ std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info
 void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, BlurSource& blur,
                Progress& progress, const std::function<void(PairFields&&)>& on_pair) {
   PairReader reader(src, sel);
-  models::RgbImage a, b;
+  ss::RgbImage a, b;
   int64_t j = 0;
   while (reader.next(j, a, b)) {
     PairFields p;

@@ -36,7 +36,7 @@ class BlurSource {
  public:
   virtual ~BlurSource() = default;
   virtual std::string name() const = 0;
-  virtual BlurFields blur(const models::RgbImage& a, const nn::Tensor& flow) = 0;
+  virtual BlurFields blur(const ss::RgbImage& a, const nn::Tensor& flow) = 0;
 };
 
 class PaperBlurSource : public BlurSource {
@@ -44,7 +44,7 @@ class PaperBlurSource : public BlurSource {
   explicit PaperBlurSource(models::BlurModel& m) : m_(m) {}
   explicit PaperBlurSource(std::unique_ptr<models::BlurModel> m) : owned_(std::move(m)), m_(*owned_) {}
   std::string name() const override { return m_.name(); }
-  BlurFields blur(const models::RgbImage& a, const nn::Tensor&) override { return {m_.blur(a).blur, {}}; }
+  BlurFields blur(const ss::RgbImage& a, const nn::Tensor&) override { return {m_.blur(a).blur, {}}; }
 
  private:
   std::unique_ptr<models::BlurModel> owned_;
@@ -56,7 +56,7 @@ class FlowGuidedBlurSource : public BlurSource {
   FlowGuidedBlurSource(std::unique_ptr<models::BlurLengthModel> m, const FlowGuidedParams& p)
       : m_(std::move(m)), p_(p) {}
   std::string name() const override { return m_->name(); }
-  BlurFields blur(const models::RgbImage& a, const nn::Tensor& flow) override {
+  BlurFields blur(const ss::RgbImage& a, const nn::Tensor& flow) override {
     FlowGuidedField f = flow_guided_blur(a, flow, *m_, p_);
     return {std::move(f.blur), f.evidence};
   }

@@ -12,8 +12,8 @@
 #include <optional>
 #include <random>
 
+#include "core/error.h"
 #include "estimator/io.h"
-#include "nn/error.h"
 
 namespace ss::est {
 
@@ -25,7 +25,7 @@ double srgb_encode(double l) {
   return l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1 / 2.4) - 0.055;
 }
 
-nn::Tensor srgb_to_linear(const models::RgbImage& img) {
+nn::Tensor srgb_to_linear(const ss::RgbImage& img) {
   nn::Tensor t = nn::Tensor::zeros({3, img.height, img.width});  // (3,H,W)
   float lut[256];
   for (int i = 0; i < 256; ++i) lut[i] = float(srgb_decode(i / 255.0));
@@ -61,7 +61,7 @@ void sample_mirrored(const nn::Tensor& img, double x, double y, float* out) {
   sample_clamped(img, reflect(x, img.w()), reflect(y, img.h()), out);
 }
 
-models::RgbImage procedural_texture(int width, int height, uint64_t seed) {
+ss::RgbImage procedural_texture(int width, int height, uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> U(0, 1);
   std::vector<double> img(size_t(width) * height * 3, 0.0);
@@ -99,7 +99,7 @@ models::RgbImage procedural_texture(int width, int height, uint64_t seed) {
   }
   double lo = 1e9, hi = -1e9;
   for (double v : img) lo = std::min(lo, v), hi = std::max(hi, v);
-  models::RgbImage out;
+  ss::RgbImage out;
   out.width = width;
   out.height = height;
   out.rgb.resize(img.size());
@@ -108,7 +108,7 @@ models::RgbImage procedural_texture(int width, int height, uint64_t seed) {
   return out;
 }
 
-SynthRenderer::SynthRenderer(const SynthSpec& spec, const models::RgbImage& source) : spec_(spec) {
+SynthRenderer::SynthRenderer(const SynthSpec& spec, const ss::RgbImage& source) : spec_(spec) {
   if (spec.width < 8 || spec.height < 8 || spec.width > 8192 || spec.height > 8192)
     throw Error(ErrorKind::Usage, "synth: resolution must be between 8x8 and 8192x8192");
   if (spec.frames < 1 || spec.frames > 100000) throw Error(ErrorKind::Usage, "synth: need 1 to 100000 frames");
@@ -310,9 +310,9 @@ nn::Tensor SynthRenderer::render_exposure_linear(double t) const {
   return acc;
 }
 
-models::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) const {
+ss::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) const {
   const int W = lin.w(), H = lin.h();
-  models::RgbImage out;
+  ss::RgbImage out;
   out.width = W;
   out.height = H;
   out.rgb.resize(size_t(W) * H * 3);
@@ -388,13 +388,13 @@ nlohmann::json tampered_segments(const nlohmann::json& frames, int step) {
 
 }  // namespace
 
-models::RgbImage warp_interpolate(const models::RgbImage& a, const models::RgbImage& b, const nn::Tensor& flow_ab,
+ss::RgbImage warp_interpolate(const ss::RgbImage& a, const ss::RgbImage& b, const nn::Tensor& flow_ab,
                                   const nn::Tensor& flow_ba, double tau) {
   const int W = a.width, H = a.height;
   if (b.width != W || b.height != H || flow_ab.c() != 2 || flow_ab.h() != H || flow_ab.w() != W ||
       flow_ba.c() != 2 || flow_ba.h() != H || flow_ba.w() != W)
     throw Error(ErrorKind::Internal, "warp_interpolate: frames and flows differ in size");
-  auto planar = [](const models::RgbImage& img) {
+  auto planar = [](const ss::RgbImage& img) {
     nn::Tensor t = nn::Tensor::zeros({3, img.height, img.width});  // (3,H,W), 8-bit values
     const size_t n = size_t(img.width) * img.height;
     for (size_t i = 0; i < n; ++i)
@@ -402,7 +402,7 @@ models::RgbImage warp_interpolate(const models::RgbImage& a, const models::RgbIm
     return t;
   };
   const nn::Tensor A = planar(a), B = planar(b);  // (3,H,W)
-  models::RgbImage out;
+  ss::RgbImage out;
   out.width = W;
   out.height = H;
   out.rgb.resize(size_t(W) * H * 3);
@@ -424,11 +424,11 @@ models::RgbImage warp_interpolate(const models::RgbImage& a, const models::RgbIm
   return out;
 }
 
-std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, const FlowFunction& flow) const {
+std::vector<ss::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, const FlowFunction& flow) const {
   using nlohmann::json;
   const bool warp = spec_.interp_factor > 1 && spec_.interp_method == SynthSpec::Interp::Warp;
   if (warp && !flow) throw Error(ErrorKind::Usage, "synth: warping interpolation needs a flow model");
-  std::vector<models::RgbImage> out;
+  std::vector<ss::RgbImage> out;
   json frames = json::array();
   const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
   auto describe = [&](double t, double dt) {  // dt: rendered time to the next output frame
@@ -459,19 +459,19 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, 
   auto rendered = [&](int k) {
     return finish(render_exposure_linear(spec_.time_of(k)), spec_.seed * 1000003ULL + uint64_t(k));
   };
-  auto emit = [&](const models::RgbImage& img, json f, const char* kind) {
+  auto emit = [&](const ss::RgbImage& img, json f, const char* kind) {
     f["kind"] = kind;
     f["index"] = out.size();
     out.push_back(img);
     frames.push_back(std::move(f));
   };
   const bool dup_segment = spec_.duplicate_to > spec_.duplicate_from;
-  models::RgbImage cur = rendered(0);
+  ss::RgbImage cur = rendered(0);
   for (int k = 0; k < spec_.frames; ++k) {
     const double t = spec_.time_of(k), dt = spec_.time_of(k + 1) - t;
     // Frame k + 1, rendered at most once whichever insertions need it.
-    std::optional<models::RgbImage> next;
-    auto get_next = [&]() -> const models::RgbImage& {
+    std::optional<ss::RgbImage> next;
+    auto get_next = [&]() -> const ss::RgbImage& {
       if (!next) next = rendered(k + 1);
       return *next;
     };
@@ -482,8 +482,8 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, 
       emit(cur, f, "duplicate");
     if (spec_.insert_blended > 0 && (k + 1) % spec_.insert_blended == 0 && k + 1 < spec_.frames) {
       // Blend of 8-bit frames k and k+1, as a frame-rate converter would do.
-      const models::RgbImage& nb = get_next();
-      models::RgbImage b = cur;
+      const ss::RgbImage& nb = get_next();
+      ss::RgbImage b = cur;
       for (size_t i = 0; i < b.rgb.size(); ++i) b.rgb[i] = uint8_t((int(cur.rgb[i]) + nb.rgb[i] + 1) / 2);
       json d = describe(t + 0.5 * dt, 0.5 * dt);
       d["blend_of_t"] = {t, t + dt};
@@ -491,7 +491,7 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, 
     }
     if (spec_.interp_factor > 1 && spec_.interp_from <= k && k < spec_.interp_to && k + 1 < spec_.frames) {
       const int m = spec_.interp_factor;
-      const models::RgbImage& nb = get_next();
+      const ss::RgbImage& nb = get_next();
       nn::Tensor f01, f10;
       if (warp) {
         f01 = flow(cur, nb);  // (2,H,W)
@@ -499,7 +499,7 @@ std::vector<models::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, 
       }
       for (int j = 1; j < m; ++j) {
         const double tau = double(j) / m;
-        models::RgbImage img;
+        ss::RgbImage img;
         if (warp) {
           img = warp_interpolate(cur, nb, f01, f10, tau);
         } else {
@@ -565,7 +565,7 @@ std::string lower_ext(const std::string& p) {
   return e;
 }
 
-cv::Mat to_bgr(const models::RgbImage& f) {
+cv::Mat to_bgr(const ss::RgbImage& f) {
   cv::Mat rgb(f.height, f.width, CV_8UC3, const_cast<uint8_t*>(f.rgb.data()));
   cv::Mat bgr;
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
@@ -574,7 +574,7 @@ cv::Mat to_bgr(const models::RgbImage& f) {
 
 }  // namespace
 
-void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::json& truth, double fps,
+void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
                 const std::string& out) {
   if (frames.empty()) throw Error(ErrorKind::Internal, "write_clip: no frames");
   const std::string ext = lower_ext(out);

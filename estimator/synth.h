@@ -19,7 +19,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "models/interfaces.h"
+#include "core/image.h"
 #include "nn/tensor.h"
 
 namespace ss::est {
@@ -87,7 +87,7 @@ struct SynthSpec {
 
 // Flow from the first image to the second, (2,H,W) px: what the warping
 // interpolator needs (the synth command passes the project's RAFT).
-using FlowFunction = std::function<nn::Tensor(const models::RgbImage&, const models::RgbImage&)>;
+using FlowFunction = std::function<nn::Tensor(const ss::RgbImage&, const ss::RgbImage&)>;
 
 // The frame a fraction tau in (0, 1) of the way from a to b, by flow-based
 // warping with the linear motion model of Jiang et al. (Super SloMo, CVPR
@@ -96,14 +96,14 @@ using FlowFunction = std::function<nn::Tensor(const models::RgbImage&, const mod
 // and the frame is (1 - tau) a(x + F_t0) + tau b(x + F_t1), bilinear, on the
 // 8-bit values. Each frame's blur moves with its pixels, so the blur stays
 // while the motion per output frame shrinks by tau.
-models::RgbImage warp_interpolate(const models::RgbImage& a, const models::RgbImage& b, const nn::Tensor& flow_ab,
+ss::RgbImage warp_interpolate(const ss::RgbImage& a, const ss::RgbImage& b, const nn::Tensor& flow_ab,
                                   const nn::Tensor& flow_ba, double tau);
 
 // Source image in linear light, (3, H, W), floats in [0, 1].
-nn::Tensor srgb_to_linear(const models::RgbImage& img);
+nn::Tensor srgb_to_linear(const ss::RgbImage& img);
 // A seeded procedural texture (value noise + sharp-edged shapes) for when no
 // photo is given.
-models::RgbImage procedural_texture(int width, int height, uint64_t seed);
+ss::RgbImage procedural_texture(int width, int height, uint64_t seed);
 
 double srgb_encode(double linear);  // [0,1] -> [0,1]
 double srgb_decode(double encoded);
@@ -116,7 +116,7 @@ void sample_mirrored(const nn::Tensor& img, double x, double y, float* out);
 
 class SynthRenderer {
  public:
-  SynthRenderer(const SynthSpec& spec, const models::RgbImage& source);
+  SynthRenderer(const SynthSpec& spec, const ss::RgbImage& source);
 
   // Output px of a background content point at time t (frames), given the
   // point's output position at t = 0 (the inverse of the camera model's mapping).
@@ -129,14 +129,14 @@ class SynthRenderer {
   int subframes() const { return subframes_; }
   double max_speed() const { return max_speed_; }
   // Noise, sRGB, 8 bit.
-  models::RgbImage finish(const nn::Tensor& linear, uint64_t frame_seed) const;
+  ss::RgbImage finish(const nn::Tensor& linear, uint64_t frame_seed) const;
 
   // The output clip (tampering applied), and the ground truth describing it:
   // per output frame its kind and nominal opening time, and
   // "tampered_segments", the runs of output pairs (F_i, F_i+1) that are not
   // two consecutive rendered frames: deletion (factor k), interpolation
   // (factor, method) or duplicate. `flow` is needed for Interp::Warp.
-  std::vector<models::RgbImage> render_clip(nlohmann::json* truth, const FlowFunction& flow = {}) const;
+  std::vector<ss::RgbImage> render_clip(nlohmann::json* truth, const FlowFunction& flow = {}) const;
 
   const SynthSpec& spec() const { return spec_; }
 
@@ -168,7 +168,7 @@ SynthSpec spec_from_truth(const nlohmann::json& truth);
 // (.avi/.mkv: lossless FFV1; .mp4: mp4v) with ground truth at <out minus
 // extension>.json. Folder output goes to a temporary sibling first and is
 // renamed into place, so a failure leaves nothing behind.
-void write_clip(const std::vector<models::RgbImage>& frames, const nlohmann::json& truth, double fps,
+void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
                 const std::string& out);
 
 }  // namespace ss::est

@@ -21,13 +21,7 @@ const char* segment_kind_name(SegmentKind k) {
 
 namespace {
 
-double median_of(std::vector<double> v) {
-  const size_t n = v.size(), h = n / 2;
-  std::nth_element(v.begin(), v.begin() + h, v.end());
-  if (n % 2) return v[h];
-  const double hi = v[h];
-  return 0.5 * (*std::max_element(v.begin(), v.begin() + h) + hi);
-}
+double median_of(const std::vector<double>& v) { return *median(v); }  // v non-empty
 
 // The standard error of a median of n points of noise sigma (normal: sqrt(pi/2)).
 double median_se(double sigma, size_t n) { return 1.2533 * sigma / std::sqrt(double(std::max<size_t>(1, n))); }

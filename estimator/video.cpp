@@ -10,7 +10,7 @@
 #include <opencv2/videoio.hpp>
 #include <opencv2/videoio/registry.hpp>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::est {
 
@@ -18,7 +18,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-void bgr_to_rgb(const cv::Mat& bgr, models::RgbImage& out) {
+void bgr_to_rgb(const cv::Mat& bgr, ss::RgbImage& out) {
   out.width = bgr.cols;
   out.height = bgr.rows;
   out.rgb.resize(size_t(out.width) * out.height * 3);
@@ -50,7 +50,7 @@ class FolderSource : public FrameSource {
     w_ = first.cols;
     h_ = first.rows;
   }
-  bool read(models::RgbImage& out) override {
+  bool read(ss::RgbImage& out) override {
     if (pos_ >= int64_t(files_.size())) return false;
     const std::string& f = files_[size_t(pos_)];
     cv::Mat m = decode(f);
@@ -110,7 +110,7 @@ class VideoSource : public FrameSource {
     if (std::isfinite(f) && f > 0.5 && f < 10000) fps_ = f;
   }
 
-  bool read(models::RgbImage& out) override {
+  bool read(ss::RgbImage& out) override {
     cv::Mat m;
     if (!next_mat(m, true)) return false;
     bgr_to_rgb(m, out);
@@ -259,7 +259,7 @@ PairReader::PairReader(FrameSource& src, PairSelection sel) : src_(src), sel_(se
     throw Error(ErrorKind::Usage, "need start >= 0, stride >= 1, max-frames >= 0");
 }
 
-bool PairReader::next(int64_t& index, models::RgbImage& a, models::RgbImage& b) {
+bool PairReader::next(int64_t& index, ss::RgbImage& a, ss::RgbImage& b) {
   if (sel_.max_pairs > 0 && pairs_ >= sel_.max_pairs) return false;
   const int64_t j = sel_.start + pairs_ * sel_.stride;
   auto fail_if_first = [&](bool got) {

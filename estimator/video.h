@@ -20,7 +20,7 @@
 #include <string>
 #include <vector>
 
-#include "models/interfaces.h"
+#include "core/image.h"
 
 namespace ss::est {
 
@@ -33,7 +33,7 @@ class FrameSource {
 
   // The next frame; false at the end. Throws Error(BadInput) for an
   // undecodable or differently sized image, or a video that ends early.
-  virtual bool read(models::RgbImage& out) = 0;
+  virtual bool read(ss::RgbImage& out) = 0;
   // Moves past the next frame without converting it; false at the end.
   virtual bool skip() = 0;
 
@@ -68,7 +68,7 @@ class PairReader {
   // The next pair; false when there is none. `index` is j (F_j's index in the
   // input). Throws Error(BadInput) when the input has fewer than 2 frames
   // after `start` (no pair at all).
-  bool next(int64_t& index, models::RgbImage& a, models::RgbImage& b);
+  bool next(int64_t& index, ss::RgbImage& a, ss::RgbImage& b);
   int64_t pairs_read() const { return pairs_; }
 
  private:
@@ -76,7 +76,7 @@ class PairReader {
   PairSelection sel_;
   int64_t pairs_ = 0;
   bool have_prev_ = false;  // prev_ is F_{position-1}, reusable as the next pair's first frame
-  models::RgbImage prev_;
+  ss::RgbImage prev_;
 };
 
 // Lists a folder's image files as FrameSource::open would use them.

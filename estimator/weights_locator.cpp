@@ -6,7 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::io {
 

@@ -2,14 +2,15 @@
 #include "kernels/conv2d.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
 #include <string>
 
+#include "core/error.h"
 #include "kernels/conv2d_internal.h"
 #include "kernels/isa_table.h"
 #include "kernels/kernel_path.h"
-#include "nn/error.h"
 
 namespace ss::kernels {
 
@@ -22,7 +23,9 @@ ConvAlgo initial_conv_algo() {
   return e && std::string(e) == "direct" ? ConvAlgo::Direct : ConvAlgo::Auto;
 }
 
-ConvAlgo g_conv_algo = initial_conv_algo();
+// Atomic like the other process-wide switches (the ISA override): a
+// benchmark thread may flip it while another runs a forward.
+std::atomic<ConvAlgo> g_conv_algo{initial_conv_algo()};
 
 // U = G g G^T for one 3x3 filter g, in double (the transform is exact in
 // binary except the halvings, which are exact too).

@@ -2,18 +2,18 @@
 // (correlation_ref.cpp) or the active ISA's optimized copy (correlation_isa.cpp).
 #include "kernels/correlation.h"
 
+#include "core/error.h"
 #include "kernels/correlation_internal.h"
 #include "kernels/isa_table.h"
 #include "kernels/kernel_path.h"
-#include "nn/error.h"
 
 namespace ss::kernels {
 
 namespace {
 // The optimized lookups hold one (2r+2)-wide window row in a fixed buffer.
-constexpr int kMaxRadius = 7;
 void check_radius(int radius) {
-  if (radius < 0 || radius > kMaxRadius) throw Error(ErrorKind::Internal, "corr lookup: radius must be in [0, 7]");
+  if (radius < 0 || radius > kCorrMaxRadius)
+    throw Error(ErrorKind::Internal, "corr lookup: radius must be in [0, " + std::to_string(kCorrMaxRadius) + "]");
 }
 }  // namespace
 

@@ -14,11 +14,15 @@ namespace ss::kernels {
 void corr_all_pairs_f32_ref(const float* f1, const float* f2, int C, int H, int W, float* corr);
 void corr_all_pairs_f32(const float* f1, const float* f2, int C, int H, int W, float* corr);
 
-struct CorrPyramid {
+// Up to 8 levels of planes, level l of spatial size h[l] x w[l]: the
+// all-pairs correlation pyramid (level l: (H1*W1, h[l], w[l])) and the
+// alternate path's pooled f2 features (level l: (C, h[l], w[l])).
+struct LevelPyramid {
   int levels = 0;
-  const float* data[8] = {};  // level l: (H1*W1, h[l], w[l])
+  const float* data[8] = {};
   int h[8] = {}, w[8] = {};
 };
+using CorrPyramid = LevelPyramid;
 
 // coords (2,H1,W1): x plane then y plane, in level-0 pixels of image 2.
 // out (levels*(2r+1)^2, H1, W1).
@@ -28,11 +32,7 @@ void corr_lookup_f32(const CorrPyramid& pyr, int H1, int W1, const float* coords
 // Alternate correlation: level l correlates f1 with f2 average-pooled l times
 // (pooling is linear, so this equals pooling the volume). f2_levels[l] is
 // (C, h[l], w[l]). Same output as corr_lookup_f32 on the all-pairs pyramid.
-struct FeaturePyramid {
-  int levels = 0;
-  const float* data[8] = {};
-  int h[8] = {}, w[8] = {};
-};
+using FeaturePyramid = LevelPyramid;
 void corr_lookup_alt_f32_ref(const float* f1, int C, int H1, int W1, const FeaturePyramid& f2, const float* coords,
                              int radius, float* out);
 void corr_lookup_alt_f32(const float* f1, int C, int H1, int W1, const FeaturePyramid& f2, const float* coords,

@@ -12,6 +12,10 @@ inline namespace SS_KERNEL_NS {
 // with zeros to a multiple of 16, whatever the ISA) in caller scratch: a
 // window tap is then one contiguous C-vector, dotted with the pixel's f1
 // vector at full SIMD width.
+// The largest lookup radius: a window side 2r+2 <= 16 is one zmm per window
+// row in the ISA copies; the dispatcher (correlation.cpp) rejects larger.
+constexpr int kCorrMaxRadius = 7;
+
 inline std::size_t corr_padded_channels(int C) { return (std::size_t(C) + 15) / 16 * 16; }
 
 // Sum over the 8 pyramid levels a pooled H1 x W1 map can have: the largest

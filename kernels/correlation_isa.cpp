@@ -28,7 +28,7 @@ inline namespace SS_KERNEL_NS {
 
 namespace {
 
-constexpr int kMaxRadius = 7;           // window side 2r+2 <= 16: one zmm per window row (correlation.cpp checks it)
+constexpr int kMaxRadius = kCorrMaxRadius;
 constexpr int kMaxWin = 2 * kMaxRadius + 2;
 constexpr int kPB = 16;                 // pixels per output block
 

@@ -4,7 +4,7 @@
 
 #include <algorithm>
 #include <cstring>
-#include "nn/error.h"
+#include "core/error.h"
 
 #include "kernels/kernel_path.h"
 

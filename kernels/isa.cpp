@@ -7,8 +7,8 @@
 #include <cstdlib>
 #include <mutex>
 
+#include "core/error.h"
 #include "kernels/isa_table.h"
-#include "nn/error.h"
 
 namespace ss::kernels {
 

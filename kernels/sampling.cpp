@@ -2,9 +2,9 @@
 // (sampling_ref.cpp) or the active ISA's optimized copy (sampling_isa.cpp).
 #include "kernels/sampling.h"
 
+#include "core/error.h"
 #include "kernels/isa_table.h"
 #include "kernels/kernel_path.h"
-#include "nn/error.h"
 
 namespace ss::kernels {
 

@@ -7,8 +7,8 @@
 #include <cmath>
 #include <cstring>
 
+#include "core/error.h"
 #include "kernels/resample_along.h"
-#include "nn/error.h"
 #include "nn/profiler.h"
 
 namespace ss::models {

@@ -6,8 +6,8 @@
 #include <cstring>
 #include <sstream>
 
+#include "core/error.h"
 #include "kernels/sampling.h"
-#include "nn/error.h"
 #include "nn/profiler.h"
 
 namespace ss::models {
@@ -141,17 +141,6 @@ BlurNet::BlurNet(const nn::WeightStore& ws, const BlurOptions& opt) : opt_(opt) 
   upscore2_ = deconv("upscore2", 4, 2);
   upscore_pool3_ = deconv("upscore_pool3", 4, 2);
   upscore_pool2_ = deconv("upscore_pool2", 8, 4);
-}
-
-nn::Tensor BlurNet::preprocess(const RgbImage& img) {
-  nn::Tensor x = nn::Tensor::zeros({3, img.height, img.width});  // (3,H,W) BGR - mean
-  const std::size_t hw = std::size_t(img.height) * img.width;
-  for (std::size_t i = 0; i < hw; ++i) {
-    x.data()[i] = float(img.rgb[3 * i + 2]) - kMeanB;
-    x.data()[hw + i] = float(img.rgb[3 * i + 1]) - kMeanG;
-    x.data()[2 * hw + i] = float(img.rgb[3 * i + 0]) - kMeanR;
-  }
-  return x;
 }
 
 double BlurNet::flops(int H, int W) const {

@@ -61,8 +61,6 @@ class BlurNet : public BlurModel {
   // (conv1 ... pool4, conv5, score_fr, upscore2, score_pool3, score_pool3c,
   // fuse_pool3, upscore_pool3, score_pool2, score_pool2c, fuse_pool2, upscore_pool2).
   nn::Tensor logits(const RgbImage& img, std::map<std::string, nn::Tensor>* blobs = nullptr);
-  // The net's input: BGR, 0-255, minus the per-channel mean.
-  static nn::Tensor preprocess(const RgbImage& img);  // (3,H,W)
 
   // Decodes scores (classes, H, W) at offset (oy, ox) of a larger score map
   // into rows [y0, y1) x cols [x0, x1) of a (2|1, Ho, Wo) field.

@@ -7,17 +7,11 @@
 #include <string>
 #include <vector>
 
+#include "core/image.h"
 #include "kernels/resample_along.h"
 #include "nn/tensor.h"
 
 namespace ss::models {
-
-// 8-bit RGB, row-major HWC, channels in R,G,B order. Models do their own
-// normalisation (RAFT: 2*(x/255)-1; blur net: BGR minus mean).
-struct RgbImage {
-  int width = 0, height = 0;
-  std::vector<uint8_t> rgb;  // (height, width, 3)
-};
 
 enum class CorrMode { AllPairs, Alternate, Auto };
 
@@ -30,6 +24,11 @@ struct FlowOptions {
   // only pays off on small frames, where it is cheap to hold.
   std::size_t corr_budget_bytes = std::size_t(64) << 20;
 };
+
+// Inputs smaller than this in either dimension are refused (Error BadInput):
+// RAFT's 1/8 grid would be 1-2 cells and the pyramid's coarse levels empty,
+// which the network never saw in training. Callers check it up front.
+constexpr int kFlowMinSide = 16;
 
 class OpticalFlowModel {
  public:

@@ -8,11 +8,12 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
 
+#include "core/error.h"
 #include "kernels/correlation.h"
 #include "kernels/kernel_path.h"
 #include "kernels/sampling.h"
-#include "nn/error.h"
 #include "nn/profiler.h"
 
 namespace ss::models {
@@ -23,9 +24,7 @@ using nn::Norm;
 using nn::Shape;
 using nn::Tensor;
 
-// Inputs smaller than this are refused: the 1/8 grid would be 1-2 cells and
-// the pyramid's coarse levels empty, which the network never saw in training.
-static constexpr int kMinSide = 16;
+static constexpr int kMinSide = kFlowMinSide;  // models/interfaces.h says why
 
 // ---------------------------------------------------------------------------
 // Configuration
@@ -75,8 +74,8 @@ void Raft::init_layers() {
   const int gru_in = hd + cd + c.motion_dim() + 2;  // channels of [net | inp | motion | flow]
   const std::string ub = "update_block.";
   if (c.small) {
-    fnet_ = nn::Encoder("fnet", nn::Encoder::Kind::Small, c.fnet_dim, Norm::Instance);
-    cnet_ = nn::Encoder("cnet", nn::Encoder::Kind::Small, hd + cd, Norm::None);
+    fnet_ = Encoder("fnet", Encoder::Kind::Small, c.fnet_dim, Norm::Instance);
+    cnet_ = Encoder("cnet", Encoder::Kind::Small, hd + cd, Norm::None);
     convc1_ = nn::Conv2d(ub + "encoder.convc1", cs(c.corr_planes(), 96, 1, 1, 0, 0));
     convf1_ = nn::Conv2d(ub + "encoder.convf1", cs(2, 64, 7, 7, 3, 3));
     convf2_ = nn::Conv2d(ub + "encoder.convf2", cs(64, 32, 3, 3, 1, 1));
@@ -87,8 +86,8 @@ void Raft::init_layers() {
     fh1_ = nn::Conv2d(ub + "flow_head.conv1", cs(hd, 128, 3, 3, 1, 1));
     fh2_ = nn::Conv2d(ub + "flow_head.conv2", cs(128, 2, 3, 3, 1, 1));
   } else {
-    fnet_ = nn::Encoder("fnet", nn::Encoder::Kind::Basic, c.fnet_dim, Norm::Instance);
-    cnet_ = nn::Encoder("cnet", nn::Encoder::Kind::Basic, hd + cd, Norm::Batch);
+    fnet_ = Encoder("fnet", Encoder::Kind::Basic, c.fnet_dim, Norm::Instance);
+    cnet_ = Encoder("cnet", Encoder::Kind::Basic, hd + cd, Norm::Batch);
     convc1_ = nn::Conv2d(ub + "encoder.convc1", cs(c.corr_planes(), 256, 1, 1, 0, 0));
     convc2_ = nn::Conv2d(ub + "encoder.convc2", cs(256, 192, 3, 3, 1, 1));
     convf1_ = nn::Conv2d(ub + "encoder.convf1", cs(2, 128, 7, 7, 3, 3));
@@ -109,12 +108,24 @@ void Raft::init_layers() {
   }
 }
 
+template <class Self>
+auto Raft::file_convs(Self& r) {
+  using C = std::conditional_t<std::is_const_v<Self>, const nn::Conv2d, nn::Conv2d>;
+  return std::vector<C*>{&r.convc1_,   &r.convc2_,   &r.convf1_, &r.convf2_, &r.conv_, &r.convz_[0], &r.convr_[0],
+                         &r.convq_[0], &r.convz_[1], &r.convr_[1], &r.convq_[1], &r.fh1_, &r.fh2_, &r.mask0_, &r.mask2_};
+}
+
+std::vector<const nn::Conv2d*> Raft::run_convs() const {
+  std::vector<const nn::Conv2d*> v = file_convs(*this);
+  for (const nn::Conv2d* f : {&convzr_[0], &convzr_[1], &fh1_mask0_}) v.push_back(f);
+  return v;
+}
+
 nn::Manifest Raft::layer_manifest(bool bn_aliases) const {
   nn::Manifest m;
   fnet_.manifest(m, bn_aliases);
   cnet_.manifest(m, bn_aliases);
-  for (const nn::Conv2d* c : {&convc1_, &convc2_, &convf1_, &convf2_, &conv_, &convz_[0], &convr_[0], &convq_[0],
-                              &convz_[1], &convr_[1], &convq_[1], &fh1_, &fh2_, &mask0_, &mask2_})
+  for (const nn::Conv2d* c : file_convs(*this))
     if (c->defined()) c->manifest(m);
   return m;
 }
@@ -157,9 +168,8 @@ Raft::Raft(const nn::WeightStore& ws, const FlowOptions& opt) : opt_(opt) {
   ws.validate("raft", variant, layer_manifest(aliases));
   fnet_.load(ws);
   cnet_.load(ws);
-  for (nn::Conv2d* c : {&convc1_, &convc2_, &convf1_, &convf2_, &conv_, &convz_[0], &convr_[0], &convq_[0], &convz_[1],
-                        &convr_[1], &convq_[1], &fh1_, &fh2_, &mask0_})
-    if (c->defined()) c->load(ws);
+  for (nn::Conv2d* c : file_convs(*this))
+    if (c->defined() && c != &mask2_) c->load(ws);  // mask2: scaled below
   // GRU: z and r read the same [h | x], so one conv computes both.
   const int stages = cfg_.small ? 1 : 2;
   for (int s = 0; s < stages; ++s) convzr_[s] = nn::Conv2d::fused({&convz_[s], &convr_[s]}, ws);
@@ -236,8 +246,7 @@ void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
   // --- Update phase: conv and lookup scratch, the largest need of any one
   // update-loop stage (they run one at a time).
   std::size_t s = 0;
-  for (const nn::Conv2d* cv : {&convc1_, &convc2_, &convf1_, &convf2_, &conv_, &convzr_[0], &convq_[0], &convzr_[1],
-                               &convq_[1], &fh1_, &fh2_, &mask2_, &fh1_mask0_})
+  for (const nn::Conv2d* cv : run_convs())
     if (cv->defined()) s = std::max(s, cv->scratch_floats(h, w));
   if (mode == CorrMode::Alternate) s = std::max(s, kernels::corr_lookup_alt_scratch_floats(c.fnet_dim, h, w, c.radius));
   b.scratch = al.alloc_floats(std::max<std::size_t>(s, 1));
@@ -286,9 +295,9 @@ double Raft::flops(int h, int w, int iters) const {
   double f = 2 * fnet_.flops(hp, wp) + cnet_.flops(hp, wp);
   f += 2.0 * cfg_.fnet_dim * double(h8 * w8) * double(h8 * w8);
   double upd = 0;
-  for (const nn::Conv2d* cv : {&convc1_, &convc2_, &convf1_, &convf2_, &conv_, &convzr_[0], &convq_[0], &convzr_[1],
-                               &convq_[1], &fh1_, &fh2_})
-    if (cv->defined()) upd += cv->flops(h8, w8);
+  // Every iteration runs the update convs; the mask head runs once, at the end.
+  for (const nn::Conv2d* cv : file_convs(*this))
+    if (cv->defined() && cv != &mask0_ && cv != &mask2_) upd += cv->flops(h8, w8);
   f += iters * upd;
   if (!cfg_.small) f += mask0_.flops(h8, w8) + mask2_.flops(h8, w8);
   return f;

@@ -27,6 +27,7 @@
 
 #include "kernels/isa.h"
 #include "models/interfaces.h"
+#include "models/raft_encoder.h"
 #include "nn/arena.h"
 #include "nn/layers.h"
 #include "nn/weights.h"
@@ -103,6 +104,14 @@ class Raft : public OpticalFlowModel {
   Raft() = default;  // layers only, for manifest()
   void init_layers();
   nn::Manifest layer_manifest(bool bn_aliases) const;
+  // The update block's convolutions as the weight file stores them (the
+  // manifest, loading, the flop count), and as they run: the same with z|r
+  // and flow_head.conv1|mask.0 fused (scratch). One list each, so a conv
+  // added to the model cannot be missed by one of them. Undefined entries
+  // (the other variant's) are skipped by the callers.
+  template <class Self>
+  static auto file_convs(Self& self);  // Self: Raft (to load) or const Raft
+  std::vector<const nn::Conv2d*> run_convs() const;
   void plan(int hp, int wp, CorrMode mode);
   void layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode);
   void emit(const std::string& name, const nn::Tensor& t) const {
@@ -116,7 +125,7 @@ class Raft : public OpticalFlowModel {
   IterationFn iter_hook_;
 
   // Layers (names are the authors' module paths).
-  nn::Encoder fnet_, cnet_;
+  Encoder fnet_, cnet_;
   nn::Conv2d convc1_, convc2_, convf1_, convf2_, conv_;                 // motion encoder
   nn::Conv2d convz_[2], convr_[2], convq_[2], convzr_[2];              // GRU; [1] only for SepConvGRU
   nn::Conv2d fh1_, fh2_, mask0_, mask2_, fh1_mask0_;                   // heads (fh1_mask0_ fused, large)

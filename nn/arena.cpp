@@ -2,7 +2,7 @@
 
 #include <cstring>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::nn {
 

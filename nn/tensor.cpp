@@ -4,7 +4,7 @@
 #include <cstring>
 #include <new>
 
-#include "nn/error.h"
+#include "core/error.h"
 
 namespace ss::nn {
 

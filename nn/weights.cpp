@@ -7,7 +7,7 @@
 #include <set>
 #include <sstream>
 
-#include "nn/error.h"
+#include "core/error.h"
 #include "nn/hdf5_util.h"
 
 namespace ss::nn {
@@ -107,21 +107,33 @@ std::string WeightStore::attr(const std::string& key, const std::string& fallbac
 long WeightStore::attr_int(const std::string& key, long fallback) const {
   auto it = attrs_.find(key);
   if (it == attrs_.end()) return fallback;
+  // A value that is there but does not parse is a corrupt file, not a
+  // missing attribute: the fallback would let it pass a check.
+  size_t used = 0;
+  long v = 0;
   try {
-    return std::stol(it->second);
-  } catch (...) {
-    return fallback;
+    v = std::stol(it->second, &used);
+  } catch (const std::exception&) {
+    used = 0;
   }
+  if (used == 0 || used != it->second.size())
+    throw Error(ErrorKind::BadWeights, "weight file attribute " + key + "='" + it->second + "' is not an integer");
+  return v;
 }
 
 double WeightStore::attr_float(const std::string& key, double fallback) const {
   auto it = attrs_.find(key);
   if (it == attrs_.end()) return fallback;
+  size_t used = 0;
+  double v = 0;
   try {
-    return std::stod(it->second);
-  } catch (...) {
-    return fallback;
+    v = std::stod(it->second, &used);
+  } catch (const std::exception&) {
+    used = 0;
   }
+  if (used == 0 || used != it->second.size())
+    throw Error(ErrorKind::BadWeights, "weight file attribute " + key + "='" + it->second + "' is not a number");
+  return v;
 }
 
 void WeightStore::validate(const std::string& model, const std::string& variant, const Manifest& manifest) const {

@@ -52,6 +52,8 @@ class WeightStore {
   // Attributes are stored as strings whatever their HDF5 type.
   bool has_attr(const std::string& key) const { return attrs_.count(key) != 0; }
   std::string attr(const std::string& key, const std::string& fallback = "") const;
+  // The fallback is for an absent attribute; a present one that does not
+  // parse as a whole (a corrupt file) throws Error(BadWeights).
   long attr_int(const std::string& key, long fallback) const;
   double attr_float(const std::string& key, double fallback) const;
   const std::map<std::string, std::string>& attrs() const { return attrs_; }

@@ -7,7 +7,7 @@
 #include <cstring>
 #include <limits>
 
-#include "nn/error.h"
+#include "core/error.h"
 #include "nn/hdf5_util.h"
 
 namespace ss::test {
@@ -34,10 +34,10 @@ nn::Tensor GoldenArray::tensor() const {
   return t;
 }
 
-models::RgbImage GoldenArray::rgb() const {
+ss::RgbImage GoldenArray::rgb() const {
   if (dtype != "uint8" || shape.size() != 3 || shape[2] != 3)
     throw Error(ErrorKind::BadInput, "golden image must be uint8 (H,W,3)");
-  models::RgbImage im;
+  ss::RgbImage im;
   im.height = int(shape[0]);
   im.width = int(shape[1]);
   im.rgb = u8;

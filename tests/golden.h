@@ -22,7 +22,7 @@ struct GoldenArray {
   // as (1,1,N). Throws for other ranks or non-float data.
   nn::Tensor tensor() const;
   // (H, W, 3) uint8 as an RgbImage.
-  models::RgbImage rgb() const;
+  ss::RgbImage rgb() const;
 };
 
 class GoldenFile {

@@ -331,7 +331,7 @@ Counts update_loop_heap_calls(const std::string& variant, CorrMode mode, int thr
   const std::string d = ss::test::fixture_dir();
   const ss::nn::WeightStore ws = ss::nn::WeightStore::load(d + "/raft_" + variant + "_random_weights.h5");
   const ss::test::GoldenFile g = ss::test::GoldenFile::load(d + "/raft_" + variant + "_random_golden.h5");
-  const ss::models::RgbImage a = g.get("image1").rgb(), b = g.get("image2").rgb();  // (H, W, 3), 125x131
+  const ss::RgbImage a = g.get("image1").rgb(), b = g.get("image2").rgb();  // (H, W, 3), 125x131
   const int prev_threads = omp_get_max_threads();
   omp_set_num_threads(threads);
   ss::nn::Profiler& prof = ss::nn::Profiler::instance();

@@ -25,7 +25,7 @@
 
 namespace {
 
-using ss::models::RgbImage;
+using ss::RgbImage;
 
 float srgb_to_lin(float c) { return c <= 0.04045f ? c / 12.92f : std::pow((c + 0.055f) / 1.055f, 2.4f); }
 float lin_to_srgb(float c) {

@@ -8,11 +8,11 @@
 #include <cstdio>
 #include <fstream>
 
+#include "core/error.h"
 #include "estimator/blur_viz.h"
 #include "estimator/io.h"
 #include "golden.h"
 #include "models/interfaces.h"
-#include "nn/error.h"
 #include "test_env.h"
 
 namespace {
@@ -58,7 +58,7 @@ TEST(BlurCli, WritesTheModelsFieldAndAttributes) {
       for (int c = 0; c < 2; ++c)
         worst = std::max(worst, std::fabs(double(b.f32[(std::size_t(y) * 53 + x) * 2 + c]) - ref.at(c, y, x)));
   EXPECT_LT(worst, 1e-3);
-  const ss::models::RgbImage vis = ss::io::load_rgb(png);
+  const ss::RgbImage vis = ss::io::load_rgb(png);
   EXPECT_EQ(vis.height, 150);  // at least the key's height
   EXPECT_EQ(vis.width, 53 + 120);
 }
@@ -98,7 +98,7 @@ TEST(BlurCli, BadInputsFailCleanly) {
   };
   const std::string tiny = ss::test::cache_dir() + "/blur_cli_tiny.png";
   {
-    ss::models::RgbImage t;
+    ss::RgbImage t;
     t.width = 9;
     t.height = 30;
     t.rgb.assign(9 * 30 * 3, 100);

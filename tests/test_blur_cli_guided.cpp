@@ -9,9 +9,9 @@
 #include <filesystem>
 #include <fstream>
 
+#include "core/error.h"
 #include "estimator/io.h"
 #include "golden.h"
-#include "nn/error.h"
 #include "test_env.h"
 
 namespace {
@@ -33,14 +33,14 @@ class BlurCliGuided : public ::testing::Test {
     // tests/test_blur_length_accuracy.cpp measures on held-out photos.)
     const std::string photo = "/usr/share/doc/opencv-doc/examples/data/fruits.jpg";
     ASSERT_TRUE(ss::test::file_exists(photo)) << photo << " is missing: run scripts/setup.sh";
-    const ss::models::RgbImage full = ss::io::load_rgb(photo);
+    const ss::RgbImage full = ss::io::load_rgb(photo);
     const int W = 200, H = 160, x0 = (full.width - W) / 2, y0 = (full.height - H) / 2;
     auto lin = [](uint8_t v) { const double c = v / 255.0; return c <= 0.04045 ? c / 12.92 : std::pow((c + 0.055) / 1.055, 2.4); };
     auto enc = [](double l) {
       l = std::clamp(l, 0.0, 1.0);
       return uint8_t(std::lround(255 * (l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1 / 2.4) - 0.055)));
     };
-    ss::models::RgbImage img;
+    ss::RgbImage img;
     img.width = W;
     img.height = H;
     img.rgb.resize(size_t(W) * H * 3);

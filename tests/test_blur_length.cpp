@@ -10,12 +10,12 @@
 #include <numeric>
 #include <random>
 
+#include "core/error.h"
 #include "estimator/flow_guided.h"
 #include "golden.h"
 #include "kernels/kernel_path.h"
 #include "kernels/resample_along.h"
 #include "models/blurlength.h"
-#include "nn/error.h"
 #include "nn/weights.h"
 #include "test_env.h"
 
@@ -92,7 +92,7 @@ double max_abs_diff(const float* a, const std::vector<float>& b) {
 }
 
 TEST_P(BlurLengthGolden, GreyAndOrientedPatchesMatchNumpy) {
-  const ss::models::RgbImage img = g_.get("rgb").rgb();
+  const ss::RgbImage img = g_.get("rgb").rgb();
   const ss::nn::Tensor grey = ss::models::grey_of(img);  // (1,100,120)
   EXPECT_LT(max_abs_diff(grey.data(), g_.get("grey").f32), 1e-6);
   Geometry geo = geometry();
@@ -149,7 +149,7 @@ TEST_P(BlurLengthGolden, MeasureRunsTheWholeChainFromPixels) {
   // From the RGB image to decoded lengths, chunking included: the same
   // numbers as PyTorch's chain.
   BlurLength net(ss::nn::WeightStore::load(weights_));
-  const ss::models::RgbImage img = g_.get("rgb").rgb();
+  const ss::RgbImage img = g_.get("rgb").rgb();
   const ss::nn::Tensor grey = ss::models::grey_of(img);
   Geometry geo = geometry();
   std::vector<ss::models::LengthEstimate> e(7);
@@ -247,7 +247,7 @@ TEST(FlowGuided, FieldMarksWhatItCannotMeasure) {
   // A flat image: every sample inside the frame is "no texture", and every
   // pixel's blur is NaN (not measured), never a length.
   BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
-  ss::models::RgbImage img;
+  ss::RgbImage img;
   img.width = 160;
   img.height = 120;
   img.rgb.assign(size_t(160) * 120 * 3, 128);
@@ -271,7 +271,7 @@ TEST(FlowGuided, IncoherentFlowIsNotMeasured) {
   // Flow that turns by 90 deg across a vertical line (a motion boundary):
   // the samples whose footprint straddles it are dropped as incoherent.
   BlurLength net(ss::nn::WeightStore::load(shipped_weights()));
-  ss::models::RgbImage img;
+  ss::RgbImage img;
   img.width = 200;
   img.height = 160;
   img.rgb.resize(size_t(200) * 160 * 3);
@@ -323,8 +323,8 @@ struct SoftNoise {
       g.swap(t);
     }
   }
-  ss::models::RgbImage image(int box) const {
-    ss::models::RgbImage img;
+  ss::RgbImage image(int box) const {
+    ss::RgbImage img;
     img.width = W;
     img.height = H;
     img.rgb.resize(size_t(W) * H * 3);

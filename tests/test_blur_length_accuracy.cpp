@@ -69,7 +69,7 @@ TEST(BlurLengthAccuracy, HeldOutPhotosMeetTheLengthAndFalseBlurGates) {
   std::map<int, std::vector<size_t>> by_crop;
   for (size_t i = 0; i < len.size(); ++i) by_crop[int(crop[i])].push_back(i);
   for (const auto& [c, idx] : by_crop) {
-    ss::models::RgbImage img;
+    ss::RgbImage img;
     img.width = img.height = side;
     const uint8_t* p = rgb.u8.data() + size_t(c) * crop_px;
     img.rgb.assign(p, p + crop_px);

@@ -9,12 +9,12 @@
 #include <cstdio>
 #include <fstream>
 
+#include "core/error.h"
 #include "golden.h"
 #include "kernels/deconv2d.h"
 #include "kernels/kernel_path.h"
 #include "kernels/sampling.h"
 #include "models/blurnet.h"
-#include "nn/error.h"
 #include "nn/weights.h"
 #include "test_env.h"
 
@@ -157,8 +157,8 @@ TEST(BlurNet, DecodersMatchPython) {
   }
 }
 
-ss::models::RgbImage synthetic(int w, int h, unsigned seed) {
-  ss::models::RgbImage img;
+ss::RgbImage synthetic(int w, int h, unsigned seed) {
+  ss::RgbImage img;
   img.width = w;
   img.height = h;
   img.rgb.resize(std::size_t(w) * h * 3);
@@ -199,7 +199,7 @@ TEST(BlurNet, TiledEqualsWholeFrame) {
 TEST(BlurNet, TooSmallOrEmptyImageIsBadInput) {
   BlurNet net(fx().ws, {});
   for (auto wh : {std::pair{10, 40}, std::pair{40, 10}, std::pair{0, 0}}) {
-    ss::models::RgbImage img = synthetic(std::max(wh.first, 1), std::max(wh.second, 1), 1);
+    ss::RgbImage img = synthetic(std::max(wh.first, 1), std::max(wh.second, 1), 1);
     img.width = wh.first;
     img.height = wh.second;
     if (wh.first == 0) img.rgb.clear();

@@ -11,7 +11,7 @@
 #include <opencv2/videoio.hpp>
 #include <sstream>
 
-#include "nn/error.h"
+#include "core/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;

@@ -6,7 +6,7 @@
 #include <fstream>
 #include <sstream>
 
-#include "nn/error.h"
+#include "core/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;

@@ -12,8 +12,8 @@
 #include <sstream>
 #include <vector>
 
+#include "core/error.h"
 #include "estimator/io.h"
-#include "nn/error.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"
 
@@ -82,7 +82,7 @@ class CliFlow : public ::testing::Test {
   }
 
   std::string write_image(const std::string& name, int w, int h) {
-    models::RgbImage im;
+    ss::RgbImage im;
     im.width = w;
     im.height = h;
     im.rgb.assign(std::size_t(w) * h * 3, 90);
@@ -133,7 +133,7 @@ TEST_F(CliFlow, GoodRunWritesFloAndPngMatchingTorch) {
   // PNG round trip of the inputs is lossless, so this is the golden flow.
   const test::Diff d = test::compare(flow, g.get("flow").tensor());
   EXPECT_LE(d.max_abs, 1e-4) << "mean " << d.mean_abs;
-  const models::RgbImage viz = io::load_rgb(png_);
+  const ss::RgbImage viz = io::load_rgb(png_);
   EXPECT_EQ(viz.width, 131);
   EXPECT_EQ(viz.height, 125);
   EXPECT_EQ(listing(), (std::set<std::string>{"a.png", "b.png", "out.flo", "out.png"}));

@@ -24,8 +24,8 @@
 
 #include <unistd.h>
 
+#include "core/error.h"
 #include "estimator/io.h"
-#include "nn/error.h"
 #include "nn/weights.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"

@@ -6,11 +6,11 @@
 
 #include <cmath>
 
+#include "core/error.h"
 #include "estimator/method.h"
 #include "estimator/oracle.h"
 #include "estimator/synth.h"
 #include "models/interfaces.h"
-#include "nn/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;

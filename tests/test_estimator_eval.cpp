@@ -5,8 +5,8 @@
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/error.h"
 #include "estimator/evaluation.h"
-#include "nn/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;

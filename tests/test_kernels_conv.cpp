@@ -9,9 +9,9 @@
 #include <string>
 #include <tuple>
 
+#include "core/error.h"
 #include "kernels/conv2d.h"
 #include "kernels/kernel_path.h"
-#include "nn/error.h"
 #include "tests/test_kernels_util.h"
 
 using namespace ss;

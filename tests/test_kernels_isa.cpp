@@ -12,10 +12,10 @@
 #include <sstream>
 #include <string>
 
+#include "core/error.h"
 #include "kernels/conv2d.h"
 #include "kernels/isa.h"
 #include "kernels/peak.h"
-#include "nn/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;

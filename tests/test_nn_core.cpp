@@ -2,8 +2,8 @@
 
 #include <cstdint>
 
+#include "core/error.h"
 #include "nn/arena.h"
-#include "nn/error.h"
 #include "nn/tensor.h"
 #include "nn/weights.h"
 

@@ -4,15 +4,15 @@
 
 #include <cmath>
 
+#include "core/error.h"
 #include "estimator/flow_viz.h"
 #include "estimator/io.h"
-#include "nn/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;
 
 namespace {
-std::array<int, 3> px(const models::RgbImage& im, int x, int y) {
+std::array<int, 3> px(const ss::RgbImage& im, int x, int y) {
   const uint8_t* p = &im.rgb[(std::size_t(y) * im.width + x) * 3];
   return {p[0], p[1], p[2]};
 }
@@ -54,12 +54,12 @@ TEST(FlowViz, NormalisesByTheLargestRadiusAndBlanksUnknownFlow) {
   f.at(0, 0, 1) = 5;                             // half: pink
   f.at(0, 0, 2) = NAN;                           // unknown: black
   f.at(1, 0, 3) = 2e9f;                          // Middlebury's "unknown" marker
-  const models::RgbImage im = viz::flow_to_rgb(f);
+  const ss::RgbImage im = viz::flow_to_rgb(f);
   EXPECT_EQ(px(im, 0, 0), (std::array<int, 3>{255, 0, 0}));
   EXPECT_EQ(px(im, 1, 0), (std::array<int, 3>{255, 127, 127}));
   EXPECT_EQ(px(im, 2, 0), (std::array<int, 3>{0, 0, 0}));
   EXPECT_EQ(px(im, 3, 0), (std::array<int, 3>{0, 0, 0}));
-  const models::RgbImage zero = viz::flow_to_rgb(nn::Tensor::zeros({2, 2, 2}));
+  const ss::RgbImage zero = viz::flow_to_rgb(nn::Tensor::zeros({2, 2, 2}));
   EXPECT_EQ(px(zero, 1, 1), (std::array<int, 3>{255, 255, 255}));
   EXPECT_THROW(viz::flow_to_rgb(nn::Tensor::zeros({3, 2, 2})), Error);
 }
@@ -71,7 +71,7 @@ TEST(FlowViz, RendersFlyingChairsGroundTruth) {
   if (sh.empty() || !test::file_exists(sh + "/data/flyingchairs/11439_flow.flo"))
     GTEST_SKIP() << "../shared/data/flyingchairs is absent";
   const nn::Tensor gt = io::read_flo(sh + "/data/flyingchairs/11439_flow.flo");  // (2, 384, 512)
-  const models::RgbImage im = viz::flow_to_rgb(gt);
+  const ss::RgbImage im = viz::flow_to_rgb(gt);
   ASSERT_EQ(im.width, 512);
   ASSERT_EQ(im.height, 384);
   io::save_rgb(im, test::cache_dir() + "/flyingchairs_11439_gt.png");

@@ -19,9 +19,9 @@
 #include <map>
 #include <set>
 
+#include "core/error.h"
 #include "kernels/kernel_path.h"
 #include "models/raft.h"
-#include "nn/error.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"
 
@@ -233,6 +233,17 @@ TEST(RaftModel, RejectsBadWeightsAndInputsWithOneLineErrors) {
   attrs.erase("context_dim");
   attrs.erase("fnet_dim");
   EXPECT_THROW(Raft(nn::WeightStore::from_tensors(f.ws.tensors(), attrs)), Error);
+  // A corrupt hyper-parameter attribute fails loudly: it is not read as
+  // "absent" (which would let the variant's value stand in for it).
+  attrs = f.ws.attrs();
+  attrs["corr_radius"] = "4x";
+  try {
+    Raft m(nn::WeightStore::from_tensors(f.ws.tensors(), attrs));
+    FAIL() << "accepted corr_radius='4x'";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::BadWeights);
+    EXPECT_NE(std::string(e.what()).find("corr_radius='4x' is not an integer"), std::string::npos) << e.what();
+  }
   attrs = f.ws.attrs();
   attrs["model"] = "blurnet";
   try {
@@ -245,11 +256,11 @@ TEST(RaftModel, RejectsBadWeightsAndInputsWithOneLineErrors) {
 
   Raft m(f.ws);
   const auto a = f.g.get("image1").rgb();
-  models::RgbImage small;
+  ss::RgbImage small;
   small.width = 15;
   small.height = 40;
   small.rgb.assign(15 * 40 * 3, 128);
-  models::RgbImage other = a;
+  ss::RgbImage other = a;
   other.width = a.width - 1;
   other.rgb.resize(std::size_t(other.width) * other.height * 3);
   const auto kind_of = [](auto&& fn) {
@@ -273,7 +284,7 @@ TEST(RaftModel, ReplansPerResolutionAndStaysDeterministic) {
   const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
   const nn::Tensor first = m.flow(a, b);  // (2, H, W)
   // A 40x33 crop of the same frames.
-  models::RgbImage ca, cb;
+  ss::RgbImage ca, cb;
   ca.width = cb.width = 33;
   ca.height = cb.height = 40;
   for (int y = 0; y < 40; ++y)
@@ -323,7 +334,7 @@ TEST(RaftModel, ConsecutivePairsReuseTheSecondImagesFeaturesExactly) {
     const nn::Tensor reused = video.flow(b, a);  // (2, H, W), first image = the last pair's second
     EXPECT_TRUE(video.reused_fmap1()) << variant;
     EXPECT_EQ(test::compare(reused, ba).max_abs, 0.0) << variant;
-    models::RgbImage b1 = b;
+    ss::RgbImage b1 = b;
     b1.rgb[b1.rgb.size() / 2] ^= 1;  // one byte off: not the same image
     video.flow(a, b);
     const nn::Tensor changed = video.flow(b1, a);
@@ -342,7 +353,7 @@ TEST(RaftModel, SmallestInputsGiveFiniteEqualFlowInBothCorrModes) {
     m.options().iterations = 3;
     const auto a = f.g.get("image1").rgb(), b = f.g.get("image2").rgb();
     for (const auto& [cw, ch] : {std::pair{16, 16}, std::pair{23, 17}}) {
-      models::RgbImage ca, cb;
+      ss::RgbImage ca, cb;
       ca.width = cb.width = cw;
       ca.height = cb.height = ch;
       for (int y = 0; y < ch; ++y)

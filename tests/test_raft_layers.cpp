@@ -6,12 +6,16 @@
 #include <cmath>
 #include <random>
 
+#include "core/error.h"
 #include "kernels/conv2d.h"
-#include "nn/error.h"
+#include "models/raft_encoder.h"
 #include "nn/layers.h"
 
 using namespace ss;
 using namespace ss::nn;
+using ss::models::BottleneckBlock;
+using ss::models::Encoder;
+using ss::models::ResidualBlock;
 
 namespace {
 

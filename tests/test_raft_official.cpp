@@ -14,9 +14,9 @@
 #include <cmath>
 #include <iostream>
 
+#include "core/error.h"
 #include "estimator/io.h"
 #include "models/raft.h"
-#include "nn/error.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"
 

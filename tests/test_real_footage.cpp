@@ -22,7 +22,7 @@
 #include <sstream>
 #include <string>
 
-#include "nn/error.h"
+#include "core/error.h"
 #include "test_env.h"
 
 namespace {

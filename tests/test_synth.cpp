@@ -3,8 +3,8 @@
 
 #include <cmath>
 
+#include "core/error.h"
 #include "estimator/synth.h"
-#include "nn/error.h"
 
 using namespace ss;
 using namespace ss::est;
@@ -48,7 +48,7 @@ TEST(Synth, PurePanMovesByTheClaimedIntegerShift) {
   s.pan_x = 3;
   s.pan_y = -2;
   s.alpha = 0;
-  const models::RgbImage src = procedural_texture(200, 150, 5);
+  const ss::RgbImage src = procedural_texture(200, 150, 5);
   SynthRenderer r(s, src);
   const nn::Tensor f0 = r.render_exposure_linear(0);  // (3,120,160)
   const nn::Tensor f1 = r.render_exposure_linear(1);  // (3,120,160)
@@ -100,7 +100,7 @@ TEST(Synth, ExposureBlurMatchesDirectIntegration) {
   s.pan_x = 8;
   s.pan_y = 0;
   s.alpha = 0.5;
-  const models::RgbImage src = procedural_texture(200, 120, 3);
+  const ss::RgbImage src = procedural_texture(200, 120, 3);
   const SynthRenderer r(s, src);
   // Sub-frames close enough that none moves 0.5 px or more.
   EXPECT_LT(s.alpha * r.max_speed() / r.subframes(), 0.5);
@@ -139,11 +139,11 @@ TEST(Synth, ExposureBlurMatchesDirectIntegration) {
 TEST(Synth, NoiseAndQuantisationAreSeededAndUnbiased) {
   SynthSpec s = still_spec(64, 48);
   s.noise = true;
-  const models::RgbImage src = procedural_texture(64, 48, 2);
+  const ss::RgbImage src = procedural_texture(64, 48, 2);
   const SynthRenderer r(s, src);
   nn::Tensor flat = nn::Tensor::zeros({3, 48, 64});  // (3,48,64): mid-grey in linear light
   for (size_t i = 0; i < flat.numel(); ++i) flat.data()[i] = 0.2f;
-  const models::RgbImage a = r.finish(flat, 7), b = r.finish(flat, 7), c = r.finish(flat, 8);
+  const ss::RgbImage a = r.finish(flat, 7), b = r.finish(flat, 7), c = r.finish(flat, 8);
   EXPECT_EQ(a.rgb, b.rgb);
   EXPECT_NE(a.rgb, c.rgb);
   double mean = 0, var = 0;
@@ -255,14 +255,14 @@ TEST(Synth, WarpWithTheExactFlowGivesTheFrameInBetween) {
   s.alpha = 0.3;
   s.frames = 3;
   const SynthRenderer r(s, procedural_texture(160, 120, 9));
-  const models::RgbImage a = r.finish(r.render_exposure_linear(0), 1);
-  const models::RgbImage b = r.finish(r.render_exposure_linear(1), 2);
-  const models::RgbImage mid = r.finish(r.render_exposure_linear(0.5), 3);  // the reference
+  const ss::RgbImage a = r.finish(r.render_exposure_linear(0), 1);
+  const ss::RgbImage b = r.finish(r.render_exposure_linear(1), 2);
+  const ss::RgbImage mid = r.finish(r.render_exposure_linear(0.5), 3);  // the reference
   const nn::Tensor f_ab = r.true_motion(0, 1), f_ba = r.true_motion(1, -1);  // (2,90,120) each
-  const models::RgbImage w = warp_interpolate(a, b, f_ab, f_ba, 0.5);
-  models::RgbImage blend = a;
+  const ss::RgbImage w = warp_interpolate(a, b, f_ab, f_ba, 0.5);
+  ss::RgbImage blend = a;
   for (size_t i = 0; i < blend.rgb.size(); ++i) blend.rgb[i] = uint8_t((a.rgb[i] + b.rgb[i] + 1) / 2);
-  auto mean_abs = [&](const models::RgbImage& img) {  // over the interior (the pan brings new content in)
+  auto mean_abs = [&](const ss::RgbImage& img) {  // over the interior (the pan brings new content in)
     double sum = 0;
     int n = 0;
     for (int y = 10; y < 80; ++y)
@@ -391,7 +391,7 @@ TEST(Synth, StabilisedPanKeepsTheBlurAndRemovesTheMotion) {
   s.pan_y = 4;
   s.alpha = 0.5;
   s.frames = 3;
-  const models::RgbImage src = procedural_texture(200, 150, 5);
+  const ss::RgbImage src = procedural_texture(200, 150, 5);
   SynthSpec plain_spec = s;
   s.stabilise = true;
   const SynthRenderer stab(s, src), plain(plain_spec, src);

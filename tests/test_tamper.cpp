@@ -10,8 +10,8 @@
 #include <nlohmann/json.hpp>
 #include <random>
 
+#include "core/error.h"
 #include "estimator/tamper.h"
-#include "nn/error.h"
 #include "test_env.h"
 
 namespace {

@@ -8,8 +8,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "core/error.h"
 #include "estimator/video.h"
-#include "nn/error.h"
 #include "tests/test_env.h"
 
 using namespace ss;
@@ -38,7 +38,7 @@ void write_numbered_video(const std::string& path, int fourcc, int n, double fps
   for (int i = 0; i < n; ++i) w.write(numbered_frame(i));
 }
 
-int level_of(const models::RgbImage& f) {
+int level_of(const ss::RgbImage& f) {
   int v = 0;
   for (int b = 0; b < 8; ++b) v |= (f.rgb[(24 * 64 + 8 * b + 4) * 3] > 128) << b;
   return v;
@@ -64,7 +64,7 @@ TEST(Video, Mp4GivesEveryFrameInOrderWithFps) {
   EXPECT_NEAR(*src->fps(), 25, 1e-6);
   EXPECT_EQ(src->announced_frames(), 40);
   EXPECT_EQ(src->width(), 64);
-  models::RgbImage f;
+  ss::RgbImage f;
   int n = 0;
   while (src->read(f)) {
     EXPECT_EQ(level_of(f), n) << "frame " << n;
@@ -79,7 +79,7 @@ TEST(Video, PairSelectionStartStrideMax) {
   {
     auto src = FrameSource::open(p);
     PairReader r(*src, {3, 4, 3});
-    models::RgbImage a, b;
+    ss::RgbImage a, b;
     int64_t j;
     std::vector<int64_t> got;
     while (r.next(j, a, b)) {
@@ -92,7 +92,7 @@ TEST(Video, PairSelectionStartStrideMax) {
   {
     auto src = FrameSource::open(p);
     PairReader r(*src, {0, 1, 0});
-    models::RgbImage a, b;
+    ss::RgbImage a, b;
     int64_t j;
     int n = 0;
     while (r.next(j, a, b)) {
@@ -107,7 +107,7 @@ TEST(Video, PairSelectionStartStrideMax) {
     // Start past the end: no pair at all is an error, not an empty result.
     auto src = FrameSource::open(p);
     PairReader r(*src, {29, 1, 0});
-    models::RgbImage a, b;
+    ss::RgbImage a, b;
     int64_t j;
     std::string msg;
     EXPECT_EQ(kind_of([&] { r.next(j, a, b); }, &msg), ErrorKind::BadInput);
@@ -126,7 +126,7 @@ TEST(Video, TruncatedVideoFailsLoudlyWithCounts) {
   }
   auto src = FrameSource::open(cut);
   ASSERT_EQ(src->announced_frames(), 50);
-  models::RgbImage f;
+  ss::RgbImage f;
   int n = 0;
   std::string msg;
   EXPECT_EQ(kind_of([&] {
@@ -151,7 +151,7 @@ TEST(Video, Mp4WithAudioAndTimecodeTracksGivesAllFrames) {
                           " -timecode 00:00:00:00 " + tracks;
   ASSERT_EQ(test::run_command(cmd), 0) << cmd;
   auto src = FrameSource::open(tracks);
-  models::RgbImage f;
+  ss::RgbImage f;
   int n = 0;
   while (src->read(f)) {
     EXPECT_EQ(level_of(f), n);
@@ -172,7 +172,7 @@ TEST(Video, FolderIsSortedByNameAndSizesMustAgree) {
   auto src = FrameSource::open(d.string());
   EXPECT_FALSE(src->fps().has_value());
   EXPECT_EQ(src->announced_frames(), 3);
-  models::RgbImage f;
+  ss::RgbImage f;
   for (int i = 0; i < 3; ++i) {
     ASSERT_TRUE(src->read(f));
     EXPECT_EQ(f.rgb[0], 5 * i);

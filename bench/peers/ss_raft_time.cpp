@@ -22,8 +22,8 @@
 #include <string>
 #include <vector>
 
+#include "core/error.h"
 #include "models/raft.h"
-#include "nn/error.h"
 #include "nn/heap.h"
 
 using namespace ss;
@@ -32,8 +32,8 @@ namespace {
 
 // A textured frame; the second frame is the same texture shifted by (3, 2) px,
 // like the peers' inputs (torch.roll of the first).
-models::RgbImage frame(int w, int h, int dx, int dy) {
-  models::RgbImage im;
+ss::RgbImage frame(int w, int h, int dx, int dy) {
+  ss::RgbImage im;
   im.width = w;
   im.height = h;
   im.rgb.resize(std::size_t(w) * h * 3);  // (h, w, 3)
@@ -48,10 +48,10 @@ models::RgbImage frame(int w, int h, int dx, int dy) {
 }
 
 // Both frames of a raw (2, h, w, 3) uint8 file.
-bool read_pair(const std::string& path, int w, int h, models::RgbImage& a, models::RgbImage& b) {
+bool read_pair(const std::string& path, int w, int h, ss::RgbImage& a, ss::RgbImage& b) {
   std::ifstream f(path, std::ios::binary);
   const std::size_t n = std::size_t(w) * h * 3;
-  for (models::RgbImage* im : {&a, &b}) {
+  for (ss::RgbImage* im : {&a, &b}) {
     im->width = w;
     im->height = h;
     im->rgb.resize(n);  // (h, w, 3)
@@ -85,7 +85,7 @@ int main(int argc, char** argv) {
     model.options().corr = corr == "allpairs"    ? models::CorrMode::AllPairs
                            : corr == "alternate" ? models::CorrMode::Alternate
                                                  : models::CorrMode::Auto;
-    models::RgbImage a, b;
+    ss::RgbImage a, b;
     if (argc > 8) {
       if (!read_pair(argv[8], W, H, a, b)) {
         std::fprintf(stderr, "error: %s is not a (2, %d, %d, 3) uint8 file\n", argv[8], H, W);

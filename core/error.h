@@ -1,4 +1,4 @@
-// Error type shared by every layer above kernels/. Each error carries a category
+// Error type shared by every layer (core/ is below kernels/). Each error carries a category
 // so the CLI can map it to a distinct exit code without parsing messages.
 #pragma once
 #include <stdexcept>
