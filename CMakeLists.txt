@@ -106,11 +106,11 @@ else()
   target_link_libraries(ss_models INTERFACE ss_nn)
 endif()
 
-file(GLOB SS_EST_ALL CONFIGURE_DEPENDS estimator/*.cpp)
-set(SS_EST_LIB_SRC ${SS_EST_ALL})
-list(FILTER SS_EST_LIB_SRC EXCLUDE REGEX ".*/cli_[^/]*\\.cpp$")
-set(SS_CLI_SRC ${SS_EST_ALL})
-list(FILTER SS_CLI_SRC INCLUDE REGEX ".*/cli_[^/]*\\.cpp$")
+# estimator/ by purpose (method, input, synth, eval, viz, report); its cli/
+# folder is the executable.
+file(GLOB SS_EST_LIB_SRC CONFIGURE_DEPENDS estimator/method/*.cpp estimator/input/*.cpp estimator/synth/*.cpp
+     estimator/eval/*.cpp estimator/viz/*.cpp estimator/report/*.cpp)
+file(GLOB SS_CLI_SRC CONFIGURE_DEPENDS estimator/cli/*.cpp)
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
 target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(ss_estimator PUBLIC ss_models ${OpenCV_LIBS} nlohmann_json::nlohmann_json)

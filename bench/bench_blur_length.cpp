@@ -14,7 +14,7 @@
 
 #include "bench_util.h"
 
-#include "estimator/flow_guided.h"
+#include "estimator/method/flow_guided.h"
 #include "models/blurlength.h"
 #include "nn/weights.h"
 

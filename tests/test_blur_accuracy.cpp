@@ -19,7 +19,7 @@
 #include <cstdlib>
 #include <filesystem>
 
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 #include "models/interfaces.h"
 #include "test_env.h"
 

@@ -9,8 +9,8 @@
 #include <fstream>
 
 #include "core/error.h"
-#include "estimator/blur_viz.h"
-#include "estimator/io.h"
+#include "estimator/viz/blur_viz.h"
+#include "estimator/input/io.h"
 #include "golden.h"
 #include "models/interfaces.h"
 #include "test_env.h"

@@ -10,7 +10,7 @@
 #include <fstream>
 
 #include "core/error.h"
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 #include "golden.h"
 #include "test_env.h"
 

@@ -11,7 +11,7 @@
 #include <random>
 
 #include "core/error.h"
-#include "estimator/flow_guided.h"
+#include "estimator/method/flow_guided.h"
 #include "golden.h"
 #include "kernels/kernel_path.h"
 #include "kernels/resample_along.h"

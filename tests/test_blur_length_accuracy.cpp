@@ -23,7 +23,7 @@
 #include <filesystem>
 #include <map>
 
-#include "estimator/flow_guided.h"
+#include "estimator/method/flow_guided.h"
 #include "golden.h"
 #include "models/blurlength.h"
 #include "nn/weights.h"

@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "core/error.h"
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"
 

@@ -25,7 +25,7 @@
 #include <unistd.h>
 
 #include "core/error.h"
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 #include "nn/weights.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"

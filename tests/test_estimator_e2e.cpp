@@ -7,9 +7,9 @@
 #include <cmath>
 
 #include "core/error.h"
-#include "estimator/method.h"
-#include "estimator/oracle.h"
-#include "estimator/synth.h"
+#include "estimator/method/method.h"
+#include "estimator/synth/oracle.h"
+#include "estimator/synth/synth.h"
 #include "models/interfaces.h"
 #include "tests/test_env.h"
 

@@ -6,7 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/error.h"
-#include "estimator/evaluation.h"
+#include "estimator/eval/evaluation.h"
 #include "tests/test_env.h"
 
 using namespace ss;

@@ -4,7 +4,7 @@
 #include <cmath>
 #include <random>
 
-#include "estimator/method.h"
+#include "estimator/method/method.h"
 
 using namespace ss;
 using namespace ss::est;

@@ -5,8 +5,8 @@
 #include <cmath>
 
 #include "core/error.h"
-#include "estimator/flow_viz.h"
-#include "estimator/io.h"
+#include "estimator/viz/flow_viz.h"
+#include "estimator/input/io.h"
 #include "tests/test_env.h"
 
 using namespace ss;

@@ -15,7 +15,7 @@
 #include <iostream>
 
 #include "core/error.h"
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 #include "models/raft.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"

@@ -4,7 +4,7 @@
 #include <cmath>
 
 #include "core/error.h"
-#include "estimator/synth.h"
+#include "estimator/synth/synth.h"
 
 using namespace ss;
 using namespace ss::est;

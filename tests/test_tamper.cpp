@@ -1,4 +1,4 @@
-// The forensic segmentation (estimator/tamper.h) on planted alpha tracks:
+// The forensic segmentation (estimator/method/tamper.h) on planted alpha tracks:
 // known segments, known factors, seeded noise and outliers; and the false
 // alarm rate on untampered tracks.
 #include <gtest/gtest.h>
@@ -11,7 +11,7 @@
 #include <random>
 
 #include "core/error.h"
-#include "estimator/tamper.h"
+#include "estimator/method/tamper.h"
 #include "test_env.h"
 
 namespace {

@@ -9,7 +9,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "core/error.h"
-#include "estimator/video.h"
+#include "estimator/input/video.h"
 #include "tests/test_env.h"
 
 using namespace ss;

@@ -1,4 +1,4 @@
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 
 #include <unistd.h>
 

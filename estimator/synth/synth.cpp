@@ -1,4 +1,4 @@
-#include "estimator/synth.h"
+#include "estimator/synth/synth.h"
 
 #include <unistd.h>
 
@@ -13,7 +13,7 @@
 #include <random>
 
 #include "core/error.h"
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 
 namespace ss::est {
 

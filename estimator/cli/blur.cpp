@@ -5,7 +5,7 @@
 //     the blur's direction is given (DEG in image axes, x to the right, y
 //     down, degrees from +x towards +y; or the flow's direction per pixel)
 //     and its length along that direction is measured on a grid of samples
-//     (estimator/flow_guided.h).
+//     (estimator/method/flow_guided.h).
 //
 // OUT.h5: dataset `blur` (H, W, 2) float32 = (kx, ky) px (paper: kx >= 0,
 // modulo pi; flow-guided: along the given direction), dataset `confidence`
@@ -26,11 +26,11 @@
 #include <vector>
 
 #include "core/error.h"
-#include "estimator/blur_viz.h"
-#include "estimator/cli.h"
-#include "estimator/flow_guided.h"
-#include "estimator/io.h"
-#include "estimator/weights_locator.h"
+#include "estimator/viz/blur_viz.h"
+#include "estimator/cli/cli.h"
+#include "estimator/method/flow_guided.h"
+#include "estimator/input/io.h"
+#include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
 #include "nn/hdf5_util.h"
 #include "nn/weights.h"

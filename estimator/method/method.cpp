@@ -1,4 +1,4 @@
-#include "estimator/method.h"
+#include "estimator/method/method.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <sstream>
 
 #include "core/error.h"
-#include "estimator/format.h"
+#include "estimator/report/format.h"
 
 namespace ss::est {
 

@@ -35,7 +35,7 @@
 #include <string>
 #include <vector>
 
-#include "estimator/method.h"
+#include "estimator/method/method.h"
 #include "models/interfaces.h"
 #include "nn/tensor.h"
 

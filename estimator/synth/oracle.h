@@ -5,8 +5,8 @@
 #pragma once
 #include <nlohmann/json.hpp>
 
-#include "estimator/synth.h"
-#include "estimator/video.h"
+#include "estimator/synth/synth.h"
+#include "estimator/input/video.h"
 #include "models/interfaces.h"
 
 namespace ss::est {

@@ -1,4 +1,4 @@
-#include "estimator/oracle.h"
+#include "estimator/synth/oracle.h"
 
 #include <filesystem>
 #include <fstream>

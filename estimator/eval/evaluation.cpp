@@ -1,4 +1,4 @@
-#include "estimator/evaluation.h"
+#include "estimator/eval/evaluation.h"
 
 #include <algorithm>
 #include <cmath>
@@ -11,7 +11,7 @@
 #include <sstream>
 
 #include "core/error.h"
-#include "estimator/video.h"
+#include "estimator/input/video.h"
 
 namespace ss::est {
 

@@ -1,4 +1,4 @@
-#include "estimator/weights_locator.h"
+#include "estimator/input/weights_locator.h"
 
 #include <unistd.h>
 

@@ -1,4 +1,4 @@
-#include "estimator/flow_viz.h"
+#include "estimator/viz/flow_viz.h"
 
 #include <cmath>
 

@@ -9,9 +9,9 @@
 #include <optional>
 #include <string>
 
-#include "estimator/flow_guided.h"
-#include "estimator/method.h"
-#include "estimator/video.h"
+#include "estimator/method/flow_guided.h"
+#include "estimator/method/method.h"
+#include "estimator/input/video.h"
 #include "models/interfaces.h"
 #include "nn/tensor.h"
 

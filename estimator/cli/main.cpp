@@ -7,7 +7,7 @@
 #include <iostream>
 
 #include "core/error.h"
-#include "estimator/cli.h"
+#include "estimator/cli/cli.h"
 #include "kernels/isa.h"
 #include "kernels/kernel_path.h"
 #include "kernels/peak.h"

@@ -1,4 +1,4 @@
-#include "estimator/blur_viz.h"
+#include "estimator/viz/blur_viz.h"
 
 #include <algorithm>
 #include <cmath>
@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "estimator/io.h"
+#include "estimator/input/io.h"
 
 namespace ss::viz {
 

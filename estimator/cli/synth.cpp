@@ -1,4 +1,4 @@
-// `shutterscope synth OUT`: a clip with known exposure fraction (see estimator/synth.h).
+// `shutterscope synth OUT`: a clip with known exposure fraction (see estimator/synth/synth.h).
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -6,11 +6,11 @@
 #include <random>
 
 #include "core/error.h"
-#include "estimator/cli.h"
-#include "estimator/io.h"
-#include "estimator/synth.h"
-#include "estimator/video.h"
-#include "estimator/weights_locator.h"
+#include "estimator/cli/cli.h"
+#include "estimator/input/io.h"
+#include "estimator/synth/synth.h"
+#include "estimator/input/video.h"
+#include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
 
 namespace ss::cli {

@@ -1,6 +1,6 @@
-// Subcommand registry for the `shutterscope` executable. Each cli_<name>.cpp
+// Subcommand registry for the `shutterscope` executable. Each <command>.cpp here
 // registers itself with a static SubcommandRegistrar, so adding a command never
-// touches cli_main.cpp.
+// touches main.cpp.
 #pragma once
 #include <CLI/CLI.hpp>
 #include <functional>

@@ -1,12 +1,12 @@
-#include "estimator/charts.h"
+#include "estimator/viz/charts.h"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
 
-#include "estimator/io.h"
-#include "estimator/method.h"
+#include "estimator/input/io.h"
+#include "estimator/method/method.h"
 
 namespace ss::viz {
 

@@ -1,4 +1,4 @@
-#include "estimator/video.h"
+#include "estimator/input/video.h"
 
 #include <algorithm>
 #include <cmath>

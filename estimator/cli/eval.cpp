@@ -13,12 +13,12 @@
 #include <sstream>
 
 #include "core/error.h"
-#include "estimator/cli.h"
-#include "estimator/evaluation.h"
-#include "estimator/io.h"
-#include "estimator/oracle.h"
-#include "estimator/pipeline.h"
-#include "estimator/weights_locator.h"
+#include "estimator/cli/cli.h"
+#include "estimator/eval/evaluation.h"
+#include "estimator/input/io.h"
+#include "estimator/synth/oracle.h"
+#include "estimator/method/pipeline.h"
+#include "estimator/input/weights_locator.h"
 #include "nn/weights.h"
 
 namespace ss::cli {

@@ -10,10 +10,10 @@
 #include <memory>
 
 #include "core/error.h"
-#include "estimator/cli.h"
-#include "estimator/flow_viz.h"
-#include "estimator/io.h"
-#include "estimator/weights_locator.h"
+#include "estimator/cli/cli.h"
+#include "estimator/viz/flow_viz.h"
+#include "estimator/input/io.h"
+#include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
 
 namespace ss::cli {

@@ -28,7 +28,7 @@
 #include <string>
 #include <vector>
 
-#include "estimator/method.h"
+#include "estimator/method/method.h"
 
 namespace ss::est {
 

@@ -1,5 +1,5 @@
 // `shutterscope estimate INPUT`: the exposure fraction (shutter angle) of a
-// video or image sequence, by the method of Korcak & Matas (estimator/method.h).
+// video or image sequence, by the method of Korcak & Matas (estimator/method/method.h).
 //
 // Progress: on stderr unless --quiet; redrawn in place on a terminal, one line
 // per 10% of the pairs otherwise (see est::Progress).
@@ -25,17 +25,17 @@
 #include <sstream>
 
 #include "core/error.h"
-#include "estimator/blur_viz.h"
-#include "estimator/charts.h"
-#include "estimator/cli.h"
-#include "estimator/flow_viz.h"
-#include "estimator/format.h"
-#include "estimator/io.h"
-#include "estimator/method.h"
-#include "estimator/oracle.h"
-#include "estimator/pipeline.h"
-#include "estimator/tamper.h"
-#include "estimator/weights_locator.h"
+#include "estimator/viz/blur_viz.h"
+#include "estimator/viz/charts.h"
+#include "estimator/cli/cli.h"
+#include "estimator/viz/flow_viz.h"
+#include "estimator/report/format.h"
+#include "estimator/input/io.h"
+#include "estimator/method/method.h"
+#include "estimator/synth/oracle.h"
+#include "estimator/method/pipeline.h"
+#include "estimator/method/tamper.h"
+#include "estimator/input/weights_locator.h"
 #include "nn/profiler.h"
 #include "nn/weights.h"
 
@@ -567,7 +567,7 @@ void run_estimate(EstimateArgs& a) {
 }
 
 // `shutterscope tamper INPUT`: the per-frame alpha track, segmented and
-// compared with a reference (estimator/tamper.h).
+// compared with a reference (estimator/method/tamper.h).
 struct TamperArgs {
   EstimateArgs m;
   std::string plot;

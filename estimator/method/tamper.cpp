@@ -1,4 +1,4 @@
-#include "estimator/tamper.h"
+#include "estimator/method/tamper.h"
 
 #include <algorithm>
 #include <cmath>

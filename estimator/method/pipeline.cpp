@@ -1,4 +1,4 @@
-#include "estimator/pipeline.h"
+#include "estimator/method/pipeline.h"
 
 #include <cstdlib>
 
@@ -10,7 +10,7 @@
 #include <cstdio>
 
 #include "core/error.h"
-#include "estimator/weights_locator.h"
+#include "estimator/input/weights_locator.h"
 #include "nn/profiler.h"
 #include "nn/weights.h"
 

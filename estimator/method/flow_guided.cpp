@@ -1,4 +1,4 @@
-#include "estimator/flow_guided.h"
+#include "estimator/method/flow_guided.h"
 
 #include <algorithm>
 #include <cmath>
