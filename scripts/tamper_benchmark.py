@@ -22,8 +22,9 @@ consistent nor undecided) against the true tampered pairs
 (ground_truth.json's tampered_segments): IoU, and whether a flagged segment
 that overlaps the truth has the right kind (and factor, for deletion). With
 --oracle each clip is also measured with the exact blur from the ground
-truth (tamper --blur-oracle). Results are cached in --out: a rerun only
-measures what is missing.
+truth (tamper --blur-oracle). Measurements are cached in --out: a rerun
+only measures what is missing, and scores segments recomputed from the
+cached per-pair records (tamper --track).
 """
 import argparse
 import json
@@ -126,7 +127,14 @@ def main():
                     r = run([a.shutterscope, "tamper", clip, "--weights", a.weights, "--quiet", "--json", js] + flags)
                     if not os.path.exists(js):
                         sys.exit("tamper wrote no JSON for %s (exit %d): %s" % (clip, r.returncode, r.stderr.strip()))
-                rep = json.load(open(js))
+                # The segments are always recomputed from the measured per-pair
+                # records (tamper --track: seconds), so a change to the
+                # segmentation is scored without measuring again.
+                tj = js[:-len(".json")] + ".track.json"
+                run([a.shutterscope, "tamper", "--track", js, "--quiet", "--json", tj])
+                if not os.path.exists(tj):
+                    sys.exit("tamper --track wrote no JSON for %s" % js)
+                rep = json.load(open(tj))
                 row[mode] = score(truth, rep)
                 row[mode]["segments"] = [(s["first_frame"], s["last_frame"], s["kind"], s["factor"])
                                          for s in rep.get("segments", [])]

@@ -102,6 +102,25 @@ TEST(Tamper, MiddleDeletionIsFoundClassifiedAndLocalised) {
   }
 }
 
+// A tampered middle that is shorter than the untampered rest: a split of
+// the whole track into two sides sees the untampered median on both sides
+// of either boundary (measured on the forensic benchmark: warp2_00, 2x over
+// pairs 20-39 of 69, read clean by a global split). Both steps are found.
+TEST(Tamper, ShortMiddleSegmentIsFoundFromItsTwoSteps) {
+  const TamperReport r = analyse_track(planted(69, 0.34, 0.02, 3, 20, 40, 2.0, 0));
+  const Segment* s = flagged(r);
+  ASSERT_NE(s, nullptr) << r.why;
+  EXPECT_EQ(s->kind, SegmentKind::Interpolation) << s->why;
+  EXPECT_EQ(s->first, 20);
+  EXPECT_EQ(s->last, 39);
+  EXPECT_EQ(segment_points([] {
+              std::vector<double> y(69, 0.0);
+              for (int i = 20; i < 40; ++i) y[size_t(i)] = 0.69;
+              return y;
+            }(), 0.03, 5.0, 4, 0.25),
+            (std::vector<size_t>{20, 40}));
+}
+
 TEST(Tamper, InterpolationRaisesAlphaAndIsNamed) {
   const TamperReport r = analyse_track(planted(60, 0.3, 0.1, 21, 20, 42, 2.0));
   const Segment* s = flagged(r);
@@ -271,6 +290,17 @@ TEST_F(TamperCli, MiddleDeletionIsSuspiciousAndLocalisedControlIsClean) {
     ++deletions;
   }
   EXPECT_EQ(deletions, 1);
+  // The same records analysed again from the JSON (--track): the same
+  // segments without measuring; a higher threshold is still one deletion.
+  const fs::path measured = dir_ / "measured.json";
+  fs::copy_file(dir_ / "t.json", measured);
+  nlohmann::json again;
+  ASSERT_EQ(tamper("", "--track " + measured.string(), &again), ss::exit_code(ss::ErrorKind::Suspicious));
+  EXPECT_EQ(again["segments"], j["segments"]);
+  EXPECT_EQ(again["frames"], j["frames"]);
+  ASSERT_EQ(tamper("", "--track " + measured.string() + " --threshold 8", &again),
+            ss::exit_code(ss::ErrorKind::Suspicious));
+  EXPECT_EQ(tamper(del, "--track " + measured.string(), &again), ss::exit_code(ss::ErrorKind::Usage));  // both
   // The control, with a reference twice the truth: the whole clip then reads
   // as a deletion by 2 (Tamper.WholeClipDeletionNeedsTheExpectedAlpha checks
   // the logic on planted tracks; here the clean majority verdict too).

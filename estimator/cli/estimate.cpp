@@ -249,6 +249,7 @@ json frame_json(const est::FrameRecord& r) {
   json e;
   e["frame"] = r.frame;
   e["alpha_patch"] = r.alpha ? json(*r.alpha) : json();
+  e["alpha_sd"] = r.alpha_sd;
   e["reason"] = r.alpha ? json() : json(r.reason);
   e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}};
   e["valid_in_patch"] = r.patch_valid;
@@ -570,10 +571,74 @@ void run_estimate(EstimateArgs& a) {
 // compared with a reference (estimator/method/tamper.h).
 struct TamperArgs {
   EstimateArgs m;
-  std::string plot;
+  std::string plot, track_json;
   double expected_alpha = 0, exposure_s = 0;
   est::TamperParams params;
 };
+
+// The per-pair track tamper segments, with what its report repeats.
+struct TrackInput {
+  std::vector<est::TrackPoint> track;
+  json frames;  // the per-pair records (frame_json, plus "still")
+  std::optional<double> fps;
+  std::string fps_source;
+  json settings, input;
+};
+
+TrackInput measured_track(EstimateArgs& a) {
+  Measured run = measure(a, "tamper", true);
+  TrackInput in;
+  in.frames = json::array();
+  for (size_t i = 0; i < run.recs.size(); ++i) {
+    const est::FrameRecord& r = run.recs[i];
+    est::TrackPoint q;
+    q.frame = r.frame;
+    q.alpha = r.alpha;
+    q.sd = r.alpha_sd;
+    q.still = run.still[i];
+    q.disagrees = r.motion_disagrees;
+    in.track.push_back(q);
+    json e = frame_json(r);
+    e["still"] = bool(run.still[i]);
+    in.frames.push_back(e);
+  }
+  in.fps = run.fps;
+  in.fps_source = run.fps_source;
+  in.settings = run.settings;
+  in.input = {{"path", a.input}, {"width", run.info.width}, {"height", run.info.height}};
+  return in;
+}
+
+// An earlier `tamper --json` (or `estimate --json`) file: its per-pair
+// records, analysed again without measuring (other --threshold,
+// --min-points or reference). An estimate file records no still pairs, so
+// duplicated frames are not found from it.
+TrackInput loaded_track(const std::string& path, double fps_option) {
+  std::ifstream f(path);
+  if (!f) throw Error(ErrorKind::InputMissing, "cannot open " + path);
+  TrackInput in;
+  try {
+    const json j = json::parse(f);
+    in.frames = j.at("frames");
+    for (const auto& e : in.frames) {
+      est::TrackPoint q;
+      q.frame = e.at("frame").get<int>();
+      if (!e.at("alpha_patch").is_null()) q.alpha = e.at("alpha_patch").get<double>();
+      q.sd = e.value("alpha_sd", 0.0);
+      q.still = e.value("still", false);
+      const json& mc = e.contains("motion_check") ? e.at("motion_check") : json();
+      q.disagrees = mc.is_object() && mc.value("disagrees", false);
+      in.track.push_back(q);
+    }
+    if (j.contains("fps") && j.at("fps").is_number()) in.fps = j.at("fps").get<double>(), in.fps_source = "--track file";
+    in.settings = j.value("settings", json());
+    in.input = j.value("input", json());
+  } catch (const json::exception& e) {
+    throw Error(ErrorKind::BadInput, path + " is not a tamper or estimate JSON with per-pair records: " + e.what());
+  }
+  if (fps_option > 0) in.fps = fps_option, in.fps_source = "--fps";
+  return in;
+}
 
 void run_tamper(TamperArgs& t) {
   EstimateArgs& a = t.m;
@@ -586,9 +651,15 @@ void run_tamper(TamperArgs& t) {
     throw Error(ErrorKind::Usage, "give --expected-alpha or --exposure, not both");
   if (!(t.params.threshold > 0)) throw Error(ErrorKind::Usage, "--threshold must be > 0");
   if (t.params.min_points < 2) throw Error(ErrorKind::Usage, "--min-points must be >= 2");
+  if (a.input.empty() == t.track_json.empty())
+    throw Error(ErrorKind::Usage, "give INPUT (a video or frame folder) or --track FILE.json, not both");
+  // Before any compute: a frame folder has no frame rate of its own.
+  if (t.exposure_s > 0 && a.fps <= 0 && !a.input.empty() && fs::is_directory(a.input))
+    throw Error(ErrorKind::Usage, "--exposure needs a frame rate: a frame folder has none; pass --fps F");
   if (!a.json_out.empty()) io::check_output_file(a.json_out);
   if (!t.plot.empty()) io::check_output_file(t.plot);
-  Measured run = measure(a, "tamper", true);
+  // The per-pair track: measured now, or read back from an earlier --json.
+  TrackInput run = t.track_json.empty() ? measured_track(a) : loaded_track(t.track_json, a.fps);
   std::optional<double> expected;
   std::string expected_source;
   if (t.expected_alpha > 0) {
@@ -602,17 +673,7 @@ void run_tamper(TamperArgs& t) {
       throw Error(ErrorKind::Usage, "--exposure " + fmt("%g", t.exposure_s) + " s at " + fmt("%.3f", *run.fps) +
                                         " fps is alpha " + fmt("%.3f", *expected) + " > 1: not a possible exposure");
   }
-  std::vector<est::TrackPoint> track;
-  for (size_t i = 0; i < run.recs.size(); ++i) {
-    const est::FrameRecord& r = run.recs[i];
-    est::TrackPoint q;
-    q.frame = r.frame;
-    q.alpha = r.alpha;
-    q.sd = r.alpha_sd;
-    q.still = run.still[i];
-    q.disagrees = r.motion_disagrees;
-    track.push_back(q);
-  }
+  const std::vector<est::TrackPoint>& track = run.track;
   const est::TamperReport rep = est::analyse_track(track, t.params, expected);
   const char* verdict = !rep.decided ? "cannot_decide" : rep.suspicious ? "suspicious" : "clean";
   std::cout << "verdict                    "
@@ -651,23 +712,18 @@ void run_tamper(TamperArgs& t) {
                       {"score", s.score},
                       {"why", s.why}});
     j["segments"] = segs;
-    json fr = json::array();
-    for (size_t i = 0; i < run.recs.size(); ++i) {
-      json e = frame_json(run.recs[i]);
-      e["still"] = bool(run.still[i]);
-      fr.push_back(e);
-    }
-    j["frames"] = fr;
+    j["frames"] = run.frames;
     j["fps"] = run.fps ? json(*run.fps) : json();
     j["settings"] = run.settings;
-    j["tamper_settings"] = {{"threshold", t.params.threshold}, {"min_points", t.params.min_points}};
-    j["input"] = {{"path", a.input}, {"width", run.info.width}, {"height", run.info.height}};
+    j["tamper_settings"] = {{"threshold", t.params.threshold}, {"min_points", t.params.min_points},
+                            {"track", t.track_json.empty() ? json() : json(t.track_json)}};
+    j["input"] = run.input;
     io::write_json(a.json_out, j);
   }
   if (!t.plot.empty()) {
     std::vector<int64_t> frames;
     std::vector<std::optional<double>> values;
-    for (const auto& r : run.recs) frames.push_back(r.frame), values.push_back(r.alpha);
+    for (const auto& q : track) frames.push_back(q.frame), values.push_back(q.alpha);
     std::vector<viz::TimelineSpan> spans;
     for (const auto& s : rep.segments) {
       viz::TimelineSpan sp;
@@ -757,7 +813,10 @@ SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
   t->m.aggregate = "frame";
   CLI::App* c = app.add_subcommand(
       "tamper", "Find frame deletion, insertion, interpolation or duplication from the per-frame exposure fraction");
-  c->add_option("INPUT", t->m.input, "Video file, or a folder of frames (sorted by name)")->required();
+  c->add_option("INPUT", t->m.input, "Video file, or a folder of frames (sorted by name)");
+  c->add_option("--track", t->track_json,
+                "Instead of INPUT: analyse the per-pair records of an earlier tamper (or estimate) --json again, "
+                "without measuring (other --threshold, --min-points or reference)");
   c->add_option("--json", t->m.json_out, "Write the verdict, the segments and the per-frame track as JSON");
   c->add_option("--plot", t->plot, "Write a PNG of alpha over time with the flagged segments shaded");
   c->add_option("--expected-alpha", t->expected_alpha,

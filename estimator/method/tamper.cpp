@@ -26,42 +26,22 @@ double median_of(const std::vector<double>& v) { return *median(v); }  // v non-
 // The standard error of a median of n points of noise sigma (normal: sqrt(pi/2)).
 double median_se(double sigma, size_t n) { return 1.2533 * sigma / std::sqrt(double(std::max<size_t>(1, n))); }
 
-void split(const std::vector<double>& y, size_t a, size_t b, double sigma, double threshold, size_t min_points,
-           double min_step, std::vector<size_t>& out) {
-  if (b - a < 2 * min_points) return;
-  // Where: the split with the least absolute deviation from the two sides'
-  // medians (a median difference alone is flat over a range of splits).
-  // Whether: that difference in standard errors of the two medians.
-  double best_cost = 1e300, z = 0;
-  size_t at = 0;
-  for (size_t t = a + min_points; t + min_points <= b; ++t) {
-    const std::vector<double> l(y.begin() + long(a), y.begin() + long(t)), r(y.begin() + long(t), y.begin() + long(b));
-    const double ml = median_of(l), mr = median_of(r);
-    double cost = 0;
-    for (double v : l) cost += std::abs(v - ml);
-    for (double v : r) cost += std::abs(v - mr);
-    if (cost < best_cost) {
-      best_cost = cost;
-      at = t;
-      z = std::abs(ml - mr) / std::hypot(median_se(sigma, l.size()), median_se(sigma, r.size()));
-    }
-  }
-  if (z <= threshold) return;
-  // And a step where it splits: the medians of the (up to) 2 min_points
-  // estimates on either side of the split must differ as much. Tampering
-  // changes alpha' from one pair to the next; the scene drifting under a blur
-  // model whose bias depends on texture changes it gradually, which moves
-  // the two sides' medians apart without any step between neighbours.
-  const size_t w = std::min({2 * min_points, at - a, b - at});
-  const std::vector<double> ll(y.begin() + long(at - w), y.begin() + long(at)),
-      rr(y.begin() + long(at), y.begin() + long(at + w));
-  // The step must also be larger than min_step: a change no larger than
-  // what is called consistent cannot be tampering.
-  const double step = std::abs(median_of(ll) - median_of(rr));
-  if (step <= min_step || step / std::hypot(median_se(sigma, w), median_se(sigma, w)) <= threshold) return;
-  split(y, a, at, sigma, threshold, min_points, min_step, out);
-  out.push_back(at);
-  split(y, at, b, sigma, threshold, min_points, min_step, out);
+// The step at t: the medians of the (up to) w estimates on either side.
+struct Step {
+  double size = 0;  // |median right - median left|
+  double z = 0;     // size in standard errors of the difference of the two medians
+  double cost = 0;  // absolute deviation of the two windows from their medians (where in a plateau)
+};
+
+Step step_at(const std::vector<double>& y, size_t t, size_t w, double sigma) {
+  const std::vector<double> l(y.begin() + long(t - w), y.begin() + long(t)), r(y.begin() + long(t), y.begin() + long(t + w));
+  const double ml = median_of(l), mr = median_of(r);
+  Step s;
+  s.size = std::abs(mr - ml);
+  s.z = s.size / std::hypot(median_se(sigma, w), median_se(sigma, w));
+  for (double v : l) s.cost += std::abs(v - ml);
+  for (double v : r) s.cost += std::abs(v - mr);
+  return s;
 }
 
 // Labels of pairs that belong to no estimate segment.
@@ -106,8 +86,39 @@ std::string num(const char* f, double v) {
 
 std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points,
                                    double min_step) {
+  sigma = std::max(sigma, 1e-12);
+  const size_t n = y.size(), mp = size_t(std::max(1, min_points)), wmax = 2 * mp;
+  // Every candidate position: a window of at least min_points on each side.
+  std::vector<size_t> cand;
+  std::vector<Step> steps;
+  for (size_t t = mp; t + mp <= n; ++t) {
+    const size_t w = std::min({wmax, t, n - t});
+    const Step st = step_at(y, t, w, sigma);
+    if (st.z > threshold && st.size > min_step) cand.push_back(t), steps.push_back(st);
+  }
+  // Greedy, the largest step first. A step is seen from every window that
+  // straddles it (a plateau about min_points wide), so the change point is
+  // placed where the two windows fit their medians best among the
+  // candidates within min_points of the largest, and no other change point
+  // is taken within 2 min_points of it.
+  std::vector<bool> used(cand.size(), false);
   std::vector<size_t> out;
-  split(y, 0, y.size(), std::max(sigma, 1e-12), threshold, size_t(std::max(1, min_points)), min_step, out);
+  for (;;) {
+    size_t best = cand.size();
+    for (size_t i = 0; i < cand.size(); ++i)
+      if (!used[i] && (best == cand.size() || steps[i].size > steps[best].size)) best = i;
+    if (best == cand.size()) break;
+    size_t at = best;
+    for (size_t i = 0; i < cand.size(); ++i)
+      if (!used[i] && (cand[i] > cand[best] ? cand[i] - cand[best] : cand[best] - cand[i]) < mp &&
+          steps[i].cost < steps[at].cost)
+        at = i;
+    out.push_back(cand[at]);
+    for (size_t i = 0; i < cand.size(); ++i)
+      if ((cand[i] > cand[at] ? cand[i] - cand[at] : cand[at] - cand[i]) < wmax) used[i] = true;
+    used[best] = true;
+  }
+  std::sort(out.begin(), out.end());
   return out;
 }
 

@@ -10,14 +10,16 @@
 //   1. the track: one point per frame pair, alpha_patch (or none) and its
 //      statistical sd (FrameRecord::alpha_sd), plus whether the pair is
 //      "still" (a repeated frame: no pixel moves);
-//   2. segmentation: binary segmentation of log alpha over the points with an
-//      estimate. A split is kept when the two sides' medians differ by more
-//      than `threshold` robust standard errors (the noise scale is the MAD of
-//      the first differences, so a step does not inflate it), both sides
-//      hold at least `min_points` estimates, and the 2 min_points estimates
-//      next to the split on either side differ as much (a step, not a slow
-//      drift of the blur model's bias with the scene), by more than
-//      `consistent_tol`; each side is split again;
+//   2. change points: steps of log alpha over the points with an estimate.
+//      At every position the medians of the (up to) 2 min_points estimates
+//      on either side are compared; a step is kept when they differ by more
+//      than `threshold` standard errors (the noise scale is the MAD of the
+//      first differences, so a step does not inflate it) and by more than
+//      `consistent_tol`, largest first, one per 2 min_points. Tampering is a
+//      step from one pair to the next; the blur model's bias drifting with
+//      the scene moves alpha slowly, with no step between neighbours, and a
+//      tampered middle segment is two steps (a global split into two sides
+//      can miss it: both sides' medians may equal the untampered alpha);
 //   3. runs of still pairs between moving ones are segments of their own, and
 //      so are runs of pairs where blur and motion disagree (a blended frame
 //      holds two copies of every edge: docs/RESULTS.md, "Forensics");
@@ -95,8 +97,8 @@ struct TamperReport {
 TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperParams& p = {},
                            std::optional<double> expected_alpha = std::nullopt);
 
-// The split points (indices into `y`, each the first index of a new part)
-// of binary segmentation on y with per-point noise sigma: exposed for tests.
+// The change points (indices into `y`, each the first index of a new part)
+// of step 2 on y with per-point noise sigma: exposed for tests.
 // min_step: the smallest step (in y) between the estimates next to a split.
 std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points,
                                    double min_step = 0);
