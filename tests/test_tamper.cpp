@@ -135,6 +135,32 @@ TEST(Tamper, InterpolationRaisesAlphaAndIsNamed) {
   EXPECT_NE(h->why.find("impossible"), std::string::npos) << h->why;
 }
 
+// 4x interpolation of alpha 0.36 is alpha' 1.44: every pixel's blur is
+// longer than its motion, the method keeps none, and the pairs have no
+// alpha. A run of such pairs is interpolation (impossible for a camera),
+// not a gap; single ones are not enough.
+TEST(Tamper, PairsWhoseBlurExceedsTheMotionAreInterpolation) {
+  auto t = planted(60, 0.36, 0.05, 51);
+  for (int i = 20; i < 30; ++i) {
+    t[size_t(i)].alpha.reset();
+    t[size_t(i)].blur_exceeds_motion = true;
+  }
+  t[45].alpha.reset();
+  t[45].blur_exceeds_motion = true;
+  const TamperReport r = analyse_track(t);
+  ASSERT_TRUE(r.suspicious) << r.why;
+  int flagged_segments = 0;
+  for (const auto& s : r.segments) {
+    if (s.kind == SegmentKind::Consistent) continue;
+    ++flagged_segments;
+    EXPECT_EQ(s.kind, SegmentKind::Interpolation) << s.why;
+    EXPECT_EQ(s.first, 20);
+    EXPECT_EQ(s.last, 29);
+    EXPECT_NE(s.why.find("impossible"), std::string::npos) << s.why;
+  }
+  EXPECT_EQ(flagged_segments, 1);
+}
+
 TEST(Tamper, WholeClipDeletionNeedsTheExpectedAlpha) {
   const auto t = planted(40, 0.36, 0.1, 31, 0, 40, 0.5);
   EXPECT_FALSE(analyse_track(t).suspicious);  // its own majority is the whole clip

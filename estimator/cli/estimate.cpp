@@ -597,8 +597,10 @@ TrackInput measured_track(EstimateArgs& a) {
     q.sd = r.alpha_sd;
     q.still = run.still[i];
     q.disagrees = r.motion_disagrees;
+    q.blur_exceeds_motion = est::blur_exceeds_motion(r);
     in.track.push_back(q);
     json e = frame_json(r);
+    e["blur_exceeds_motion"] = q.blur_exceeds_motion;
     e["still"] = bool(run.still[i]);
     in.frames.push_back(e);
   }
@@ -626,6 +628,7 @@ TrackInput loaded_track(const std::string& path, double fps_option) {
       if (!e.at("alpha_patch").is_null()) q.alpha = e.at("alpha_patch").get<double>();
       q.sd = e.value("alpha_sd", 0.0);
       q.still = e.value("still", false);
+      q.blur_exceeds_motion = e.value("blur_exceeds_motion", false);
       const json& mc = e.contains("motion_check") ? e.at("motion_check") : json();
       q.disagrees = mc.is_object() && mc.value("disagrees", false);
       in.track.push_back(q);

@@ -45,7 +45,7 @@ Step step_at(const std::vector<double>& y, size_t t, size_t w, double sigma) {
 }
 
 // Labels of pairs that belong to no estimate segment.
-constexpr int kStillLabel = -1, kMismatchLabel = -2;
+constexpr int kStillLabel = -1, kMismatchLabel = -2, kExceedLabel = -3;
 
 // fn(i, j) for every maximal run [i, j) of points whose `flag` is set.
 template <class Fn>
@@ -83,6 +83,13 @@ std::string num(const char* f, double v) {
 }
 
 }  // namespace
+
+bool blur_exceeds_motion(const FrameRecord& r) {
+  if (r.alpha || r.test_counts.size() < size_t(kPixelTests)) return false;
+  const int64_t longer = r.test_counts[size_t(PixelTest::BlurLongerThanFlow)];
+  const int64_t rest = r.test_counts[size_t(PixelTest::Valid)] + r.test_counts[size_t(PixelTest::AngleTooLarge)];
+  return longer > 0 && longer >= rest;
+}
 
 std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, double threshold, int min_points,
                                    double min_step) {
@@ -207,6 +214,11 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     if (int(j - i) >= p.min_mismatch_run)
       std::fill(label.begin() + long(i), label.begin() + long(j), kMismatchLabel);
   });
+  // Runs of pairs whose blur is longer than their motion.
+  for_each_run(track, &TrackPoint::blur_exceeds_motion, [&](size_t i, size_t j) {
+    if (int(j - i) >= p.min_mismatch_run)
+      std::fill(label.begin() + long(i), label.begin() + long(j), kExceedLabel);
+  });
   // Runs of equal labels are the segments.
   for (size_t i = 0; i < track.size();) {
     size_t j = i;
@@ -223,6 +235,11 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     } else if (label[i] == kMismatchLabel) {
       s.kind = SegmentKind::MotionMismatch;
       s.why = mismatch_why(s.points);
+    } else if (label[i] == kExceedLabel) {
+      s.kind = SegmentKind::Interpolation;  // alpha' > 1: no alpha to state
+      s.why = std::to_string(s.points) +
+              " frame pairs whose blur is longer than their motion: alpha' above 1, impossible for a camera; frames "
+              "interpolated or inserted";
     } else if (!v.empty()) {
       s.alpha = median_of(v);
       s.interval = bootstrap_median_interval(v);
@@ -271,7 +288,8 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   const double ref_se = ref_n ? median_se(sigma, ref_n) : 0.0;
   rep.decided = true;
   for (auto& s : rep.segments) {
-    if (s.kind == SegmentKind::Duplication || s.kind == SegmentKind::MotionMismatch) {
+    if (s.kind == SegmentKind::Duplication || s.kind == SegmentKind::MotionMismatch ||
+        (s.kind == SegmentKind::Interpolation && !s.alpha)) {
       s.score = double(s.points);
       continue;
     }

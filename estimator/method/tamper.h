@@ -22,7 +22,10 @@
 //      can miss it: both sides' medians may equal the untampered alpha);
 //   3. runs of still pairs between moving ones are segments of their own, and
 //      so are runs of pairs where blur and motion disagree (a blended frame
-//      holds two copies of every edge: docs/RESULTS.md, "Forensics");
+//      holds two copies of every edge: docs/RESULTS.md, "Forensics") and
+//      runs of pairs without alpha whose blur is longer than their motion
+//      (alpha' > 1: 4x interpolation of alpha 0.36 reads so; the method
+//      keeps |K| <= |f| only, so it has no alpha there to compare);
 //   4. each segment is compared with the reference alpha (the user's, or the
 //      majority segment's: the one with the most estimates) and classified.
 #pragma once
@@ -40,7 +43,12 @@ struct TrackPoint {
   double sd = 0;                 // its statistical sd (0: unknown)
   bool still = false;            // the pair does not move at all (a repeated frame)
   bool disagrees = false;        // blur and motion disagree (FrameRecord::motion_disagrees)
+  bool blur_exceeds_motion = false;  // no alpha: the blur is longer than the motion (blur_exceeds_motion())
 };
+
+// A pair without alpha whose blur is longer than its motion: of its pixels
+// with |f| > 1 and |K| > 1, at least half fail only |K| <= |f|.
+bool blur_exceeds_motion(const FrameRecord& r);
 
 enum class SegmentKind {
   Consistent,     // alpha' agrees with the reference
