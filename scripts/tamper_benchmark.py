@@ -12,6 +12,7 @@ Kinds, each tampered over a middle segment of 20 output pairs with at
 least 19 untampered pairs on either side:
   delete2, delete3  synth --delete-factor k over output frames 20-40
   blend2            2x interpolation by frame blending of rendered frames 20-30
+  blend4            4x by blending, rendered frames 20-25
   warp2             2x interpolation by warping along the project's RAFT flow
   warp4             4x by warping, rendered frames 20-25
   duplicate         every second rendered frame repeated in frames 20-40
@@ -39,6 +40,8 @@ KINDS = {
     "delete3": (["--delete-factor", "3", "--delete-from", "20", "--delete-to", "40"], 60),
     "blend2": (["--interpolate", "2", "--interpolate-method", "blend", "--interpolate-from", "20",
                 "--interpolate-to", "30"], 60),
+    "blend4": (["--interpolate", "4", "--interpolate-method", "blend", "--interpolate-from", "20",
+                "--interpolate-to", "25"], 45),
     "warp2": (["--interpolate", "2", "--interpolate-method", "warp", "--interpolate-from", "20",
                "--interpolate-to", "30"], 60),
     "warp4": (["--interpolate", "4", "--interpolate-method", "warp", "--interpolate-from", "20",
@@ -46,6 +49,9 @@ KINDS = {
     "duplicate": (["--duplicate", "2", "--duplicate-from", "20", "--duplicate-to", "40"], 60),
     "control": ([], 60),
 }
+# Seeds per kind (fixed, so adding a kind changes no other clip).
+SEED_BASE = {"delete2": 100, "delete3": 200, "blend2": 300, "warp2": 400, "warp4": 500, "duplicate": 600,
+             "blend4": 700}
 # The segment kinds tamper may rightly give for each true kind.
 RIGHT_KIND = {"deletion": {"deletion"}, "interpolation": {"interpolation", "motion_mismatch"},
               "duplicate": {"duplication"}}
@@ -106,7 +112,7 @@ def main():
         extra, frames = KINDS[kind]
         n = a.controls if kind == "control" else a.seeds
         for i in range(n):
-            seed = 1000 + i if kind == "control" else 100 * (list(KINDS).index(kind) + 1) + i
+            seed = 1000 + i if kind == "control" else SEED_BASE[kind] + i
             rnd = random.Random(seed)
             alpha = rnd.choice([0.24, 0.36, 0.5])
             speed, ang = rnd.uniform(10, 14), rnd.uniform(0, 6.283185307)

@@ -229,7 +229,7 @@ TEST(Tamper, RunsOfPairsWhereBlurAndMotionDisagreeAreFlagged) {
 }
 
 TEST(Tamper, RatioNotNearOneOverKIsUnexplained) {
-  const TamperReport r = analyse_track(planted(60, 0.36, 0.05, 51, 20, 45, 0.72, 0));
+  const TamperReport r = analyse_track(planted(60, 0.36, 0.05, 51, 20, 45, 0.62, 0));
   const Segment* s = flagged(r);
   ASSERT_NE(s, nullptr) << r.why;
   EXPECT_EQ(s->kind, SegmentKind::Unexplained) << s->why;

@@ -26,6 +26,10 @@ double median_of(const std::vector<double>& v) { return *median(v); }  // v non-
 // The standard error of a median of n points of noise sigma (normal: sqrt(pi/2)).
 double median_se(double sigma, size_t n) { return 1.2533 * sigma / std::sqrt(double(std::max<size_t>(1, n))); }
 
+// A change point's step seen from half windows must be at least this share
+// of the step seen from full ones (a linear ramp gives 0.5, a step 1).
+constexpr double kSharpStep = 0.8;
+
 // The step at t: the medians of the (up to) w estimates on either side.
 struct Step {
   double size = 0;  // |median right - median left|
@@ -48,16 +52,29 @@ Step step_at(const std::vector<double>& y, size_t t, size_t w, double sigma) {
 constexpr int kStillLabel = -1, kMismatchLabel = -2, kExceedLabel = -3;
 
 // fn(i, j) for every maximal run [i, j) of points whose `flag` is set.
+// With gap = 1, flagged points separated by one unflagged point are one run
+// (fn then gets the run's extent and how many of its points are flagged):
+// a 2x blend alternates a pair that sees the two copies of every edge with
+// one that does not.
 template <class Fn>
-void for_each_run(const std::vector<TrackPoint>& t, bool TrackPoint::*flag, Fn fn) {
+void for_each_run(const std::vector<TrackPoint>& t, bool TrackPoint::*flag, Fn fn, size_t gap = 0) {
   for (size_t i = 0; i < t.size();) {
     if (!(t[i].*flag)) {
       ++i;
       continue;
     }
-    size_t j = i;
-    while (j < t.size() && t[j].*flag) ++j;
-    fn(i, j);
+    size_t j = i + 1, flagged = 1;
+    for (;;) {
+      size_t k = j;
+      while (k < t.size() && k - j < gap && !(t[k].*flag)) ++k;
+      if (k < t.size() && t[k].*flag) {
+        flagged += 1;
+        j = k + 1;
+      } else {
+        break;
+      }
+    }
+    fn(i, j, flagged);
     i = j;
   }
 }
@@ -101,7 +118,13 @@ std::vector<size_t> segment_points(const std::vector<double>& y, double sigma, d
   for (size_t t = mp; t + mp <= n; ++t) {
     const size_t w = std::min({wmax, t, n - t});
     const Step st = step_at(y, t, w, sigma);
-    if (st.z > threshold && st.size > min_step) cand.push_back(t), steps.push_back(st);
+    if (!(st.z > threshold && st.size > min_step)) continue;
+    // Sharp, not a ramp: the step seen from windows half as long is nearly
+    // as large. A step between neighbours is the same size from any window;
+    // a slope gives a step proportional to the window (half of it).
+    const Step half = step_at(y, t, std::max<size_t>(2, w / 2), sigma);
+    if (half.size < kSharpStep * st.size) continue;
+    cand.push_back(t), steps.push_back(st);
   }
   // Greedy, the largest step first. A step is seen from every window that
   // straddles it (a plateau about min_points wide), so the change point is
@@ -205,20 +228,24 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   }
   // Still runs between moving pairs (not at the very ends: a clip may start
   // or stop with the camera at rest).
-  for_each_run(track, &TrackPoint::still, [&](size_t i, size_t j) {
+  for_each_run(track, &TrackPoint::still, [&](size_t i, size_t j, size_t) {
     if (moving_somewhere && i > 0 && j < track.size() && int(j - i) >= p.min_still_run)
       std::fill(label.begin() + long(i), label.begin() + long(j), kStillLabel);
   });
   // Runs of pairs where blur and motion disagree, anywhere.
-  for_each_run(track, &TrackPoint::disagrees, [&](size_t i, size_t j) {
-    if (int(j - i) >= p.min_mismatch_run)
-      std::fill(label.begin() + long(i), label.begin() + long(j), kMismatchLabel);
-  });
+  for_each_run(
+      track, &TrackPoint::disagrees,
+      [&](size_t i, size_t j, size_t flagged) {
+        if (int(flagged) >= p.min_mismatch_run) std::fill(label.begin() + long(i), label.begin() + long(j), kMismatchLabel);
+      },
+      1);
   // Runs of pairs whose blur is longer than their motion.
-  for_each_run(track, &TrackPoint::blur_exceeds_motion, [&](size_t i, size_t j) {
-    if (int(j - i) >= p.min_mismatch_run)
-      std::fill(label.begin() + long(i), label.begin() + long(j), kExceedLabel);
-  });
+  for_each_run(
+      track, &TrackPoint::blur_exceeds_motion,
+      [&](size_t i, size_t j, size_t flagged) {
+        if (int(flagged) >= p.min_mismatch_run) std::fill(label.begin() + long(i), label.begin() + long(j), kExceedLabel);
+      },
+      1);
   // Runs of equal labels are the segments.
   for (size_t i = 0; i < track.size();) {
     size_t j = i;

@@ -79,12 +79,14 @@ struct TamperParams {
   double threshold = 5.0;        // split: median difference in robust standard errors
   int min_points = 4;            // estimates on each side of a split (and in a segment to classify it)
   double min_noise = 0.03;       // floor of the per-point noise of log alpha
-  // |log ratio| within which a segment is consistent (about +-28%), and the
-  // smallest step a change point needs: the flow-guided blur model's bias
-  // moves with the texture, by up to 0.3 in log alpha over 20 pairs of one
-  // untampered pan (docs/RESULTS.md, "Forensics"); the nearest tampering,
-  // deletion or interpolation by 2, is 0.69 away.
-  double consistent_tol = 0.25;
+  // |log ratio| within which a segment is consistent, and the smallest step
+  // a change point needs: half of log 2, so a segment is consistent when
+  // its alpha is nearer the reference than half or twice it (deletion or
+  // interpolation by 2, the nearest tampering). The flow-guided blur
+  // model's bias moves with the texture, by up to 0.6 in log alpha within
+  // one untampered pan (docs/RESULTS.md, "Forensics"), so a smaller
+  // tolerance calls texture tampering.
+  double consistent_tol = 0.35;
   double deletion_tol = 0.18;    // |log(ratio k)| within which a segment is deletion by k
   int max_factor = 8;
   int min_still_run = 1;         // still pairs in a row that make a duplication segment
