@@ -53,7 +53,7 @@ KINDS = {
 SEED_BASE = {"delete2": 100, "delete3": 200, "blend2": 300, "warp2": 400, "warp4": 500, "duplicate": 600,
              "blend4": 700}
 # The segment kinds tamper may rightly give for each true kind.
-RIGHT_KIND = {"deletion": {"deletion"}, "interpolation": {"interpolation", "motion_mismatch"},
+RIGHT_KIND = {"deletion": {"deletion"}, "interpolation": {"interpolation", "blur_motion_disagree"},
               "duplicate": {"duplication"}}
 
 
@@ -101,6 +101,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=8, help="clips per tampered kind")
     ap.add_argument("--controls", type=int, default=24, help="untampered clips")
     ap.add_argument("--kinds", default=",".join(KINDS))
+    ap.add_argument("--seed-offset", type=int, default=0,
+                    help="added to every seed: a fresh set of clips (the thresholds were set on offset 0)")
     ap.add_argument("--oracle", action="store_true", help="also measure with the exact blur (--blur-oracle)")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
@@ -112,7 +114,7 @@ def main():
         extra, frames = KINDS[kind]
         n = a.controls if kind == "control" else a.seeds
         for i in range(n):
-            seed = 1000 + i if kind == "control" else SEED_BASE[kind] + i
+            seed = a.seed_offset + (1000 + i if kind == "control" else SEED_BASE[kind] + i)
             rnd = random.Random(seed)
             alpha = rnd.choice([0.24, 0.36, 0.5])
             speed, ang = rnd.uniform(10, 14), rnd.uniform(0, 6.283185307)
@@ -146,8 +148,9 @@ def main():
                                          for s in rep.get("segments", [])]
             rows.append(row)
             print("%-12s a=%.2f %s" % (row["clip"], alpha, "  ".join(
-                "%s: %s IoU %.2f%s" % (m, row[m]["verdict"], row[m]["iou"], "" if row[m]["kind_right"] else " (kind wrong)")
-                for m, _ in modes)), file=sys.stderr, flush=True)
+                "%s: %s" % (m, row[m]["verdict"]) + ("" if kind == "control" else " IoU %.2f%s" % (
+                    row[m]["iou"], "" if row[m]["kind_right"] else " (kind wrong)")) for m, _ in modes)),
+                  file=sys.stderr, flush=True)
     lines = ["| kind | clips | " + " | ".join(
         "%s: flagged | %s: IoU >= 0.7 | %s: right kind" % (m, m, m) for m, _ in modes) + " |",
         "| --- | --- | " + " | ".join("--- | --- | ---" for _ in modes) + " |"]

@@ -5,7 +5,9 @@ The paper's whole-clip forensic tables (Korcak & Matas, Tables 3 and 4) on
 generated clips: for alpha in {0.12, 0.24, 0.36} a clip of a textured
 photo, the same clip with frames deleted (synth --drop 2, --drop 3: the
 apparent alpha' should be alpha / k) and with every pair interpolated 2x by
-frame blending (synth --insert-blended 1: alpha' should rise), each measured
+frame blending (synth --insert-blended 1) and by warping along the project's
+RAFT flow (synth --interpolate 2 --interpolate-method warp): alpha' should
+rise, ideally to 2 alpha. Each clip is measured
 by `shutterscope estimate` with its defaults. Prints a markdown table.
 """
 import argparse
@@ -18,7 +20,9 @@ import tempfile
 
 ALPHAS = [0.12, 0.24, 0.36]
 VARIANTS = [("original", [], 1.0), ("deleted k=2", ["--drop", "2"], 0.5), ("deleted k=3", ["--drop", "3"], 1 / 3),
-            ("2x blended", ["--insert-blended", "1"], None)]
+            ("2x blended", ["--insert-blended", "1"], None),
+            ("2x warped", ["--interpolate", "2", "--interpolate-method", "warp", "--interpolate-from", "0",
+                           "--interpolate-to", "7"], None)]
 
 
 def main():
@@ -28,6 +32,7 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--markdown")
     ap.add_argument("--pan", type=float, nargs=2, default=[20.0, 6.0])
+    ap.add_argument("--weights", default="build/cache/raft-small.h5", help="RAFT weights (synth's warping)")
     a = ap.parse_args()
     tmp = a.out or tempfile.mkdtemp(prefix="tamper_tables_")
     os.makedirs(tmp, exist_ok=True)
@@ -37,7 +42,8 @@ def main():
             clip = os.path.join(tmp, "a%.2f_%s" % (alpha, name.replace(" ", "_").replace("=", "")))
             subprocess.run([a.shutterscope, "synth", clip, "--source", a.photo, "--width", "320", "--height", "240",
                             "--frames", "7", "--fps", "15", "--alpha", str(alpha), "--pan-x", str(a.pan[0]),
-                            "--pan-y", str(a.pan[1]), "--seed", "3", "--quiet"] + extra, check=True)
+                            "--pan-y", str(a.pan[1]), "--seed", "3", "--weights", a.weights, "--quiet"] + extra,
+                           check=True)
             js = clip + ".json"
             r = subprocess.run([a.shutterscope, "estimate", clip, "--fps", "15", "--quiet", "--json", js],
                                capture_output=True, text=True)
@@ -48,8 +54,8 @@ def main():
                          "interval": res.get("interval", {}).get("alpha")})
             print("%.2f %-12s -> %s" % (alpha, name, "%.4f" % est if est is not None else rows[-1]["verdict"]),
                   file=sys.stderr, flush=True)
-    lines = ["| alpha | original | deleted k=2 (alpha/2) | deleted k=3 (alpha/3) | 2x blended |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = ["| alpha | original | deleted k=2 (alpha/2) | deleted k=3 (alpha/3) | 2x blended | 2x warped |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for alpha in ALPHAS:
         cells = []
         for name, _, factor in VARIANTS:

@@ -29,6 +29,7 @@
 #include "estimator/viz/blur_viz.h"
 #include "estimator/cli/cli.h"
 #include "estimator/method/flow_guided.h"
+#include "estimator/input/blur_h5.h"
 #include "estimator/input/io.h"
 #include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
@@ -45,57 +46,6 @@ struct BlurArgs {
   int stride = est::FlowGuidedParams{}.stride;
   CommonOptions common;
 };
-
-void put_attr(hid_t loc, const std::string& key, const std::string& value) {
-  nn::h5::Id t{H5Tcopy(H5T_C_S1), H5Tclose};
-  H5Tset_size(t.id, std::max<std::size_t>(1, value.size()));
-  H5Tset_strpad(t.id, H5T_STR_NULLTERM);
-  nn::h5::Id sp{H5Screate(H5S_SCALAR), H5Sclose};
-  nn::h5::Id a{H5Acreate2(loc, key.c_str(), t.id, sp.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
-  if (a.id < 0 || H5Awrite(a.id, t.id, value.c_str()) < 0)
-    throw Error(ErrorKind::OutputFailed, "cannot write attribute " + key);
-}
-
-void put_dataset(hid_t f, const char* name, const std::vector<hsize_t>& dims, const float* data) {
-  nn::h5::Id sp{H5Screate_simple(int(dims.size()), dims.data(), nullptr), H5Sclose};
-  nn::h5::Id d{H5Dcreate2(f, name, H5T_IEEE_F32LE, sp.id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose};
-  if (d.id < 0 || H5Dwrite(d.id, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
-    throw Error(ErrorKind::OutputFailed, std::string("cannot write dataset ") + name);
-}
-
-void write_blur_h5(const std::string& path, const models::BlurField& f, const nn::Tensor* length,
-                   const std::vector<std::pair<std::string, std::string>>& attrs) {
-  const int H = f.blur.h(), W = f.blur.w();
-  std::vector<float> hw2(std::size_t(H) * W * 2);  // (H, W, 2): the layout readers expect
-  for (std::size_t i = 0; i < f.blur.plane(); ++i) {
-    hw2[2 * i] = f.blur.data()[i];
-    hw2[2 * i + 1] = f.blur.data()[f.blur.plane() + i];
-  }
-  io::write_atomically(path, [&](const std::string& tmp) {
-    H5E_auto2_t func;
-    void* data;
-    H5Eget_auto2(H5E_DEFAULT, &func, &data);
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
-    hid_t file = H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
-    if (file < 0) {
-      H5Eset_auto2(H5E_DEFAULT, func, data);
-      throw Error(ErrorKind::OutputFailed, "cannot create " + path);
-    }
-    try {
-      put_dataset(file, "blur", {hsize_t(H), hsize_t(W), 2}, hw2.data());
-      put_dataset(file, "confidence", {hsize_t(H), hsize_t(W)}, f.confidence.data());
-      if (length) put_dataset(file, "length", {hsize_t(H), hsize_t(W)}, length->data());
-      for (const auto& kv : attrs) put_attr(file, kv.first, kv.second);
-    } catch (...) {
-      H5Fclose(file);
-      H5Eset_auto2(H5E_DEFAULT, func, data);
-      throw;
-    }
-    const herr_t rc = H5Fclose(file);
-    H5Eset_auto2(H5E_DEFAULT, func, data);
-    if (rc < 0) throw Error(ErrorKind::OutputFailed, "cannot write " + path);
-  });
-}
 
 // --direction DEG: a number of degrees, nothing else.
 double parse_degrees(const std::string& s) {
@@ -150,7 +100,7 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   const est::FlowGuidedField g = est::flow_guided_blur(img, dir, *model, p);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   models::BlurField f{g.blur, g.confidence};
-  write_blur_h5(a.out, f, &g.length,
+  io::write_blur_h5(a.out, f, &g.length,
                 {{"format", "shutterscope-blur"},
                  {"format_version", "1"},
                  {"image", a.img},
@@ -214,7 +164,7 @@ void run_blur(BlurArgs& a) {
   const models::BlurField f = model->blur(img);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  write_blur_h5(a.out, f, nullptr,
+  io::write_blur_h5(a.out, f, nullptr,
                 {{"format", "shutterscope-blur"},
                  {"format_version", "1"},
                  {"image", a.img},
