@@ -36,9 +36,7 @@ TEST(AlphaGate, ReducedBsdLikeSetWithTheDefaultBlurSource) {
   std::string why;
   const std::string raft = ss::test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;
-  const fs::path dir = fs::path(::testing::TempDir()) / "alpha_gate";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = ss::test::scratch_dir("alpha_gate");
   const std::string src = ss::test::source_dir();
   ASSERT_EQ(ss::test::run_command("cd " + src + " && CLIPS=2 FRAMES=4 EVAL=0 SHARED=" + shared + " BUILD_DIR=" +
                                   SS_BUILD_DIR + " bash scripts/make_bsd_like.sh " + (dir / "clips").string() +

@@ -22,10 +22,7 @@ using ss::ErrorKind;
 class BlurCliGuided : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) /
-           ("blur_guided_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    dir_ = ss::test::scratch_dir("blur_guided");
     // A photo (opencv-doc's fruits.jpg, installed by scripts/setup.sh)
     // blurred along x by a 6 px box in linear light: its only motion blur
     // is horizontal. (The photo is among the training photos: this checks
@@ -127,7 +124,9 @@ TEST_F(BlurCliGuided, AlongAFlowFileEqualsTheSameDirection) {
   const auto& d = ss::test::GoldenFile::load(od).get("length").f32;
   for (size_t i = 0; i < a.size(); ++i) {
     ASSERT_EQ(std::isnan(a[i]), std::isnan(d[i])) << i;
-    if (!std::isnan(a[i])) ASSERT_NEAR(a[i], d[i], 1e-5) << i;
+    if (!std::isnan(a[i])) {
+      ASSERT_NEAR(a[i], d[i], 1e-5) << i;
+    }
   }
 }
 

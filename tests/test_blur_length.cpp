@@ -34,11 +34,7 @@ class BlurLengthGolden : public ::testing::TestWithParam<std::string> {
     std::string why;
     const std::string py = ss::test::torch_python(&why);
     if (py.empty()) GTEST_SKIP() << "no PyTorch reference: " << why;
-    std::string name = ::testing::UnitTest::GetInstance()->current_test_info()->name();
-    std::replace(name.begin(), name.end(), '/', '_');
-    dir_ = fs::path(::testing::TempDir()) / ("blurlength_" + name);
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    dir_ = ss::test::scratch_dir("blurlength");
     const std::string tool = py + " " + ss::test::source_dir() + "/weights-tools/blurlength/make_fixtures.py ";
     weights_ = shipped_weights();
     if (GetParam() != "shipped") {

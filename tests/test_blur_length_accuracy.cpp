@@ -45,9 +45,7 @@ TEST(BlurLengthAccuracy, HeldOutPhotosMeetTheLengthAndFalseBlurGates) {
     GTEST_SKIP() << "../shared/data/images/bsds500-test (the held-out photos) is absent";
   if (ss::test::run_command("/usr/bin/python3 -c 'import cv2, numpy, h5py' >/dev/null 2>&1") != 0)
     GTEST_SKIP() << "Debian's python3-opencv, python3-numpy or python3-h5py is not installed";
-  const fs::path dir = fs::path(::testing::TempDir()) / "blurlength_accuracy";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+  const fs::path dir = ss::test::scratch_dir("blurlength_accuracy");
   const std::string set = (dir / "eval.h5").string();
   ASSERT_EQ(ss::test::run_command("SHUTTERSCOPE_SHARED=" + shared + " /usr/bin/python3 " + ss::test::source_dir() +
                                   "/weights-tools/blurlength/make_eval_set.py " + set),

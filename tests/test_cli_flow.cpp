@@ -37,10 +37,7 @@ std::string slurp(const std::string& p) {
 class CliFlow : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::path(::testing::TempDir()) /
-           ("cli_flow_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    dir_ = test::scratch_dir("cli_flow");
     const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
     img1_ = (dir_ / "a.png").string();
     img2_ = (dir_ / "b.png").string();

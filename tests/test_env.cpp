@@ -1,6 +1,9 @@
 #include "tests/test_env.h"
 
+#include <gtest/gtest.h>
 #include <sys/stat.h>
+
+#include <algorithm>
 
 #include <cstdlib>
 #include <filesystem>
@@ -65,6 +68,17 @@ std::string official_raft_small_h5(std::string* why) {
     return "";
   }
   return h5;
+}
+
+std::string scratch_dir(const std::string& area) {
+  namespace fs = std::filesystem;
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::string name = std::string(info->test_suite_name()) + "." + info->name();
+  std::replace(name.begin(), name.end(), '/', '_');
+  const fs::path dir = fs::path(::testing::TempDir()) / area / name;
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir.string();
 }
 
 }  // namespace ss::test

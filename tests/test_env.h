@@ -25,5 +25,9 @@ std::string cli_path();
 // reason in *why when ../shared lacks it or the conversion fails.
 std::string official_raft_small_h5(std::string* why);
 bool file_exists(const std::string& path);
+// A fresh, empty folder of the running test's own: <TempDir>/<area>/<suite>.<test>
+// (parameters' '/' made '_'), removed and made again. Tests run in parallel
+// under ctest -j2, each in its own process, so no two share one.
+std::string scratch_dir(const std::string& area);
 
 }  // namespace ss::test

@@ -39,11 +39,7 @@ class RealFootage : public ::testing::Test {
     if (raft_.empty()) GTEST_SKIP() << why_;
     ASSERT_TRUE(ss::test::file_exists(kPhoto)) << kPhoto << " is missing: run scripts/setup.sh";
     ASSERT_EQ(ss::test::run_command("ffmpeg -version >/dev/null 2>&1"), 0) << "ffmpeg is missing: run scripts/setup.sh";
-    // Its own scratch folder: the tests run in parallel under ctest -j2.
-    dir_ = fs::path(::testing::TempDir()) / "real_footage" /
-           ::testing::UnitTest::GetInstance()->current_test_info()->name();
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    dir_ = ss::test::scratch_dir("real_footage");
   }
   void TearDown() override {
     if (!dir_.empty()) fs::remove_all(dir_);

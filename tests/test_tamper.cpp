@@ -269,9 +269,7 @@ class TamperCli : public ::testing::Test {
     raft_ = ss::test::official_raft_small_h5(&why_);
     if (raft_.empty()) GTEST_SKIP() << why_;
     ASSERT_TRUE(ss::test::file_exists(kPhoto)) << kPhoto << " is missing: run scripts/setup.sh";
-    dir_ = fs::path(::testing::TempDir()) / "tamper" / ::testing::UnitTest::GetInstance()->current_test_info()->name();
-    fs::remove_all(dir_);
-    fs::create_directories(dir_);
+    dir_ = ss::test::scratch_dir("tamper");
   }
   void TearDown() override {
     if (!dir_.empty()) fs::remove_all(dir_);

@@ -289,14 +289,18 @@ struct Measured {
   json settings;
 };
 
-// A pair in which nothing moves: the 99th percentile of |f| under 0.2 px
-// (RAFT on two identical frames gives a few thousandths of a pixel).
+// A pair in which nothing moves: the 99th percentile of |f| under 0.5 px.
+// RAFT on two identical frames gives a few thousandths of a pixel where
+// there is texture, but up to a few tenths over smooth sky: at 0.2 px, 6 of
+// the 10 repeated frames of one forensic benchmark clip were missed
+// (docs/RESULTS.md, "Forensics"). Real motion that tamper can use is over
+// 1 px.
 bool still_pair(const nn::Tensor& flow) {
   std::vector<float> m(flow.plane());
   for (size_t i = 0; i < m.size(); ++i) m[i] = std::hypot(flow.channel(0)[i], flow.channel(1)[i]);
   const size_t k = m.size() * 99 / 100;
   std::nth_element(m.begin(), m.begin() + long(k), m.end());
-  return std::isfinite(m[k]) && m[k] < 0.2f;
+  return std::isfinite(m[k]) && m[k] < 0.5f;
 }
 
 void check_method_options(EstimateArgs& a) {
