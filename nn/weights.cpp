@@ -104,36 +104,39 @@ std::string WeightStore::attr(const std::string& key, const std::string& fallbac
   return it == attrs_.end() ? fallback : it->second;
 }
 
-long WeightStore::attr_int(const std::string& key, long fallback) const {
-  auto it = attrs_.find(key);
-  if (it == attrs_.end()) return fallback;
-  // A value that is there but does not parse is a corrupt file, not a
-  // missing attribute: the fallback would let it pass a check.
+namespace {
+
+// An attribute's text as a whole number: a value that is there but does not
+// parse (or has trailing junk) is a corrupt file, not a missing attribute,
+// whose fallback would let it pass a check.
+template <class T, class Parse>
+T parse_whole(const std::string& key, const std::string& text, const char* what, Parse parse) {
   size_t used = 0;
-  long v = 0;
+  T v{};
   try {
-    v = std::stol(it->second, &used);
+    v = parse(text, &used);
   } catch (const std::exception&) {
     used = 0;
   }
-  if (used == 0 || used != it->second.size())
-    throw Error(ErrorKind::BadWeights, "weight file attribute " + key + "='" + it->second + "' is not an integer");
+  if (used == 0 || used != text.size())
+    throw Error(ErrorKind::BadWeights, "weight file attribute " + key + "='" + text + "' is not " + what);
   return v;
+}
+
+}  // namespace
+
+long WeightStore::attr_int(const std::string& key, long fallback) const {
+  auto it = attrs_.find(key);
+  if (it == attrs_.end()) return fallback;
+  return parse_whole<long>(key, it->second, "an integer",
+                           [](const std::string& s, size_t* used) { return std::stol(s, used); });
 }
 
 double WeightStore::attr_float(const std::string& key, double fallback) const {
   auto it = attrs_.find(key);
   if (it == attrs_.end()) return fallback;
-  size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(it->second, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used == 0 || used != it->second.size())
-    throw Error(ErrorKind::BadWeights, "weight file attribute " + key + "='" + it->second + "' is not a number");
-  return v;
+  return parse_whole<double>(key, it->second, "a number",
+                             [](const std::string& s, size_t* used) { return std::stod(s, used); });
 }
 
 void WeightStore::validate(const std::string& model, const std::string& variant, const Manifest& manifest) const {

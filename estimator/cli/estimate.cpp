@@ -65,11 +65,11 @@ struct EstimateArgs {
 
 // What the report says about a weight file. The file was loaded and
 // validated before any compute, so reading its attributes again cannot fail
-// on a real file; the blur oracle has none ("synth-truth").
+// on a real file; the blur oracle has none (est::kOracleWeights).
 json weight_identity(const std::string& path, const std::string& role) {
   json j;
   j["role"] = role;
-  if (path == "synth-truth") {
+  if (path == est::kOracleWeights) {
     j["path"] = json();
     j["model"] = path;
     return j;
@@ -328,10 +328,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   out.flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
   out.flow_model = models::load_flow_model(out.flow_w, a.flow.to_flow_options());
   if (a.blur_oracle) {
-    // No file is read; the oracle's pixels follow --blur's rules (flow-guided unless --blur paper).
-    auto truth = std::make_unique<est::TruthBlurModel>(est::load_synth_truth(a.input), a.sel);
-    out.blur = est::BlurSourceChoice{a.blur_source == "paper" ? "paper" : "flow-guided", "synth-truth",
-                                     std::make_unique<est::PaperBlurSource>(std::move(truth))};
+    out.blur = est::oracle_blur_source(a.blur_source, a.input, a.sel);  // no file is read
   } else {
     out.blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
   }

@@ -115,7 +115,7 @@ void run_eval(EvalArgs& a) {
   // The same source `estimate` would pick. With the oracle no file is read;
   // its cells follow --blur's rules (flow-guided unless --blur paper).
   const est::BlurSourceChoice chosen =
-      a.blur_oracle ? est::BlurSourceChoice{a.blur_source == "paper" ? "paper" : "flow-guided", "synth-truth", nullptr}
+      a.blur_oracle ? est::oracle_blur_source(a.blur_source, "", a.sel)
                     : est::resolve_blur_source(a.blur_source, a.blur_weights);
   const bool guided = chosen.kind == "flow-guided";
   for (auto& c : cells) {
@@ -166,15 +166,13 @@ void run_eval(EvalArgs& a) {
       auto src = est::open_input(clip.path, &info, a.sel);
       est::Progress progress(!a.common.quiet, info.expected_pairs,
                              "clip " + std::to_string(k + 1) + "/" + std::to_string(clips.size()));
-      std::unique_ptr<models::BlurModel> oracle;
-      std::unique_ptr<est::BlurSource> oracle_source;
+      est::BlurSourceChoice oracle;
       if (a.blur_oracle) {
         if (clip.truth_path.empty())
           throw Error(ErrorKind::BadInput, "--blur-oracle needs synth ground truth; " + clip.name + " has none");
-        oracle = std::make_unique<est::TruthBlurModel>(est::load_synth_truth(clip.path), a.sel);
-        oracle_source = std::make_unique<est::PaperBlurSource>(*oracle);
+        oracle = est::oracle_blur_source(a.blur_source, clip.path, a.sel);
       }
-      est::run_pairs(*src, a.sel, *flow, oracle_source ? *oracle_source : *blur.source, progress,
+      est::run_pairs(*src, a.sel, *flow, oracle.source ? *oracle.source : *blur.source, progress,
                      [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame), p.evidence); });
       if (!cpath.empty())
         io::write_atomically(cpath, [&](const std::string& tmp) {

@@ -20,6 +20,13 @@ TruthBlurModel::TruthBlurModel(const nlohmann::json& truth, const PairSelection&
     : truth_(truth), sel_(sel), renderer_(spec_from_truth(truth), dummy_source()) {
 }
 
+BlurSourceChoice oracle_blur_source(const std::string& requested, const std::string& clip, const PairSelection& sel) {
+  BlurSourceChoice c{requested == "paper" ? "paper" : "flow-guided", kOracleWeights, nullptr};
+  if (!clip.empty())
+    c.source = std::make_unique<PaperBlurSource>(std::make_unique<TruthBlurModel>(load_synth_truth(clip), sel));
+  return c;
+}
+
 nlohmann::json load_synth_truth(const std::string& clip) {
   namespace fs = std::filesystem;
   const fs::path p(clip);

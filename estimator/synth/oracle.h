@@ -5,6 +5,7 @@
 #pragma once
 #include <nlohmann/json.hpp>
 
+#include "estimator/method/pipeline.h"
 #include "estimator/synth/synth.h"
 #include "estimator/input/video.h"
 #include "models/interfaces.h"
@@ -15,6 +16,15 @@ namespace ss::est {
 // or X.json beside a video X.ext. Throws Error(BadInput) when there is none
 // or it does not parse.
 nlohmann::json load_synth_truth(const std::string& clip);
+
+// What a report names in place of the blur weight file when the oracle runs.
+inline constexpr const char* kOracleWeights = "synth-truth";
+
+// The oracle as estimate, tamper and eval use it: a blur source whose pixels
+// follow --blur's rules (`requested` "paper" gives the paper's, anything else
+// the flow-guided ones), weights kOracleWeights. With an empty `clip` only
+// the choice is returned (source null: eval keys its cache on it first).
+BlurSourceChoice oracle_blur_source(const std::string& requested, const std::string& clip, const PairSelection& sel);
 
 class TruthBlurModel : public models::BlurModel {
  public:
