@@ -86,7 +86,7 @@ void BM_Kernels_Conv(benchmark::State& st) {
       st.ResumeTiming();
     }
     const auto t0 = std::chrono::steady_clock::now();
-    conv2d_f32(p, in.data(), H, W, Activation::ReLU, out.data(), scratch.data());
+    conv2d_f32(p, in.data(), H, W, Activation::ReLU, out.data(), scratch.data(), scratch.size());
     benchmark::ClobberMemory();
     wall += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
@@ -158,7 +158,7 @@ void BM_Kernels_ConvGate(benchmark::State& st) {
   PackedConv2d p = conv2d_pack(s, w.data(), nullptr);
   std::vector<float> out(std::size_t(s.out_c) * H * W + 16), scratch(conv2d_scratch_floats(p, H, W) + 16);
   for (auto _ : st) {
-    conv2d_f32(p, in.data(), H, W, act, out.data(), scratch.data());
+    conv2d_f32(p, in.data(), H, W, act, out.data(), scratch.data(), scratch.size());
     benchmark::ClobberMemory();
   }
   const double flops = 2.0 * s.macs(H, W);

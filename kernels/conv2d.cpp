@@ -69,6 +69,7 @@ PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const f
   if (s.in_c <= 0 || s.out_c <= 0 || s.kh <= 0 || s.kw <= 0 || s.stride_h <= 0 || s.stride_w <= 0 || s.pad_h < 0 ||
       s.pad_w < 0)
     throw Error(ErrorKind::Internal, "conv2d_pack: invalid convolution shape");
+  if (!weight_oihw) throw Error(ErrorKind::Internal, "conv2d_pack: no weights");
   PackedConv2d p;
   p.shape = s;
   const std::size_t K = std::size_t(s.in_c) * s.kh * s.kw;
@@ -124,7 +125,12 @@ std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W) {
   return p.winograd ? kt.conv2d_winograd_scratch_floats(p.shape, H, W) : kt.conv2d_scratch_floats(p.shape, H, W);
 }
 
-void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch) {
+void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch,
+                std::size_t scratch_floats) {
+  // Both paths read the pack and the input size, so both check them.
+  if (p.weight_oihw.empty()) throw Error(ErrorKind::Internal, "conv2d_f32: layer was not packed with conv2d_pack");
+  if (H <= 0 || W <= 0 || p.shape.out_h(H) <= 0 || p.shape.out_w(W) <= 0)
+    throw Error(ErrorKind::BadInput, "conv2d_f32: input smaller than the kernel");
   if (reference_mode()) {
     conv2d_f32_ref(p.shape, in, H, W, p.weight_oihw.data(), p.bias.data(), act, out);
     return;
@@ -136,10 +142,11 @@ void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation
                                          " but the active ISA is " + isa_name(isa) + "; pack them again after set_isa()");
   const KernelTable& kt = kernel_table(p.isa);
   if (p.mr != kt.conv_mr) throw Error(ErrorKind::Internal, "conv2d_f32: packed tile rows do not match the kernel");
-  if (H <= 0 || W <= 0 || p.shape.out_h(H) <= 0 || p.shape.out_w(W) <= 0)
-    throw Error(ErrorKind::BadInput, "conv2d_f32: input smaller than the kernel");
-  if (!scratch && conv2d_scratch_floats(p, H, W) > 0)
-    throw Error(ErrorKind::Internal, "conv2d_f32: optimized path needs conv2d_scratch_floats() of scratch");
+  const std::size_t need = conv2d_scratch_floats(p, H, W);
+  if (!scratch || scratch_floats < need)
+    throw Error(ErrorKind::Internal, "conv2d_f32: scratch of " + std::to_string(scratch ? scratch_floats : 0) +
+                                         " floats, the optimized path needs conv2d_scratch_floats() = " +
+                                         std::to_string(need));
   if (p.winograd)
     kt.conv2d_winograd(p, in, H, W, act, out, scratch);
   else

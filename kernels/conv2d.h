@@ -85,7 +85,8 @@ class ScopedConvAlgo {
 // none across it.
 bool conv2d_winograd_eligible(const Conv2dShape& s);
 
-// Packs for active_isa().
+// Packs for active_isa(). A shape with a non-positive size, stride or a
+// negative padding, or a null weight pointer, is Error(Internal).
 PackedConv2d conv2d_pack(const Conv2dShape& s, const float* weight_oihw, const float* bias /* nullable */);
 
 // Floats of scratch the optimized kernel needs for an (H,W) input; the caller
@@ -102,7 +103,15 @@ std::size_t conv2d_scratch_floats(const PackedConv2d& p, int H, int W);
 // pack made before set_isa() must be made again), so a layout is never read
 // by another ISA's kernel and a lowered ISA is never silently ignored. `out`
 // may be a channel slice of a larger tensor (CHW slices are contiguous), which
-// is how models concatenate for free. scratch may be null only in reference mode.
-void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch);
+// is how models concatenate for free. `scratch` holds `scratch_floats` floats,
+// at least conv2d_scratch_floats(p, H, W); it may be null (and 0) only in
+// reference mode.
+//
+// Arguments are checked here, in both modes, and nowhere below (the ISA
+// copies trust them), as deconv2d_f32 does: an input smaller than the kernel
+// is Error(BadInput); an unpacked layer, a pack for another ISA or too little
+// scratch is Error(Internal).
+void conv2d_f32(const PackedConv2d& p, const float* in, int H, int W, Activation act, float* out, float* scratch,
+                std::size_t scratch_floats);
 
 }  // namespace ss::kernels

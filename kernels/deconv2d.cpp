@@ -28,7 +28,9 @@ void deconv2d_f32_ref(const Deconv2dShape& s, const float* in, int H, int W, con
 }
 
 PackedDeconv2d deconv2d_pack(const Deconv2dShape& s, const float* w) {
-  if (s.in_c <= 0 || s.out_c <= 0 || s.k <= 0 || s.stride <= 0) throw Error(ErrorKind::Internal, "deconv2d_pack: bad shape");
+  if (s.in_c <= 0 || s.out_c <= 0 || s.k <= 0 || s.stride <= 0)
+    throw Error(ErrorKind::Internal, "deconv2d_pack: invalid deconvolution shape");
+  if (!w) throw Error(ErrorKind::Internal, "deconv2d_pack: no weights");
   PackedDeconv2d p;
   p.shape = s;
   const int k = s.k, st = s.stride;
@@ -85,6 +87,16 @@ struct DeconvScratch {
   std::size_t total() const { return band_in + gemm_out + gemm; }
 };
 
+// The GEMM's scratch for bands of `rows` GEMM input rows and, when `total`
+// is not a multiple of it, the shorter last band: the conv's scratch is not
+// monotonic in the input size (its chunking balances the pixel columns over
+// the threads), so the last band may need more than a full one.
+std::size_t band_gemm_scratch(const PackedConv2d& gemm, int rows, int total, int extra_rows, int W) {
+  std::size_t need = conv2d_scratch_floats(gemm, rows + extra_rows, W);
+  if (const int last = total % rows) need = std::max(need, conv2d_scratch_floats(gemm, last + extra_rows, W));
+  return need;
+}
+
 DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
   const Deconv2dShape& s = p.shape;
   const std::size_t gemm_out_c = std::size_t(p.gemm.shape.out_c);
@@ -95,7 +107,7 @@ DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
     d.rows = band_rows(gemm_out_c, W + 1, H + 1);
     d.band_in = std::size_t(s.in_c) * (d.rows + 1) * W;
     d.gemm_out = gemm_out_c * d.rows * (W + 1);
-    d.gemm = conv2d_scratch_floats(p.gemm, d.rows + 1, W);
+    d.gemm = band_gemm_scratch(p.gemm, d.rows, H + 1, 1, W);
     return d;
   }
   d.rows = band_rows(gemm_out_c, W, H);
@@ -103,7 +115,7 @@ DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
   // (channel planes of a band are H*W apart in the input).
   d.band_in = d.rows < H ? std::size_t(s.in_c) * d.rows * W : 0;
   d.gemm_out = gemm_out_c * d.rows * W;
-  d.gemm = conv2d_scratch_floats(p.gemm, d.rows, W);
+  d.gemm = band_gemm_scratch(p.gemm, d.rows, H, 0, W);
   return d;
 }
 
@@ -112,7 +124,7 @@ DeconvScratch scratch_plan(const PackedDeconv2d& p, int H, int W) {
 // in one pass, interleaving the s phases px (every output element is
 // written exactly once, so the output needs no clearing).
 void deconv_phase_band(const PackedDeconv2d& p, const float* in, int H, int W, int b0, int rows, float* out,
-                       float* band_in, float* phases, float* gemm_scratch) {
+                       float* band_in, float* phases, float* gemm_scratch, std::size_t gemm_scratch_floats) {
   const Deconv2dShape& s = p.shape;
   const int st = s.stride, ss = st * st, Wb = W + 1, Wo = s.out_w(W), Ho = s.out_h(H);
   const std::size_t plane = std::size_t(rows + 1) * W;
@@ -126,7 +138,7 @@ void deconv_phase_band(const PackedDeconv2d& p, const float* in, int H, int W, i
       else
         std::memcpy(dst, in + (std::size_t(i) * H + iy) * W, sizeof(float) * W);
     }
-  conv2d_f32(p.gemm, band_in, rows + 1, W, Activation::None, phases, gemm_scratch);  // (out_c*s*s, rows, W+1)
+  conv2d_f32(p.gemm, band_in, rows + 1, W, Activation::None, phases, gemm_scratch, gemm_scratch_floats);  // (out_c*s*s, rows, W+1)
   const std::size_t pplane = std::size_t(rows) * Wb;
 #pragma omp parallel for schedule(static)
   for (int o = 0; o < s.out_c; ++o)
@@ -151,26 +163,32 @@ void deconv_phase_band(const PackedDeconv2d& p, const float* in, int H, int W, i
 }  // namespace
 
 std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W) {
+  if (H <= 0 || W <= 0) return 0;
   return scratch_plan(p, H, W).total();
 }
 
 void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float* out, float* scratch,
                   std::size_t scratch_floats) {
   const Deconv2dShape& s = p.shape;
+  // Both paths read the pack and the input size, so both check them.
+  if (p.weight_iokk.empty()) throw Error(ErrorKind::Internal, "deconv2d_f32: layer was not packed with deconv2d_pack");
+  if (H <= 0 || W <= 0) throw Error(ErrorKind::BadInput, "deconv2d_f32: empty input");
   if (reference_mode()) {
     deconv2d_f32_ref(s, in, H, W, p.weight_iokk.data(), out);
     return;
   }
   const DeconvScratch plan = scratch_plan(p, H, W);
   if (!scratch || scratch_floats < plan.total())
-    throw Error(ErrorKind::Internal, "deconv2d_f32: scratch smaller than deconv2d_scratch_floats()");
+    throw Error(ErrorKind::Internal, "deconv2d_f32: scratch of " + std::to_string(scratch ? scratch_floats : 0) +
+                                         " floats, the optimized path needs deconv2d_scratch_floats() = " +
+                                         std::to_string(plan.total()));
   const int Ho = s.out_h(H), Wo = s.out_w(W), k = s.k, st = s.stride, nb = plan.rows;
   float* band_in = scratch;                        // phase form (in_c, rows+1, W); taps form (in_c, rows, W)
   float* gemm_out = scratch + plan.band_in;        // phase form (out_c*s*s, rows, W+1); taps form (out_c*k*k, rows, W)
   float* gemm_scratch = gemm_out + plan.gemm_out;
   if (p.phase_form) {
     for (int b0 = 0; b0 <= H; b0 += nb)
-      deconv_phase_band(p, in, H, W, b0, std::min(nb, H + 1 - b0), out, band_in, gemm_out, gemm_scratch);
+      deconv_phase_band(p, in, H, W, b0, std::min(nb, H + 1 - b0), out, band_in, gemm_out, gemm_scratch, plan.gemm);
     return;
   }
   std::memset(out, 0, sizeof(float) * std::size_t(s.out_c) * Ho * Wo);
@@ -184,7 +202,7 @@ void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float*
         std::memcpy(band_in + i * n, in + (std::size_t(i) * H + r0) * W, n * sizeof(float));
       xb = band_in;
     }
-    conv2d_f32(p.gemm, xb, rows, W, Activation::None, gemm_out, gemm_scratch);  // (out_c*k*k, rows, W)
+    conv2d_f32(p.gemm, xb, rows, W, Activation::None, gemm_out, gemm_scratch, plan.gemm);  // (out_c*k*k, rows, W)
     // col2im: tap (o, ky, kx) of input pixel (iy, ix) lands at (s*iy+ky, s*ix+kx).
     // One output channel per thread: taps of one channel overlap (k > s), of
     // different channels never.

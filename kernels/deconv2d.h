@@ -47,16 +47,22 @@ struct PackedDeconv2d {
   PackedConv2d gemm;
 };
 
+// A non-positive size or stride, or a null weight pointer, is Error(Internal).
 PackedDeconv2d deconv2d_pack(const Deconv2dShape& s, const float* weight_iokk);
 
 // Floats of scratch deconv2d_f32 needs for an (H,W) input: one band's input
 // copy and GEMM output (phases or taps), plus the GEMM's scratch. It does not depend on the thread
-// count: bands run one after another, each using every thread.
+// count: bands run one after another, each using every thread. 0 for an empty input.
 std::size_t deconv2d_scratch_floats(const PackedDeconv2d& p, int H, int W);
 
-// Dispatches on kernel_path(); scratch may be null only in reference mode,
-// otherwise it must hold deconv2d_scratch_floats() floats. `out` is
-// overwritten.
+// Dispatches on kernel_path(); `scratch` holds `scratch_floats` floats, at
+// least deconv2d_scratch_floats(p, H, W); it may be null (and 0) only in
+// reference mode. `out` is overwritten.
+//
+// Arguments are checked here, in both modes, as conv2d_f32 checks its own:
+// an empty input is Error(BadInput); an unpacked layer or too little scratch
+// is Error(Internal). The GEMM inside is conv2d_f32, which checks the pack's
+// ISA.
 void deconv2d_f32(const PackedDeconv2d& p, const float* in, int H, int W, float* out, float* scratch,
                   std::size_t scratch_floats);
 

@@ -113,43 +113,42 @@ nn::Manifest BlurLength::manifest(const std::string& variant) {
 
 // The single list of buffers for a chunk of n patches; run once planning,
 // once carving (nn::ArenaPass), so plan and layout cannot disagree.
-void BlurLength::layout(nn::ArenaPass& al, int n) {
-  x_ = al.alloc_uninit({1, n * across_, kAlong});  // (1, n*across, 64)
-  out_.clear();
+BlurLength::Bufs BlurLength::layout(nn::ArenaPass& al, int n) const {
+  Bufs b;
+  b.x = al.alloc_uninit({1, n * across_, kAlong});  // (1, n*across, 64)
   std::size_t scratch = 0;
-  int h = x_.h(), w = x_.w();
+  int h = b.x.h(), w = b.x.w();
   for (const Layer& l : layers_) {
     scratch = std::max(scratch, l.conv.scratch_floats(h, w));
     h = l.conv.out_h(h);
     w = l.conv.out_w(w);
-    out_.push_back(al.alloc_uninit({l.conv.shape().out_c, h, w}));  // shapes in the header
+    b.out.push_back(al.alloc_uninit({l.conv.shape().out_c, h, w}));  // shapes in the header
   }
-  scratch_ = al.alloc_floats(scratch);
+  b.scratch = al.scratch(scratch);
+  return b;
 }
 
 void BlurLength::carve(int n) {
   if (n < 1 || n > kChunk) throw Error(ErrorKind::Internal, "BlurLength: chunk of " + std::to_string(n) + " patches");
   if (!planned_) {  // sized once, for the largest chunk
-    nn::ArenaPass planning;
-    layout(planning, kChunk);
-    arena_.reserve(planning.planned_bytes());
+    arena_.reserve(nn::planned_bytes([&](nn::ArenaPass& p) { layout(p, kChunk); }));
     planned_ = true;
   }
   arena_.release(0);
   nn::ArenaPass carving(arena_);
-  layout(carving, n);
+  b_ = layout(carving, n);
 }
 
 nn::Tensor BlurLength::logits(const float* patches, int n, std::map<std::string, nn::Tensor>* blobs) {
   carve(n);
-  if (patches != x_.data()) std::memcpy(x_.data(), patches, sizeof(float) * std::size_t(n) * across_ * kAlong);
+  if (patches != b_.x.data()) std::memcpy(b_.x.data(), patches, sizeof(float) * std::size_t(n) * across_ * kAlong);
   nn::ScopedStage st("blur length", flops_per_patch() * n);
-  const nn::Tensor* in = &x_;
+  const nn::Tensor* in = &b_.x;
   for (size_t i = 0; i < layers_.size(); ++i) {
     const Layer& l = layers_[i];
-    nn::Tensor& out = out_[i];
+    nn::Tensor& out = b_.out[i];
     l.conv.forward(in->data(), in->h(), in->w(), i + 1 < layers_.size() ? Activation::ReLU : Activation::None,
-                   out.data(), scratch_);
+                   out.data(), b_.scratch);
     if (blobs) {
       const int C = out.c(), w = out.w();
       nn::Tensor t = nn::Tensor::zeros({n * C, l.rows_per_patch, w});  // (n*C, h, w): PyTorch's (n, C, h, w)
@@ -161,10 +160,11 @@ nn::Tensor BlurLength::logits(const float* patches, int n, std::map<std::string,
     }
     in = &out;
   }
-  if (out_.back().h() != n || out_.back().w() != 1)
-    throw Error(ErrorKind::Internal, "BlurLength: logits " + out_.back().shape().str() + " for " + std::to_string(n) +
+  const nn::Tensor& last = b_.out.back();  // (41, n, 1)
+  if (last.h() != n || last.w() != 1)
+    throw Error(ErrorKind::Internal, "BlurLength: logits " + last.shape().str() + " for " + std::to_string(n) +
                                          " patches");
-  return out_.back().reshaped({kBins, n, 1});
+  return last.reshaped({kBins, n, 1});
 }
 
 void BlurLength::decode(const float* lg, std::size_t stride, LengthEstimate& e) {
@@ -200,10 +200,10 @@ void BlurLength::measure(const float* grey, int H, int W, const kernels::Oriente
     carve(n);  // the patches are resampled straight into the net's input
     {
       nn::ScopedStage st("resample");
-      kernels::resample_along_f32(grey, H, W, part, x_.data());
-      kernels::normalise_patches_f32(x_.data(), n, across_ * kAlong, kNormEps, contrast.data());
+      kernels::resample_along_f32(grey, H, W, part, b_.x.data());
+      kernels::normalise_patches_f32(b_.x.data(), n, across_ * kAlong, kNormEps, contrast.data());
     }
-    const nn::Tensor lg = logits(x_.data(), n);  // (41, n, 1)
+    const nn::Tensor lg = logits(b_.x.data(), n);  // (41, n, 1)
     for (int i = 0; i < n; ++i) {
       decode(lg.data() + i, std::size_t(n), out[s + i]);
       out[s + i].contrast = contrast[i];
@@ -214,20 +214,14 @@ void BlurLength::measure(const float* grey, int H, int W, const kernels::Oriente
 double BlurLength::flops_per_patch() const {
   // PyTorch's shapes (one patch): the valid rows only.
   double f = 0;
-  int h = across_, w = kAlong;
+  int w = kAlong;
   for (const Layer& l : layers_) {
     const int ho = l.rows_per_patch, wo = l.conv.out_w(w);
     const auto& s = l.conv.shape();
     f += 2.0 * s.out_c * s.in_c * s.kh * s.kw * ho * wo;
-    h = ho;
     w = wo;
   }
   return f;
-}
-
-std::unique_ptr<BlurLengthModel> load_blur_length_model(const std::string& weights_h5) {
-  const nn::WeightStore ws = nn::WeightStore::load(weights_h5);
-  return std::make_unique<BlurLength>(ws);
 }
 
 }  // namespace ss::models

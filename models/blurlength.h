@@ -80,15 +80,20 @@ class BlurLength : public BlurLengthModel {
     int patch_stride;     // output rows between two patches
   };
   static std::vector<Layer> make_layers(const std::string& variant);
-  void layout(nn::ArenaPass& al, int n);
-  void carve(int n);  // plans once, then lays out a chunk of n in the arena
+  // Every buffer of one chunk of n patches.
+  struct Bufs {
+    nn::Tensor x;                  // (1, n*across, 64): the chunk's input
+    std::vector<nn::Tensor> out;   // each layer's output, shapes in the header
+    nn::Scratch scratch;           // the largest conv scratch of any layer
+  };
+  // The single list of buffers for a chunk of n, for a planning or a carving pass.
+  Bufs layout(nn::ArenaPass& al, int n) const;
+  void carve(int n);  // sizes the arena once (for kChunk), then lays out a chunk of n in it
 
   std::string variant_;
   int across_ = 0;
   std::vector<Layer> layers_;
-  nn::Tensor x_;                    // (1, n*across, 64): the chunk's input
-  std::vector<nn::Tensor> out_;     // each layer's output
-  float* scratch_ = nullptr;
+  Bufs b_;
   nn::Arena arena_;
   bool planned_ = false;
 };

@@ -1,5 +1,7 @@
+// The blur FCN, read top to bottom: layers and manifest, loading, the arena
+// layout of one window and the forward pass over it (models/blurnet.h draws
+// the net), then the whole-frame logits, the decoder and the tiled blur().
 #include "models/blurnet.h"
-
 
 #include <algorithm>
 #include <cmath>
@@ -12,6 +14,10 @@
 
 namespace ss::models {
 
+using kernels::Activation;
+using kernels::Conv2dShape;
+using kernels::Deconv2dShape;
+
 namespace {
 
 constexpr float kMeanB = 111.64f, kMeanG = 113.53f, kMeanR = 93.96f;
@@ -19,8 +25,6 @@ constexpr float kSkipScalePool3 = 0.01f, kSkipScalePool2 = 0.0001f;
 constexpr int kCropPool3 = 2, kCropPool2 = 4, kCropOut = 9;
 
 int pool_ceil(int n) { return (n + 1) / 2; }  // Caffe: ceil((n - 2) / 2) + 1
-
-std::vector<int64_t> shp(std::initializer_list<int64_t> l) { return std::vector<int64_t>(l); }
 
 std::vector<int> parse_widths(const std::string& s) {
   std::vector<int> out;
@@ -63,25 +67,46 @@ BlurNetSizes blurnet_sizes(int side) {
   return s;
 }
 
-nn::Manifest blurnet_manifest(const BlurNetConfig& c) {
-  const int64_t n = c.classes();
-  const int* w = c.widths;
-  nn::Manifest m = {
-      {"conv1.weight", shp({w[0], 3, 7, 7})},  {"conv1.bias", shp({w[0]})},
-      {"conv2.weight", shp({w[1], w[0], 5, 5})}, {"conv2.bias", shp({w[1]})},
-      {"conv3.weight", shp({w[2], w[1], 3, 3})}, {"conv3.bias", shp({w[2]})},
-      {"conv4.weight", shp({w[3], w[2], 3, 3})}, {"conv4.bias", shp({w[3]})},
-      {"conv5.weight", shp({w[4], w[3], 3, 3})}, {"conv5.bias", shp({w[4]})},
-      {"score_fr.weight", shp({n, w[4], 1, 1})}, {"score_fr.bias", shp({n})},
-      {"upscore2.weight", shp({n, n, 4, 4})},
-      {"score_pool3.weight", shp({n, w[2], 1, 1})}, {"score_pool3.bias", shp({n})},
-      {"upscore_pool3.weight", shp({n, n, 4, 4})},
-      {"score_pool2.weight", shp({n, w[1], 1, 1})}, {"score_pool2.bias", shp({n})},
-      {"upscore_pool2.weight", shp({n, n, 8, 8})},
-      {"classes.u", shp({int64_t(c.u_classes.size())})},
-      {"classes.v", shp({int64_t(c.v_classes.size())})},
-  };
+// Builds every layer from cfg_ (no weights yet); shared by manifest() and the
+// constructor so the two can never disagree.
+void BlurNet::init_layers() {
+  const int n = cfg_.classes();
+  const int* c = cfg_.widths;
+  const int k[5] = {7, 5, 3, 3, 3};
+  const int in_c[5] = {3, c[0], c[1], c[2], c[3]};
+  for (int i = 0; i < 5; ++i) {
+    const int pad = i == 0 ? 30 : 0;
+    conv_[i] = nn::Conv2d("conv" + std::to_string(i + 1), Conv2dShape::of(in_c[i], c[i], k[i], k[i], 1, 1, pad, pad));
+  }
+  score_fr_ = nn::Conv2d("score_fr", Conv2dShape::of(c[4], n, 1, 1));
+  score_pool3_ = nn::Conv2d("score_pool3", Conv2dShape::of(c[2], n, 1, 1));
+  score_pool2_ = nn::Conv2d("score_pool2", Conv2dShape::of(c[1], n, 1, 1));
+  upscore2_ = nn::Deconv2d("upscore2", Deconv2dShape{n, n, 4, 2});
+  upscore_pool3_ = nn::Deconv2d("upscore_pool3", Deconv2dShape{n, n, 4, 2});
+  upscore_pool2_ = nn::Deconv2d("upscore_pool2", Deconv2dShape{n, n, 8, 4});
+}
+
+// The layers' entries in the order they run, then the label tables (the
+// decoder's class values: data, not a layer).
+nn::Manifest BlurNet::layer_manifest() const {
+  nn::Manifest m;
+  for (const nn::Conv2d& c : conv_) c.manifest(m);
+  score_fr_.manifest(m);
+  upscore2_.manifest(m);
+  score_pool3_.manifest(m);
+  upscore_pool3_.manifest(m);
+  score_pool2_.manifest(m);
+  upscore_pool2_.manifest(m);
+  m.push_back({"classes.u", {int64_t(cfg_.u_classes.size())}});
+  m.push_back({"classes.v", {int64_t(cfg_.v_classes.size())}});
   return m;
+}
+
+nn::Manifest BlurNet::manifest(const BlurNetConfig& cfg) {
+  BlurNet net;
+  net.cfg_ = cfg;
+  net.init_layers();
+  return net.layer_manifest();
 }
 
 BlurNet::BlurNet(const nn::WeightStore& ws, const BlurOptions& opt) : opt_(opt) {
@@ -103,173 +128,161 @@ BlurNet::BlurNet(const nn::WeightStore& ws, const BlurOptions& opt) : opt_(opt) 
         throw Error(ErrorKind::BadWeights, std::string("label table ") + name + " is not strictly increasing");
     (name[8] == 'u' ? cfg_.u_classes : cfg_.v_classes) = t.data;
   }
-  ws.validate("blurnet", "", blurnet_manifest(cfg_));
+  init_layers();
+  ws.validate("blurnet", "", layer_manifest());
   name_ = "blurnet-" + ws.attr("variant", "unknown");
-
-  const int n = cfg_.classes();
-  const int* w = cfg_.widths;
-  const int ks[5] = {7, 5, 3, 3, 3};
-  const int in_c[5] = {3, w[0], w[1], w[2], w[3]};
-  for (int i = 0; i < 5; ++i) {
-    kernels::Conv2dShape s;
-    s.in_c = in_c[i];
-    s.out_c = w[i];
-    s.kh = s.kw = ks[i];
-    s.pad_h = s.pad_w = i == 0 ? 30 : 0;
-    const std::string p = "conv" + std::to_string(i + 1);
-    conv_[i] = kernels::conv2d_pack(s, ws.get(p + ".weight").data.data(), ws.get(p + ".bias").data.data());
-  }
-  auto score = [&](const std::string& p, int cin, float scale) {
-    kernels::Conv2dShape s;
-    s.in_c = cin;
-    s.out_c = n;
-    // Caffe scales the bottom blob; scaling the weights instead (bias untouched) is the same affine map.
-    std::vector<float> wt = ws.get(p + ".weight").data;
-    for (float& v : wt) v *= scale;
-    return kernels::conv2d_pack(s, wt.data(), ws.get(p + ".bias").data.data());
-  };
-  score_fr_ = score("score_fr", w[4], 1.f);
-  score_pool3_ = score("score_pool3", w[2], kSkipScalePool3);
-  score_pool2_ = score("score_pool2", w[1], kSkipScalePool2);
-  auto deconv = [&](const std::string& p, int k, int stride) {
-    kernels::Deconv2dShape s;
-    s.in_c = s.out_c = n;
-    s.k = k;
-    s.stride = stride;
-    return kernels::deconv2d_pack(s, ws.get(p + ".weight").data.data());
-  };
-  upscore2_ = deconv("upscore2", 4, 2);
-  upscore_pool3_ = deconv("upscore_pool3", 4, 2);
-  upscore_pool2_ = deconv("upscore_pool2", 8, 4);
+  for (nn::Conv2d& c : conv_) c.load(ws);
+  score_fr_.load(ws);
+  // Caffe scales the bottom blob of the skip scores; scaling the weights
+  // instead (bias untouched) is the same affine map.
+  score_pool3_.load_scaling_input(ws, kSkipScalePool3);
+  score_pool2_.load_scaling_input(ws, kSkipScalePool2);
+  upscore2_.load(ws);
+  upscore_pool3_.load(ws);
+  upscore_pool2_.load(ws);
 }
 
 double BlurNet::flops(int H, int W) const {
   const BlurNetSizes a = blurnet_sizes(H), b = blurnet_sizes(W);
   if (!a.valid || !b.valid) return 0;
-  double f = conv_[0].shape.macs(H, W) + conv_[1].shape.macs(a.pool1, b.pool1) +
-             conv_[2].shape.macs(a.pool2, b.pool2) + conv_[3].shape.macs(a.pool3, b.pool3) +
-             conv_[4].shape.macs(a.pool4, b.pool4) + score_fr_.shape.macs(a.conv5, b.conv5) +
-             score_pool3_.shape.macs(a.pool3, b.pool3) + score_pool2_.shape.macs(a.pool2, b.pool2) +
-             upscore2_.shape.macs(a.conv5, b.conv5) + upscore_pool3_.shape.macs(a.up2, b.up2) +
-             upscore_pool2_.shape.macs(a.up3, b.up3);
-  return 2 * f;
+  return conv_[0].flops(H, W) + conv_[1].flops(a.pool1, b.pool1) + conv_[2].flops(a.pool2, b.pool2) +
+         conv_[3].flops(a.pool3, b.pool3) + conv_[4].flops(a.pool4, b.pool4) + score_fr_.flops(a.conv5, b.conv5) +
+         score_pool3_.flops(a.pool3, b.pool3) + score_pool2_.flops(a.pool2, b.pool2) +
+         upscore2_.flops(a.conv5, b.conv5) + upscore_pool3_.flops(a.up2, b.up2) + upscore_pool2_.flops(a.up3, b.up3);
 }
 
-nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, int h, int w, nn::ArenaPass& mem,
-                            std::map<std::string, nn::Tensor>* blobs) {
+// ---------------------------------------------------------------------------
+// The arena layout of one window, then the forward pass over it.
+
+BlurNet::Bufs BlurNet::layout(nn::ArenaPass& al, int h, int w) const {
   const BlurNetSizes sh = blurnet_sizes(h), sw = blurnet_sizes(w);
   if (!sh.valid || !sw.valid) throw Error(ErrorKind::Internal, "blurnet forward on an invalid size");
   const int n = cfg_.classes();
   const int* c = cfg_.widths;
-  auto keep = [&](const char* name, const nn::Tensor& t) {
-    if (blobs && !mem.planning()) (*blobs)[name] = t.clone();
+  Bufs b;
+  b.x = al.alloc_uninit({3, h, w});
+  // conv_i, then its pooling: the pool is allocated below the conv output
+  // so the output and its scratch are released at once.
+  const int in_h[4] = {h, sh.pool1, sh.pool2, sh.pool3}, in_w[4] = {w, sw.pool1, sw.pool2, sw.pool3};
+  const int conv_h[4] = {sh.conv1, sh.conv2, sh.conv3, sh.conv4}, conv_w[4] = {sw.conv1, sw.conv2, sw.conv3, sw.conv4};
+  const int pool_h[4] = {sh.pool1, sh.pool2, sh.pool3, sh.pool4}, pool_w[4] = {sw.pool1, sw.pool2, sw.pool3, sw.pool4};
+  for (int i = 0; i < 4; ++i) {
+    b.pool[i] = al.alloc_uninit({c[i], pool_h[i], pool_w[i]});
+    const std::size_t m = al.mark();
+    b.conv[i] = al.alloc_uninit({c[i], conv_h[i], conv_w[i]});
+    b.conv_scratch[i] = al.scratch(conv_[i].scratch_floats(in_h[i], in_w[i]));
+    al.release(m);
+  }
+  b.score_fr = al.alloc_uninit({n, sh.conv5, sw.conv5});
+  {
+    const std::size_t m = al.mark();
+    b.conv[4] = al.alloc_uninit({c[4], sh.conv5, sw.conv5});
+    b.conv_scratch[4] = al.scratch(
+        std::max(conv_[4].scratch_floats(sh.pool4, sw.pool4), score_fr_.scratch_floats(sh.conv5, sw.conv5)));
+    al.release(m);
+  }
+  // An upscore and, after it, the skip score added into it.
+  const auto upscore = [&](const nn::Deconv2d& d, int ih, int iw, nn::Tensor& out, nn::Scratch& scratch) {
+    out = al.alloc_uninit({n, d.out_h(ih), d.out_w(iw)});
+    const std::size_t m = al.mark();
+    scratch = al.scratch(d.scratch_floats(ih, iw));
+    al.release(m);
+  };
+  const auto skip = [&](const nn::Conv2d& score, int ph, int pw, nn::Tensor& out, nn::Scratch& scratch) {
+    const std::size_t m = al.mark();
+    out = al.alloc_uninit({n, ph, pw});
+    scratch = al.scratch(score.scratch_floats(ph, pw));
+    al.release(m);
+  };
+  upscore(upscore2_, sh.conv5, sw.conv5, b.up2, b.up_scratch[0]);
+  skip(score_pool3_, sh.pool3, sw.pool3, b.score_pool3, b.skip_scratch[0]);
+  upscore(upscore_pool3_, sh.up2, sw.up2, b.up3, b.up_scratch[1]);
+  skip(score_pool2_, sh.pool2, sw.pool2, b.score_pool2, b.skip_scratch[1]);
+  upscore(upscore_pool2_, sh.up3, sw.up3, b.up4, b.up_scratch[2]);
+  return b;
+}
+
+std::size_t BlurNet::plan_bytes(int H, int W) const {
+  return nn::planned_bytes([&](nn::ArenaPass& p) { layout(p, H, W); });
+}
+
+nn::Tensor BlurNet::forward(const RgbImage& img, int y0, int x0, std::map<std::string, nn::Tensor>* blobs) const {
+  const Bufs& b = b_;
+  const int h = b.x.h(), w = b.x.w(), n = cfg_.classes();
+  const auto keep = [&](const char* name, const nn::Tensor& t) {
+    if (blobs) (*blobs)[name] = t.clone();
   };
 
-  nn::Tensor x = mem.alloc_uninit({3, h, w});  // (3,h,w) BGR - mean
-  if (!mem.planning()) {
+  // x (3, h, w): the window's BGR minus the training mean.
+  {
+    float* x = b.x.data();
     const std::size_t hw = std::size_t(h) * w;
 #pragma omp parallel for schedule(static)
     for (int y = 0; y < h; ++y) {
       const uint8_t* row = img.rgb.data() + (std::size_t(y0 + y) * img.width + x0) * 3;
       for (int xx = 0; xx < w; ++xx) {
         const std::size_t i = std::size_t(y) * w + xx;
-        x.data()[i] = float(row[3 * xx + 2]) - kMeanB;
-        x.data()[hw + i] = float(row[3 * xx + 1]) - kMeanG;
-        x.data()[2 * hw + i] = float(row[3 * xx + 0]) - kMeanR;
+        x[i] = float(row[3 * xx + 2]) - kMeanB;
+        x[hw + i] = float(row[3 * xx + 1]) - kMeanG;
+        x[2 * hw + i] = float(row[3 * xx + 0]) - kMeanR;
       }
     }
   }
 
-  // conv(i) + ReLU, then ceil-mode max pooling into a tensor allocated below
-  // the conv output, so the conv output and its scratch are released at once.
-  auto conv_pool = [&](int i, const nn::Tensor& in, int ih, int iw, int oh, int ow, int ph, int pw,
-                       const char* cname, const char* pname) {
-    nn::Tensor pooled = mem.alloc_uninit({c[i], ph, pw});  // (c_i, ph, pw)
-    const std::size_t m = mem.mark();
-    nn::Tensor out = mem.alloc_uninit({c[i], oh, ow});  // (c_i, oh, ow)
-    float* scr = mem.alloc_floats(kernels::conv2d_scratch_floats(conv_[i], ih, iw));
-    if (!mem.planning()) {
-      kernels::conv2d_f32(conv_[i], in.data(), ih, iw, kernels::Activation::ReLU, out.data(), scr);
-      kernels::max_pool2x2_ceil_f32(out.data(), c[i], oh, ow, pooled.data());
-    }
-    keep(cname, out);
-    keep(pname, pooled);
-    mem.release(m);
-    return pooled;
-  };
-  nn::Tensor pool1 = conv_pool(0, x, h, w, sh.conv1, sw.conv1, sh.pool1, sw.pool1, "conv1", "pool1");  // (c1, pool1 h, w)
-  nn::Tensor pool2 = conv_pool(1, pool1, sh.pool1, sw.pool1, sh.conv2, sw.conv2, sh.pool2, sw.pool2, "conv2", "pool2");  // (c2, pool2 h, w)
-  nn::Tensor pool3 = conv_pool(2, pool2, sh.pool2, sw.pool2, sh.conv3, sw.conv3, sh.pool3, sw.pool3, "conv3", "pool3");  // (c3, pool3 h, w)
-  nn::Tensor pool4 = conv_pool(3, pool3, sh.pool3, sw.pool3, sh.conv4, sw.conv4, sh.pool4, sw.pool4, "conv4", "pool4");  // (c4, pool4 h, w)
-
-  nn::Tensor score_fr = mem.alloc_uninit({n, sh.conv5, sw.conv5});  // (n, h5, w5)
-  {
-    const std::size_t m = mem.mark();
-    nn::Tensor conv5 = mem.alloc_uninit({c[4], sh.conv5, sw.conv5});  // (c5, h5, w5)
-    float* scr = mem.alloc_floats(std::max(kernels::conv2d_scratch_floats(conv_[4], sh.pool4, sw.pool4),
-                                     kernels::conv2d_scratch_floats(score_fr_, sh.conv5, sw.conv5)));
-    if (!mem.planning()) {
-      kernels::conv2d_f32(conv_[4], pool4.data(), sh.pool4, sw.pool4, kernels::Activation::ReLU, conv5.data(), scr);
-      kernels::conv2d_f32(score_fr_, conv5.data(), sh.conv5, sw.conv5, kernels::Activation::None, score_fr.data(),
-                          scr);
-    }
-    keep("conv5", conv5);
-    keep("score_fr", score_fr);
-    mem.release(m);
+  // conv1..conv4 + ReLU, each followed by ceil-mode 2x2/2 max pooling.
+  static const char* const kConvName[4] = {"conv1", "conv2", "conv3", "conv4"};
+  static const char* const kPoolName[4] = {"pool1", "pool2", "pool3", "pool4"};
+  const nn::Tensor* in = &b.x;
+  for (int i = 0; i < 4; ++i) {
+    const nn::Tensor& conv = b.conv[i];  // (c_i, conv_i h, w)
+    conv_[i].forward(in->data(), in->h(), in->w(), Activation::ReLU, conv.data(), b.conv_scratch[i]);
+    kernels::max_pool2x2_ceil_f32(conv.data(), conv.c(), conv.h(), conv.w(), b.pool[i].data());  // (c_i, pool_i h, w)
+    keep(kConvName[i], conv);
+    keep(kPoolName[i], b.pool[i]);
+    in = &b.pool[i];
   }
+  // conv5 + ReLU, score_fr: the coarsest class scores.
+  const nn::Tensor& conv5 = b.conv[4];  // (c5, h5, w5)
+  conv_[4].forward(b.pool[3].data(), b.pool[3].h(), b.pool[3].w(), Activation::ReLU, conv5.data(), b.conv_scratch[4]);
+  score_fr_.forward(conv5.data(), conv5.h(), conv5.w(), Activation::None, b.score_fr.data(),
+                    b.conv_scratch[4]);  // (n, h5, w5)
+  keep("conv5", conv5);
+  keep("score_fr", b.score_fr);
 
-  auto deconv = [&](const kernels::PackedDeconv2d& p, const nn::Tensor& in, int ih, int iw, int oh, int ow,
-                    const char* name) {
-    nn::Tensor out = mem.alloc_uninit({n, oh, ow});  // (n, oh, ow)
-    const std::size_t m = mem.mark();
-    const std::size_t sf = kernels::deconv2d_scratch_floats(p, ih, iw);
-    float* scr = mem.alloc_floats(sf);
-    if (!mem.planning()) kernels::deconv2d_f32(p, in.data(), ih, iw, out.data(), scr, sf);
-    keep(name, out);
-    mem.release(m);
-    return out;
-  };
-  // score(pool) cropped at `off` to the size of `acc`, added into acc.
-  auto skip = [&](const kernels::PackedConv2d& p, const nn::Tensor& pool, int ph, int pw, nn::Tensor& acc, int off,
-                  const char* sname, const char* cname, const char* fname) {
-    const std::size_t m = mem.mark();
-    nn::Tensor sc = mem.alloc_uninit({n, ph, pw});  // (n, ph, pw)
-    float* scr = mem.alloc_floats(kernels::conv2d_scratch_floats(p, ph, pw));
+  // acc += score(pool) cropped at `off` to acc's size: the FCN's skip join.
+  const auto skip = [&](const nn::Conv2d& score, const nn::Tensor& pool, const nn::Tensor& sc, nn::Scratch scratch,
+                        int off, const nn::Tensor& acc, const char* sname, const char* cname, const char* fname) {
+    score.forward(pool.data(), pool.h(), pool.w(), Activation::None, sc.data(), scratch);  // sc (n, pool h, w)
     const int ah = acc.h(), aw = acc.w();
-    if (!mem.planning()) {
-      kernels::conv2d_f32(p, pool.data(), ph, pw, kernels::Activation::None, sc.data(), scr);
-      if (blobs) {
-        keep(sname, sc);
-        nn::Tensor crop = nn::Tensor::zeros({n, ah, aw});  // (n, ah, aw)
-        for (int ci = 0; ci < n; ++ci)
-          for (int y = 0; y < ah; ++y)
-            std::memcpy(&crop.at(ci, y, 0), &sc.at(ci, y + off, off), sizeof(float) * aw);
-        (*blobs)[cname] = crop;
-      }
-#pragma omp parallel for schedule(static)
+    if (blobs) {
+      keep(sname, sc);
+      nn::Tensor crop = nn::Tensor::zeros({n, ah, aw});  // (n, ah, aw)
       for (int ci = 0; ci < n; ++ci)
-        for (int y = 0; y < ah; ++y) {
-          float* a = &acc.at(ci, y, 0);
-          const float* s = &sc.at(ci, y + off, off);
-          for (int xx = 0; xx < aw; ++xx) a[xx] += s[xx];
-        }
-      keep(fname, acc);
+        for (int y = 0; y < ah; ++y) std::memcpy(&crop.at(ci, y, 0), &sc.at(ci, y + off, off), sizeof(float) * aw);
+      (*blobs)[cname] = crop;
     }
-    mem.release(m);
+#pragma omp parallel for schedule(static)
+    for (int ci = 0; ci < n; ++ci)
+      for (int y = 0; y < ah; ++y) {
+        float* a = &acc.at(ci, y, 0);
+        const float* s = &sc.at(ci, y + off, off);
+        for (int xx = 0; xx < aw; ++xx) a[xx] += s[xx];
+      }
+    keep(fname, acc);
   };
 
-  nn::Tensor up2 = deconv(upscore2_, score_fr, sh.conv5, sw.conv5, sh.up2, sw.up2, "upscore2");  // (n, up2 h, w)
-  skip(score_pool3_, pool3, sh.pool3, sw.pool3, up2, kCropPool3, "score_pool3", "score_pool3c", "fuse_pool3");
-  nn::Tensor up3 = deconv(upscore_pool3_, up2, sh.up2, sw.up2, sh.up3, sw.up3, "upscore_pool3");  // (n, up3 h, w)
-  skip(score_pool2_, pool2, sh.pool2, sw.pool2, up3, kCropPool2, "score_pool2", "score_pool2c", "fuse_pool2");
-  return deconv(upscore_pool2_, up3, sh.up3, sw.up3, sh.up4, sw.up4, "upscore_pool2");
-}
-
-std::size_t BlurNet::plan_bytes(int H, int W) const {
-  nn::ArenaPass mem;
-  RgbImage none;
-  const_cast<BlurNet*>(this)->forward(none, 0, 0, H, W, mem, nullptr);
-  return mem.planned_bytes();
+  // Upsampling x2, x2, x4 with the pool3 and pool2 scores joined on the way.
+  upscore2_.forward(b.score_fr.data(), b.score_fr.h(), b.score_fr.w(), b.up2.data(), b.up_scratch[0]);  // (n, up2 h, w)
+  keep("upscore2", b.up2);
+  skip(score_pool3_, b.pool[2], b.score_pool3, b.skip_scratch[0], kCropPool3, b.up2, "score_pool3", "score_pool3c",
+       "fuse_pool3");
+  upscore_pool3_.forward(b.up2.data(), b.up2.h(), b.up2.w(), b.up3.data(), b.up_scratch[1]);  // (n, up3 h, w)
+  keep("upscore_pool3", b.up3);
+  skip(score_pool2_, b.pool[1], b.score_pool2, b.skip_scratch[1], kCropPool2, b.up3, "score_pool2", "score_pool2c",
+       "fuse_pool2");
+  upscore_pool2_.forward(b.up3.data(), b.up3.h(), b.up3.w(), b.up4.data(), b.up_scratch[2]);  // (n, up4 h, w)
+  keep("upscore_pool2", b.up4);
+  return b.up4;
 }
 
 static void check_image(const RgbImage& img) {
@@ -286,8 +299,9 @@ nn::Tensor BlurNet::logits(const RgbImage& img, std::map<std::string, nn::Tensor
   const int H = img.height, W = img.width, n = cfg_.classes();
   arena_.reset();
   arena_.reserve(plan_bytes(H, W));
-  nn::ArenaPass mem(arena_);
-  nn::Tensor up = forward(img, 0, 0, H, W, mem, blobs);  // (n, Hu, Wu)
+  nn::ArenaPass carving(arena_);
+  b_ = layout(carving, H, W);
+  nn::Tensor up = forward(img, 0, 0, blobs);  // (n, Hu, Wu)
   nn::Tensor out = nn::Tensor::zeros({n, H, W});         // (n, H, W)
   for (int c = 0; c < n; ++c)
     for (int y = 0; y < H; ++y) std::memcpy(&out.at(c, y, 0), &up.at(c, y + kCropOut, kCropOut), sizeof(float) * W);
@@ -368,18 +382,14 @@ BlurField BlurNet::blur(const RgbImage& img) {
   arena_.reserve(need);
   for (const Tile& t : tiles) {
     stage.add_flops(flops(t.h, t.w));
-    nn::ArenaPass mem(arena_);
-    nn::Tensor up = forward(img, t.y0, t.x0, t.h, t.w, mem, nullptr);  // (n, Hu, Wu)
+    nn::ArenaPass carving(arena_);
+    b_ = layout(carving, t.h, t.w);
+    nn::Tensor up = forward(img, t.y0, t.x0, nullptr);  // (n, Hu, Wu)
     decode(up.data(), up.h(), up.w(), kCropOut + (t.cy0 - t.y0), kCropOut + (t.cx0 - t.x0), cfg_.u_classes,
            cfg_.v_classes, opt_.decode, t.ch, t.cw, out.blur, out.confidence, t.cy0, t.cx0);
     arena_.release(0);
   }
   return out;
-}
-
-std::unique_ptr<BlurModel> load_blur_model(const std::string& weights_h5, const BlurOptions& opt) {
-  const nn::WeightStore ws = nn::WeightStore::load(weights_h5);
-  return std::make_unique<BlurNet>(ws, opt);
 }
 
 }  // namespace ss::models

@@ -14,10 +14,9 @@
 #include <string>
 #include <vector>
 
-#include "kernels/conv2d.h"
-#include "kernels/deconv2d.h"
 #include "models/interfaces.h"
 #include "nn/arena.h"
+#include "nn/layers.h"
 #include "nn/weights.h"
 
 namespace ss::models {
@@ -27,9 +26,6 @@ struct BlurNetConfig {
   std::vector<float> u_classes, v_classes;  // px
   int classes() const { return int(u_classes.size() + v_classes.size()); }
 };
-
-// Names and shapes every blurnet weight file must hold for this configuration.
-nn::Manifest blurnet_manifest(const BlurNetConfig& cfg);
 
 // Spatial sizes of every blob for an input side (one axis).
 struct BlurNetSizes {
@@ -49,7 +45,13 @@ class BlurNet : public BlurModel {
   static constexpr int kTileMargin = 64;
   static constexpr int kStride = 16;
 
+  // Reads the configuration (widths, label tables) from the file, validates
+  // the store against the manifest of that configuration (throws
+  // Error(BadWeights) listing every mismatch), then packs.
   BlurNet(const nn::WeightStore& ws, const BlurOptions& opt);
+
+  // Names and shapes every blurnet weight file of this configuration holds.
+  static nn::Manifest manifest(const BlurNetConfig& cfg);
 
   std::string name() const override { return name_; }
   BlurField blur(const RgbImage& img) override;
@@ -75,19 +77,45 @@ class BlurNet : public BlurModel {
   double flops(int H, int W) const;
 
  private:
-  // Runs the net on the (h, w) window at (y0, x0) of img inside the arena (or,
-  // with a planning pass, only counts the bytes it would take) and returns the
-  // uncropped upscore_pool2 (classes, Hu, Wu): input pixel (y, x) of the window
-  // is answered at (y + 9, x + 9).
-  nn::Tensor forward(const RgbImage& img, int y0, int x0, int h, int w, nn::ArenaPass& mem,
-                     std::map<std::string, nn::Tensor>* blobs);
+  BlurNet() = default;  // layers only, for manifest()
+  void init_layers();
+  nn::Manifest layer_manifest() const;
+
+  // Every buffer of one forward pass over an (h, w) window. Phases share
+  // bytes (mark/release in layout()): a conv output lives until its pooling
+  // (conv5 until score_fr), a skip score until it is added, a scratch block
+  // for its own layer only; x, the pools and the upscores live to the end.
+  struct Bufs {
+    nn::Tensor x;                     // (3, h, w) BGR - mean
+    nn::Tensor conv[5];               // conv_i + ReLU (c_i, conv_i h, w)
+    nn::Tensor pool[4];               // pool_i (c_i, ceil(conv_i h / 2), ceil(conv_i w / 2))
+    nn::Tensor score_fr;              // (classes, conv5 h, w)
+    nn::Tensor up2, up3, up4;         // upscore2, upscore_pool3, upscore_pool2 (classes, up h, w)
+    nn::Tensor score_pool3;           // (classes, pool3 h, w), cropped into up2
+    nn::Tensor score_pool2;           // (classes, pool2 h, w), cropped into up3
+    nn::Scratch conv_scratch[5];      // conv_i's (conv5's also serves score_fr)
+    nn::Scratch up_scratch[3];        // upscore2's, upscore_pool3's, upscore_pool2's
+    nn::Scratch skip_scratch[2];      // score_pool3's, score_pool2's
+  };
+  // The single list of buffers for an (h, w) window, for a planning or a
+  // carving pass.
+  Bufs layout(nn::ArenaPass& al, int h, int w) const;
+  // Runs the net on the window at (y0, x0) of img that b_ was laid out for
+  // and returns the uncropped upscore_pool2 (classes, Hu, Wu): input pixel
+  // (y, x) of the window is answered at (y + 9, x + 9).
+  nn::Tensor forward(const RgbImage& img, int y0, int x0, std::map<std::string, nn::Tensor>* blobs) const;
 
   BlurOptions opt_;
   BlurNetConfig cfg_;
   std::string name_;
-  kernels::PackedConv2d conv_[5], score_fr_, score_pool3_, score_pool2_;
-  kernels::PackedDeconv2d upscore2_, upscore_pool3_, upscore_pool2_;
+
+  // Layers (names as in the weight file: Caffe's layer names).
+  nn::Conv2d conv_[5];                                     // conv1..conv5, ReLU
+  nn::Conv2d score_fr_, score_pool3_, score_pool2_;        // 1x1 class scores
+  nn::Deconv2d upscore2_, upscore_pool3_, upscore_pool2_;  // x2, x2, x4 upsampling
+
   nn::Arena arena_;
+  Bufs b_;
 };
 
 }  // namespace ss::models

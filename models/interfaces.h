@@ -1,6 +1,7 @@
 // The small interface through which the estimator (and the CLI) see the
-// networks. Nothing above models/ includes a model's own header except the
-// factory functions here.
+// networks. Nothing above models/ includes a model's own header: they load
+// models through the factory functions at the end, which dispatch on the
+// weight file's `model` and `variant` attributes (models/registry.cpp).
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -30,10 +31,20 @@ struct FlowOptions {
 // which the network never saw in training. Callers check it up front.
 constexpr int kFlowMinSide = 16;
 
-class OpticalFlowModel {
+// Every network is one of the three interfaces below; this is what they share,
+// and what the registry builds.
+class Model {
  public:
-  virtual ~OpticalFlowModel() = default;
-  virtual std::string name() const = 0;  // "raft-small" | "raft-large"
+  virtual ~Model() = default;
+  virtual std::string name() const = 0;  // e.g. "raft-small", "blurnet-project-slim", "blurlength-v2"
+};
+
+// Which of the three interfaces a model implements.
+enum class ModelKind { OpticalFlow, Blur, BlurLength };
+
+class OpticalFlowModel : public Model {
+ public:
+  std::string name() const override = 0;  // "raft-small" | "raft-large"
   // Dense flow (2,H,W), u then v in pixels, with a(x) ~ b(x + f(x)).
   // warm_start, when non-empty, is a previous result (2,H,W) for the same size,
   // used as RAFT's flow_init (downsampled to 1/8 by the model).
@@ -53,10 +64,8 @@ struct BlurOptions {
   int tile = 0;  // 0: whole frame; else tile side in px (with overlap) to bound memory
 };
 
-class BlurModel {
+class BlurModel : public Model {
  public:
-  virtual ~BlurModel() = default;
-  virtual std::string name() const = 0;
   virtual BlurField blur(const RgbImage& img) = 0;
   virtual BlurOptions& options() = 0;
 };
@@ -70,10 +79,8 @@ struct LengthEstimate {
   float contrast = 0;    // std of the grey patch before normalisation (0..1)
 };
 
-class BlurLengthModel {
+class BlurLengthModel : public Model {
  public:
-  virtual ~BlurLengthModel() = default;
-  virtual std::string name() const = 0;
   virtual int across() const = 0;       // patch height, samples
   virtual int along() const = 0;        // patch width, samples (the direction)
   virtual float max_length() const = 0; // px, the last length bin
@@ -85,10 +92,26 @@ class BlurLengthModel {
 // Y = (0.299 R + 0.587 G + 0.114 B) / 255, the grey the length model reads.
 nn::Tensor grey_of(const RgbImage& img);  // (1,H,W)
 
-// Factories: read the weight file, validate it against the model's manifest
-// (throwing ss::Error(BadWeights) with every mismatch), pack the weights.
+// The options a model may take; each model reads its interface's part.
+struct ModelOptions {
+  FlowOptions flow;
+  BlurOptions blur;
+};
+
+// Factories: read the weight file, pick the registered model its `model`
+// and `variant` attributes name among those of `kind` (Error(BadWeights)
+// naming what was expected when there is none), which validates the file
+// against its manifest (throwing Error(BadWeights) with every mismatch) and
+// packs the weights.
+std::unique_ptr<Model> load_model(const std::string& weights_h5, ModelKind kind, const ModelOptions& opt = {});
 std::unique_ptr<OpticalFlowModel> load_flow_model(const std::string& weights_h5, const FlowOptions& opt = {});
 std::unique_ptr<BlurModel> load_blur_model(const std::string& weights_h5, const BlurOptions& opt = {});
 std::unique_ptr<BlurLengthModel> load_blur_length_model(const std::string& weights_h5);
+
+// The weight file name the weight search path looks for when none is given
+// (estimator/input/weights_locator.h): that of the first registered model
+// of `kind` whose variant is `variant` (any when empty). Error(Usage) when
+// there is none.
+std::string default_weights_file(ModelKind kind, const std::string& variant = "");
 
 }  // namespace ss::models

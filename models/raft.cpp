@@ -210,11 +210,11 @@ CorrMode Raft::corr_mode_for(int h, int w) const {
 //                  the heads' outputs computed after it.
 // Nothing in the update phase may be read before it is written in the same
 // iteration: the encoders overwrite those bytes on every frame pair.
-void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
+Raft::Bufs Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) const {
   const RaftConfig& c = cfg_;
   const int h = hp / 8, w = wp / 8, hd = c.hidden;
   const int gru_c = hd + c.context + c.motion_dim() + 2;
-  Bufs& b = b_;
+  Bufs b;
   // --- Persistent
   b.fmap1 = al.alloc(Shape{c.fnet_dim, h, w});
   b.fmap2 = al.alloc(Shape{c.fnet_dim, h, w});
@@ -240,7 +240,7 @@ void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
   b.img1 = al.alloc(Shape{3, hp, wp});
   b.img2 = al.alloc(Shape{3, hp, wp});
   const std::size_t enc_s = std::max(fnet_.scratch_floats(hp, wp), cnet_.scratch_floats(hp, wp));
-  b.enc_scratch = al.alloc_floats(std::max<std::size_t>(enc_s, 1));
+  b.enc_scratch = al.scratch(std::max<std::size_t>(enc_s, 1));
   al.release(phases);
 
   // --- Update phase: conv and lookup scratch, the largest need of any one
@@ -249,7 +249,7 @@ void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
   for (const nn::Conv2d* cv : run_convs())
     if (cv->defined()) s = std::max(s, cv->scratch_floats(h, w));
   if (mode == CorrMode::Alternate) s = std::max(s, kernels::corr_lookup_alt_scratch_floats(c.fnet_dim, h, w, c.radius));
-  b.scratch = al.alloc_floats(std::max<std::size_t>(s, 1));
+  b.scratch = al.scratch(std::max<std::size_t>(s, 1));
   const std::size_t before_gru_end = al.mark();
   // Written and read between the lookup and the GRU's blend.
   b.corr = al.alloc(Shape{c.corr_planes(), h, w});
@@ -263,17 +263,17 @@ void Raft::layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) {
   // Written and read after the blend.
   b.head = al.alloc(Shape{c.small ? 128 : 512, h, w});
   b.mask = c.small ? Tensor() : al.alloc(Shape{64 * 9, h, w});
+  return b;
 }
 
 void Raft::plan(int hp, int wp, CorrMode mode) {
   if (hp == hp_ && wp == wp_ && mode == planned_mode_) return;
-  nn::ArenaPass planning;
-  layout(planning, hp, wp, mode);
+  const std::size_t bytes = nn::planned_bytes([&](nn::ArenaPass& p) { layout(p, hp, wp, mode); });
   prev_fmap2_valid_ = false;  // a new layout: fmap2 is gone
   arena_.reset();
-  arena_.reserve(planning.planned_bytes());
+  arena_.reserve(bytes);
   nn::ArenaPass carving(arena_);
-  layout(carving, hp, wp, mode);
+  b_ = layout(carving, hp, wp, mode);
   hp_ = hp;
   wp_ = wp;
   planned_mode_ = mode;
@@ -484,7 +484,7 @@ void Raft::update_step(int k, bool last) {
   const int h = b.hx.h(), w = b.hx.w(), hd = c.hidden, cd = c.context, md = c.motion_dim();
   const std::size_t hw = std::size_t(h) * w;
   const bool need_up = last || bool(trace_);
-  float* scratch = b.scratch;
+  const nn::Scratch scratch = b.scratch;
   const auto name = [k](const char* what) { return "iter" + std::to_string(k) + "_" + what; };
 
   // --- Lookup ------------------------------------------------------------------
@@ -509,7 +509,7 @@ void Raft::update_step(int k, bool last) {
         f2.w[l] = w >> l;
       }
       kernels::corr_lookup_alt_f32(b.fmap1.data(), c.fnet_dim, h, w, f2, b.coords1.data(), c.radius, b.corr.data(),
-                                   scratch);
+                                   scratch.data);
     }
     // A level whose grid is empty has no taps inside: all its samples are 0.
     if (b.pyr_levels < c.levels)
@@ -596,14 +596,6 @@ void Raft::update_step(int k, bool last) {
       kernels::convex_upsample8_f32(b.flow_lr.data(), b.mask.data(), h, w, b.flow_up.data());
   }
   if (trace_) emit(name("flow_up"), b.flow_up);
-}
-
-// ---------------------------------------------------------------------------
-// Factory (models/interfaces.h)
-
-std::unique_ptr<OpticalFlowModel> load_flow_model(const std::string& weights_h5, const FlowOptions& opt) {
-  const nn::WeightStore ws = nn::WeightStore::load(weights_h5);
-  return std::make_unique<Raft>(ws, opt);
 }
 
 }  // namespace ss::models

@@ -112,8 +112,13 @@ class Raft : public OpticalFlowModel {
   template <class Self>
   static auto file_convs(Self& self);  // Self: Raft (to load) or const Raft
   std::vector<const nn::Conv2d*> run_convs() const;
+  struct Bufs;
+  // Sizes the arena for (hp, wp, mode) and carves b_ from it (no-op when
+  // already laid out for them).
   void plan(int hp, int wp, CorrMode mode);
-  void layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode);
+  // The single list of per-resolution buffers (raft.cpp), for a planning or
+  // a carving pass.
+  Bufs layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) const;
   void emit(const std::string& name, const nn::Tensor& t) const {
     if (trace_) trace_(name, t);
   }
@@ -166,8 +171,8 @@ class Raft : public OpticalFlowModel {
     nn::Tensor flow_lr;           // (2, h, w) coords1 - coords0
     nn::Tensor mask;              // (576, h, w) large only
     nn::Tensor flow_up;           // (2, Hp, Wp)
-    float* enc_scratch = nullptr;  // encoders' activations and conv scratch
-    float* scratch = nullptr;      // update-loop conv / lookup scratch
+    nn::Scratch enc_scratch;      // encoders' activations and conv scratch
+    nn::Scratch scratch;          // update-loop conv / lookup scratch
     int pyr_levels = 0;           // levels with a non-empty grid
   } b_;
 };

@@ -76,13 +76,13 @@ std::size_t ResidualBlock::scratch_floats(int h, int w) const {
   return b.used + conv;
 }
 
-void ResidualBlock::forward(const float* in, int h, int w, float* out, float* scratch) const {
+void ResidualBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
   const int ho = out_h(h), wo = out_w(w);
   const std::size_t n = std::size_t(planes_) * ho * wo;
   Bump b{scratch};
   float* y1 = b.take(n);                          // (planes, ho, wo)
   float* skip = has_down_ ? b.take(n) : nullptr;  // (planes, ho, wo)
-  float* cs = b.rest();
+  const nn::Scratch cs = b.rest();
   conv1_.forward(in, h, w, y1, cs);
   conv2_.forward(y1, ho, wo, out, cs);  // out (planes, ho, wo) = y
   if (has_down_) down_.forward(in, h, w, skip, cs);
@@ -136,13 +136,13 @@ std::size_t BottleneckBlock::scratch_floats(int h, int w) const {
   return b.used + conv;
 }
 
-void BottleneckBlock::forward(const float* in, int h, int w, float* out, float* scratch) const {
+void BottleneckBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
   const int ho = out_h(h), wo = out_w(w), q = planes_ / 4;
   Bump b{scratch};
   float* y1 = b.take(std::size_t(q) * h * w);                                  // (planes/4, h, w)
   float* y2 = b.take(std::size_t(q) * ho * wo);                                // (planes/4, ho, wo)
   float* skip = has_down_ ? b.take(std::size_t(planes_) * ho * wo) : nullptr;  // (planes, ho, wo)
-  float* cs = b.rest();
+  const nn::Scratch cs = b.rest();
   conv1_.forward(in, h, w, y1, cs);
   conv2_.forward(y1, h, w, y2, cs);
   conv3_.forward(y2, ho, wo, out, cs);  // out (planes, ho, wo) = y
@@ -236,7 +236,7 @@ std::size_t Encoder::scratch_floats(int h, int w) const {
   return b.used + sc;
 }
 
-void Encoder::forward(const float* in, int h, int w, float* out, float* scratch) const {
+void Encoder::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
   std::size_t act = std::size_t(stem_.out_c()) * stem_.out_h(h) * stem_.out_w(w);
   {
     int hh = stem_.out_h(h), ww = stem_.out_w(w);
@@ -249,7 +249,7 @@ void Encoder::forward(const float* in, int h, int w, float* out, float* scratch)
   Bump bump{scratch};
   float* a = bump.take(act);  // ping (C_l, h_l, w_l), the largest is (64|32, h/2, w/2)
   float* b = bump.take(act);  // pong
-  float* cs = bump.rest();
+  const nn::Scratch cs = bump.rest();
   stem_.forward(in, h, w, a, cs);
   h = stem_.out_h(h);
   w = stem_.out_w(w);

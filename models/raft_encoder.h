@@ -31,7 +31,7 @@ class ResidualBlock {
   double flops(int h, int w) const;
   std::size_t scratch_floats(int h, int w) const;
   void forward(const float* in /* (in_planes,h,w) */, int h, int w, float* out /* (planes,Ho,Wo) */,
-               float* scratch) const;
+               nn::Scratch scratch) const;
 
  private:
   int in_planes_ = 0, planes_ = 0, stride_ = 1;
@@ -54,7 +54,7 @@ class BottleneckBlock {
   int out_w(int w) const { return conv2_.out_w(w); }
   double flops(int h, int w) const;
   std::size_t scratch_floats(int h, int w) const;
-  void forward(const float* in, int h, int w, float* out, float* scratch) const;
+  void forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const;
 
  private:
   int in_planes_ = 0, planes_ = 0, stride_ = 1;
@@ -80,7 +80,7 @@ class Encoder {
   double flops(int h, int w) const;
   std::size_t scratch_floats(int h, int w) const;
   // in (3,h,w) normalised image -> out (output_dim, out_h, out_w).
-  void forward(const float* in, int h, int w, float* out, float* scratch) const;
+  void forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const;
 
  private:
   template <class F>

@@ -75,6 +75,8 @@ class ArenaPass {
   Tensor alloc(Shape s);         // zero-filled
   Tensor alloc_uninit(Shape s);  // contents undefined
   float* alloc_floats(std::size_t n);
+  // n floats of kernel scratch, with its size (data null when planning).
+  Scratch scratch(std::size_t n) { return {alloc_floats(n), n}; }
   std::size_t mark() const { return planning() ? planner_.mark() : arena_->mark(); }
   void release(std::size_t m) { planning() ? planner_.release(m) : arena_->release(m); }
   // What a planning pass reached: the arena size the layout needs.
@@ -84,5 +86,18 @@ class ArenaPass {
   Arena* arena_ = nullptr;
   ArenaPlanner planner_;
 };
+
+// The arena bytes a model's layout needs: `layout(pass)` run once on a
+// planning pass. Every model sizes its arena this way and then runs the same
+// layout on a carving pass (nn::ArenaPass(arena)), e.g.
+//   arena_.reserve(nn::planned_bytes([&](nn::ArenaPass& p) { layout(p, h, w); }));
+//   nn::ArenaPass carving(arena_);
+//   b_ = layout(carving, h, w);
+template <class Layout>
+std::size_t planned_bytes(Layout&& layout) {
+  ArenaPass planning;
+  layout(planning);
+  return planning.planned_bytes();
+}
 
 }  // namespace ss::nn

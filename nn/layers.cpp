@@ -119,13 +119,20 @@ void Conv2d::read_oihw(const WeightStore& ws, std::vector<float>& w, std::vector
   }
 }
 
-void Conv2d::load(const WeightStore& ws, float scale) {
+void Conv2d::load(const WeightStore& ws, float scale) { load_scaled(ws, scale, 1.f); }
+
+void Conv2d::load_scaling_input(const WeightStore& ws, float input_scale) { load_scaled(ws, 1.f, input_scale); }
+
+void Conv2d::load_scaled(const WeightStore& ws, float output_scale, float input_scale) {
   std::vector<float> w, b;  // (out_c,in_c,kh,kw), (out_c)
   read_oihw(ws, w, b);
-  if (scale != 1.f) {
-    for (float& v : w) v *= scale;
-    for (float& v : b) v *= scale;
+  if (output_scale != 1.f) {
+    for (float& v : w) v *= output_scale;
+    for (float& v : b) v *= output_scale;
   }
+  // conv(s * x) = (s * w) conv x + b: the bias stays.
+  if (input_scale != 1.f)
+    for (float& v : w) v *= input_scale;
   packed_ = kernels::conv2d_pack(shape_, w.data(), b.data());
 }
 
@@ -153,9 +160,9 @@ Conv2d Conv2d::fused(const std::vector<const Conv2d*>& parts, const WeightStore&
 
 std::size_t Conv2d::scratch_floats(int h, int w) const { return kernels::conv2d_scratch_floats(packed_, h, w); }
 
-void Conv2d::forward(const float* in, int h, int w, Activation act, float* out, float* scratch) const {
+void Conv2d::forward(const float* in, int h, int w, Activation act, float* out, Scratch scratch) const {
   if (packed_.weight_oihw.empty()) throw Error(ErrorKind::Internal, "Conv2d " + prefix_ + " used before load()");
-  kernels::conv2d_f32(packed_, in, h, w, act, out, scratch);
+  kernels::conv2d_f32(packed_, in, h, w, act, out, scratch.data, scratch.floats);
 }
 
 // ---------------------------------------------------------------------------
@@ -167,13 +174,36 @@ ConvNormReLU::ConvNormReLU(const std::string& conv_prefix, const std::string& no
       norm_(norm),
       relu_(relu) {}
 
-void ConvNormReLU::forward(const float* in, int h, int w, float* out, float* scratch) const {
+void ConvNormReLU::forward(const float* in, int h, int w, float* out, Scratch scratch) const {
   if (norm_ == Norm::Instance) {
     conv_.forward(in, h, w, Activation::None, out, scratch);
     instance_norm_inplace(out, conv_.shape().out_c, conv_.out_h(h), conv_.out_w(w), relu_);
   } else {
     conv_.forward(in, h, w, relu_ ? Activation::ReLU : Activation::None, out, scratch);
   }
+}
+
+// ---------------------------------------------------------------------------
+// Deconv2d
+
+Deconv2d::Deconv2d(std::string prefix, kernels::Deconv2dShape shape) : prefix_(std::move(prefix)), shape_(shape) {}
+
+void Deconv2d::manifest(Manifest& m) const {
+  const kernels::Deconv2dShape& s = shape_;
+  m.push_back({prefix_ + ".weight", {s.in_c, s.out_c, s.k, s.k}});
+}
+
+void Deconv2d::load(const WeightStore& ws) {
+  const kernels::Deconv2dShape& s = shape_;
+  const std::vector<float>& w = ws.get(prefix_ + ".weight").data;  // (in_c, out_c, k, k)
+  if (w.size() != std::size_t(s.in_c) * s.out_c * s.k * s.k)
+    throw Error(ErrorKind::BadWeights, prefix_ + ": weight has the wrong size");
+  packed_ = kernels::deconv2d_pack(s, w.data());
+}
+
+void Deconv2d::forward(const float* in, int h, int w, float* out, Scratch scratch) const {
+  if (packed_.weight_iokk.empty()) throw Error(ErrorKind::Internal, "Deconv2d " + prefix_ + " used before load()");
+  kernels::deconv2d_f32(packed_, in, h, w, out, scratch.data, scratch.floats);
 }
 
 }  // namespace ss::nn

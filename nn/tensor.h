@@ -20,6 +20,14 @@ inline std::size_t padded_floats(std::size_t n) {
 // Allocates aligned, zeroed float storage owned by a shared_ptr.
 std::shared_ptr<float> alloc_floats(std::size_t n);
 
+// A caller-owned block of kernel scratch: where it starts and how many floats
+// it holds, so every kernel can check it got enough (kernels/conv2d.h).
+// Planning passes (nn/arena.h) hand out a null block of the planned size.
+struct Scratch {
+  float* data = nullptr;
+  std::size_t floats = 0;
+};
+
 struct Shape {
   int c = 0, h = 0, w = 0;
   std::size_t numel() const { return std::size_t(c) * h * w; }

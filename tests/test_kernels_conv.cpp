@@ -129,7 +129,7 @@ TEST_P(KernelsConvOpt, MatchesReferenceIntoChannelSliceOnOneAndTwoThreads) {
         std::vector<float> big((c.oc + 4) * P + 16, sentinel);  // (oc+4,Ho,Wo)
         const std::size_t sf = conv2d_scratch_floats(pk, c.H, c.W);
         std::vector<float> scratch(sf + 64, sentinel);
-        conv2d_f32(pk, in.data(), c.H, c.W, act, big.data() + 2 * P, scratch.data());
+        conv2d_f32(pk, in.data(), c.H, c.W, act, big.data() + 2 * P, scratch.data(), sf);
         for (std::size_t i = sf; i < sf + 64; ++i) ASSERT_EQ(scratch[i], sentinel) << "scratch overrun";
         for (std::size_t i = 0; i < 2 * P; ++i) ASSERT_EQ(big[i], sentinel) << "wrote before the slice";
         for (std::size_t i = (c.oc + 2) * P; i < big.size(); ++i) ASSERT_EQ(big[i], sentinel) << "wrote past the slice";
@@ -196,7 +196,7 @@ TEST_P(KernelsConvIsa, FusedActivationsMatchStdFunctions) {
   PackedConv2d pk = conv2d_pack(shape(1, 1, 1, 1, 1, 1, 0, 0), &one, nullptr);
   std::vector<float> scratch(conv2d_scratch_floats(pk, 1, N) + 16), out(N + 16);
   for (Activation act : {Activation::Sigmoid, Activation::Tanh, Activation::ReLU}) {
-    conv2d_f32(pk, x.data(), 1, N, act, out.data(), scratch.data());
+    conv2d_f32(pk, x.data(), 1, N, act, out.data(), scratch.data(), scratch.size());
     for (int i = 0; i < N; ++i) {
       const double want = act == Activation::Sigmoid ? 1.0 / (1.0 + std::exp(-double(x[i])))
                           : act == Activation::Tanh  ? std::tanh(double(x[i]))
@@ -211,7 +211,7 @@ TEST_P(KernelsConvIsa, FusedActivationsMatchStdFunctions) {
   std::vector<float> nan_in(16 + 16, NAN), nan_out(32);
   std::vector<float> s2(conv2d_scratch_floats(pk, 1, 16) + 16);
   for (Activation act : {Activation::Sigmoid, Activation::Tanh}) {
-    conv2d_f32(pk, nan_in.data(), 1, 16, act, nan_out.data(), s2.data());
+    conv2d_f32(pk, nan_in.data(), 1, 16, act, nan_out.data(), s2.data(), s2.size());
     for (int i = 0; i < 16; ++i) EXPECT_TRUE(std::isnan(nan_out[i])) << int(act);
   }
 }
@@ -225,15 +225,15 @@ TEST(KernelsConv, ReferenceModeRunsTheReferenceAndBadSizesThrow) {
   conv2d_f32_ref(s, in.data(), 6, 7, w.data(), nullptr, Activation::None, r.data());
   {
     ScopedKernelPath ref(KernelPath::Reference);
-    conv2d_f32(pk, in.data(), 6, 7, Activation::None, a.data(), nullptr);
+    conv2d_f32(pk, in.data(), 6, 7, Activation::None, a.data(), nullptr, 0);
   }
   EXPECT_EQ(a, r);
   const Conv2dShape s5 = shape(3, 5, 5, 5, 1, 1, 0, 0);
   auto w5 = test::random_buffer(5 * 75, 6);
   PackedConv2d p5 = conv2d_pack(s5, w5.data(), nullptr);
   std::vector<float> scratch(1024);
-  EXPECT_THROW(conv2d_f32(p5, in.data(), 3, 3, Activation::None, a.data(), scratch.data()), Error);
-  EXPECT_THROW(conv2d_f32(pk, in.data(), 6, 7, Activation::None, a.data(), nullptr), Error);
+  EXPECT_THROW(conv2d_f32(p5, in.data(), 3, 3, Activation::None, a.data(), scratch.data(), scratch.size()), Error);
+  EXPECT_THROW(conv2d_f32(pk, in.data(), 6, 7, Activation::None, a.data(), nullptr, 0), Error);
   EXPECT_THROW(conv2d_pack(shape(0, 5, 3, 3, 1, 1, 1, 1), w.data(), nullptr), Error);
 }
 
@@ -252,11 +252,11 @@ TEST_P(KernelsConvIsa, ResultsDoNotDependOnTheThreadCount) {
   std::vector<float> o1(29 * H * W), o2(29 * H * W);  // (29,23,71) each
   {
     test::ScopedThreads th(1);
-    conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o1.data(), scratch.data());
+    conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o1.data(), scratch.data(), scratch.size());
   }
   {
     test::ScopedThreads th(2);
-    conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o2.data(), scratch.data());
+    conv2d_f32(pk, in.data(), H, W, Activation::Tanh, o2.data(), scratch.data(), scratch.size());
   }
   EXPECT_EQ(o1, o2);
 }
@@ -284,11 +284,11 @@ TEST(KernelsConv, PackRecordsItsIsaAndRefusesAnother) {
     for (Isa run_on : isas) {
       ScopedIsa si(run_on);
       if (run_on == packed_for) {
-        EXPECT_NO_THROW(conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), scratch.data()));
+        EXPECT_NO_THROW(conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), scratch.data(), scratch.size()));
         continue;
       }
       try {
-        conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), scratch.data());
+        conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), scratch.data(), scratch.size());
         ADD_FAILURE() << "a " << isa_name(packed_for) << " pack ran under " << isa_name(run_on);
       } catch (const Error& e) {
         EXPECT_NE(std::string(e.what()).find(std::string("packed for ") + isa_name(packed_for)), std::string::npos)
@@ -296,7 +296,7 @@ TEST(KernelsConv, PackRecordsItsIsaAndRefusesAnother) {
       }
       // The reference path reads the OIHW copy, so it runs from any pack.
       ScopedKernelPath ref(KernelPath::Reference);
-      EXPECT_NO_THROW(conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), nullptr));
+      EXPECT_NO_THROW(conv2d_f32(pk, in.data(), 5, 9, Activation::None, out.data(), nullptr, 0));
     }
   }
 }

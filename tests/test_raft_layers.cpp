@@ -67,7 +67,7 @@ TEST(RaftLayers, BatchNormFoldEqualsConvThenBatchNorm) {
       y = std::max(0.f, float((y - mean[o]) / std::sqrt(double(var[o]) + 1e-5) * g[o] + beta[o]));
     }
   std::vector<float> scratch(conv.scratch_floats(H, W) + 16);
-  conv.forward(x.data(), H, W, kernels::Activation::ReLU, got.data(), scratch.data());
+  conv.forward(x.data(), H, W, kernels::Activation::ReLU, got.data(), {scratch.data(), scratch.size()});
   for (std::size_t i = 0; i < ref.size(); ++i) EXPECT_NEAR(got[i], ref[i], 1e-5 * std::max(1.f, std::fabs(ref[i]))) << i;
 }
 
@@ -110,9 +110,9 @@ TEST(RaftLayers, FusedConvEqualsTheSeparateOnes) {
   const auto x = randv(std::size_t(ci) * H * W, rng);
   std::vector<float> sep(5 * H * W + 16), fus(5 * H * W + 16);
   std::vector<float> scratch(std::max(zr.scratch_floats(H, W), z.scratch_floats(H, W)) + 16);
-  z.forward(x.data(), H, W, kernels::Activation::Sigmoid, sep.data(), scratch.data());
-  r.forward(x.data(), H, W, kernels::Activation::Sigmoid, sep.data() + 3 * H * W, scratch.data());
-  zr.forward(x.data(), H, W, kernels::Activation::Sigmoid, fus.data(), scratch.data());
+  z.forward(x.data(), H, W, kernels::Activation::Sigmoid, sep.data(), {scratch.data(), scratch.size()});
+  r.forward(x.data(), H, W, kernels::Activation::Sigmoid, sep.data() + 3 * H * W, {scratch.data(), scratch.size()});
+  zr.forward(x.data(), H, W, kernels::Activation::Sigmoid, fus.data(), {scratch.data(), scratch.size()});
   for (int i = 0; i < 5 * H * W; ++i) EXPECT_NEAR(fus[i], sep[i], 1e-6) << i;
 }
 

@@ -87,7 +87,7 @@ nn::Tensor direction_field(const BlurArgs& a, int W, int H) {
 void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   if (a.stride < 1) throw Error(ErrorKind::Usage, "--stride must be >= 1");
   const nn::Tensor dir = direction_field(a, img.width, img.height);  // (2,H,W)
-  const std::string weights = a.weights.empty() ? io::find_default_weights("blurlength.h5") : a.weights;
+  const std::string weights = a.weights.empty() ? io::find_default_weights(models::ModelKind::BlurLength) : a.weights;
   auto model = models::load_blur_length_model(weights);
   const nn::WeightStore ws = nn::WeightStore::load(weights);
   est::FlowGuidedParams p;
@@ -152,7 +152,7 @@ void run_blur(BlurArgs& a) {
     finish_common_options(a.common);
     return;
   }
-  const std::string weights = a.weights.empty() ? io::find_default_weights("blurnet.h5") : a.weights;
+  const std::string weights = a.weights.empty() ? io::find_default_weights(models::ModelKind::Blur) : a.weights;
   models::BlurOptions opt;
   opt.decode = a.decode == "argmax" ? models::BlurDecode::Argmax : models::BlurDecode::Subpixel;
   opt.tile = a.tile;

@@ -325,7 +325,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   Measured out;
   est::InputInfo& info = out.info;
   auto src = est::open_input(a.input, &info, a.sel);
-  out.flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
+  out.flow_w = a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow, a.raft) : a.weights;
   out.flow_model = models::load_flow_model(out.flow_w, a.flow.to_flow_options());
   if (a.blur_oracle) {
     out.blur = est::oracle_blur_source(a.blur_source, a.input, a.sel);  // no file is read

@@ -127,7 +127,8 @@ void run_eval(EvalArgs& a) {
   }
   // (The interval's error model is estimate's: eval reports MAE only.)
 
-  const std::string fw = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
+  const std::string fw =
+      a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow, a.raft) : a.weights;
   const std::string& bw = chosen.weights;
   std::unique_ptr<models::OpticalFlowModel> flow;
   est::BlurSourceChoice blur;

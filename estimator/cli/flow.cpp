@@ -40,7 +40,8 @@ void run_flow(FlowArgs& a) {
                                          ", RAFT needs at least " + std::to_string(models::kFlowMinSide) +
                                          " px in each dimension");
   const models::FlowOptions opt = a.flow.to_flow_options();
-  const std::string weights = a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights;
+  const std::string weights =
+      a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
   auto model = models::load_flow_model(weights, opt);
 
   const auto t0 = std::chrono::steady_clock::now();

@@ -60,8 +60,9 @@ void run_synth(SynthArgs& a) {
   std::unique_ptr<models::OpticalFlowModel> raft;
   est::FlowFunction flow;
   if (a.spec.interp_factor > 1 && a.spec.interp_method == est::SynthSpec::Interp::Warp) {
-    raft = models::load_flow_model(a.weights.empty() ? io::find_default_weights("raft-small.h5") : a.weights,
-                                   models::FlowOptions{});
+    raft = models::load_flow_model(
+        a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights,
+        models::FlowOptions{});
     flow = [&raft](const ss::RgbImage& x, const ss::RgbImage& y) { return raft->flow(x, y); };
   }
   nlohmann::json truth;

@@ -29,7 +29,8 @@ std::vector<std::string> weight_search_dirs() {
   return dirs;
 }
 
-std::string find_default_weights(const std::string& file_name) {
+std::string find_default_weights(models::ModelKind kind, const std::string& variant) {
+  const std::string file_name = models::default_weights_file(kind, variant);
   std::string looked;
   for (const auto& d : weight_search_dirs()) {
     const fs::path p = fs::path(d) / file_name;

@@ -5,15 +5,20 @@
 //   3. <dir of the executable>/../share/shutterscope/weights/<file>
 //   4. <source tree>/weights/<file>  (the committed blur weights; scripts/get-weights.sh
 //      converts the RAFT checkpoints there)
-// <file> is raft-small.h5, raft-large.h5 or blurnet.h5.
+// <file> is the model's default file name in the model registry
+// (models/registry.cpp), the one table of them.
 #pragma once
 #include <string>
 #include <vector>
 
+#include "models/interfaces.h"
+
 namespace ss::io {
 
 std::vector<std::string> weight_search_dirs();
-// Throws Error(InputMissing) listing every place it looked.
-std::string find_default_weights(const std::string& file_name);
+// The default weight file of the first registered model of `kind` (with
+// `variant`, when given; models::default_weights_file). Throws
+// Error(InputMissing) listing every place it looked.
+std::string find_default_weights(models::ModelKind kind, const std::string& variant = "");
 
 }  // namespace ss::io

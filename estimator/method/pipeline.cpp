@@ -137,7 +137,8 @@ BlurSourceChoice resolve_blur_source(const std::string& requested, const std::st
   }
   if (c.kind.empty()) c.kind = "flow-guided";
   c.weights = !weights.empty() ? weights
-                               : io::find_default_weights(c.kind == "paper" ? "blurnet.h5" : "blurlength.h5");
+                               : io::find_default_weights(c.kind == "paper" ? models::ModelKind::Blur
+                                                                            : models::ModelKind::BlurLength);
   return c;
 }
 
