@@ -11,10 +11,15 @@
 # picking the 32-bit stubs, bits/wordsize.h a 32-bit word), so this checks our
 # code, not a faithful aarch64 libc.
 #   usage: scripts/check_aarch64_kernels.sh [CLANG]   (default clang++)
+#   exits 77 (ctest: skipped) when CLANG is not installed; any compile error fails.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cxx="${1:-clang++}"
-command -v "$cxx" >/dev/null || { echo "check_aarch64_kernels: $cxx not found" >&2; exit 2; }
+if ! command -v "$cxx" >/dev/null; then
+  echo "check_aarch64_kernels: SKIPPED: $cxx not found, so the NEON kernels' aarch64 compile is not checked" \
+       "(apt-get install clang llvm libomp-dev)" >&2
+  exit 77
+fi
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
 mkdir -p "$tmp/shim/gnu" "$tmp/shim/bits"
@@ -44,4 +49,6 @@ if command -v llvm-objdump >/dev/null; then
   fmla=$(llvm-objdump -d "$tmp/gemm_isa.NEON.o" | grep -c 'fmla' || true)
   echo "check_aarch64_kernels: the NEON GEMM object has $fmla fmla instructions"
   [[ "$fmla" -gt 0 ]]
+else
+  echo "check_aarch64_kernels: llvm-objdump not found: the NEON GEMM's fmla instructions were not counted (apt-get install llvm)"
 fi

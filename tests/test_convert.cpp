@@ -323,11 +323,12 @@ TEST(ConvertPy, OfficialRaftSmallCheckpoint) {
 }
 
 TEST(ConvertPy, DispatchesCaffeModelsToTheBlurConverterWithItsOptions) {
+  // The converter and its fixtures are committed: missing from the checkout
+  // is a failure, not a skip. Only an absent Debian python3 with torch skips.
   const std::string caffe = test::fixture_dir() + "/blurnet_random_v2.caffemodel";
   const std::string ref_h5 = test::fixture_dir() + "/blurnet_random_weights.h5";
-  if (!test::file_exists(tools() + "/blurnet/convert_caffe.py") || !test::file_exists(caffe) ||
-      !test::file_exists(ref_h5))
-    GTEST_SKIP() << "the blur-net Caffe converter or its fixture is not in this checkout yet";
+  for (const std::string& f : {tools() + "/blurnet/convert_caffe.py", caffe, ref_h5})
+    ASSERT_TRUE(test::file_exists(f)) << f << " is missing from the checkout";
   std::string why;
   const std::string& py = python(&why);
   if (py.empty()) GTEST_SKIP() << "needs Debian python3: " << why;

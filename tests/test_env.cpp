@@ -1,12 +1,23 @@
 #include "tests/test_env.h"
 
 #include <gtest/gtest.h>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
-
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <regex>
+#include <sstream>
+
+#include "nn/weights.h"
 
 namespace ss::test {
 
@@ -53,20 +64,176 @@ int run_command(const std::string& cmd) {
   return WIFEXITED(rc) ? WEXITSTATUS(rc) : 128;
 }
 
+std::string shell_quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+namespace {
+
+// stdout of a shell command (stderr is left to the test log); "" on failure.
+std::string command_output(const std::string& cmd, int* status = nullptr) {
+  std::string out;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (!p) {
+    if (status) *status = -1;
+    return "";
+  }
+  char buf[4096];
+  for (std::size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, n);
+  const int rc = ::pclose(p);
+  if (status) *status = WIFEXITED(rc) ? WEXITSTATUS(rc) : 128;
+  return out;
+}
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// convert.py's CONVERTER_VERSION = "..." line: what a fresh conversion writes.
+std::string converter_version() {
+  const std::string src = slurp(source_dir() + "/weights-tools/convert.py");
+  std::smatch m;
+  static const std::regex re(R"re(\nCONVERTER_VERSION = "([^"]+)")re");
+  return std::regex_search(src, m, re) ? m[1].str() : "";
+}
+
+// Why the cached .h5 is not what converting the published checkpoint gives
+// now; "" when it is.
+std::string stale_reason(const std::string& h5, const std::string& published, const std::string& version) {
+  if (!file_exists(h5)) return "no cached " + h5;
+  const std::string recorded = slurp(h5 + ".sha256");
+  if (recorded.size() < 64) return h5 + ".sha256 is absent";
+  if (recorded.substr(0, 64) != sha256_file(h5)) return h5 + " changed after it was converted";
+  std::map<std::string, std::string> attrs;
+  try {
+    attrs = nn::WeightStore::read_attrs(h5);
+  } catch (const std::exception& e) {
+    return std::string("unreadable: ") + e.what();
+  }
+  if (attrs["source_sha256"] != published) return "converted from another file (source_sha256 " + attrs["source_sha256"] + ")";
+  if (attrs["converter_version"] != version) return "converted by \"" + attrs["converter_version"] + "\", not \"" + version + "\"";
+  return "";
+}
+
+}  // namespace
+
+std::string sha256_file(const std::string& path) {
+  if (!file_exists(path)) return "";
+  int rc = 0;
+  const std::string out = command_output("sha256sum -- " + shell_quote(path), &rc);
+  if (rc != 0 || out.size() < 64) return "";
+  return out.substr(0, 64);
+}
+
+std::string published_sha256(const std::string& sums_file, const std::string& name) {
+  std::ifstream f(sums_file);
+  std::string line;
+  static const std::regex re(R"(^([0-9a-f]{64}) [ *](?:\./)?(.+)$)");
+  while (std::getline(f, line)) {
+    std::smatch m;
+    if (std::regex_match(line, m, re) && m[2].str() == name) return m[1].str();
+  }
+  return "";
+}
+
+std::string torch_versions(const std::string& py) {
+  static std::map<std::string, std::string> known;
+  auto it = known.find(py);
+  if (it != known.end()) return it->second;
+  int rc = 0;
+  std::string v = command_output(
+      py + " -c 'import sys, torch, torchvision, numpy, PIL; print(\"torch\", torch.__version__, \"torchvision\", "
+           "torchvision.__version__, \"numpy\", numpy.__version__, \"PIL\", PIL.__version__, \"python\", "
+           "sys.version.split()[0])' 2>/dev/null",
+      &rc);
+  while (!v.empty() && (v.back() == '\n' || v.back() == '\r')) v.pop_back();
+  if (rc != 0) v.clear();
+  return known[py] = v;
+}
+
 std::string official_raft_small_h5(std::string* why) {
+  static std::string verified;  // this process already checked it
   const std::string h5 = cache_dir() + "/raft-small.h5";
-  if (file_exists(h5)) return h5;
+  if (!verified.empty() && verified == h5) return h5;
   const std::string shared = shared_dir();
-  const std::string pth = shared + "/weights/raft-small.pth";
-  if (shared.empty() || !file_exists(pth)) {
-    *why = "../shared/weights/raft-small.pth is absent";
+  if (shared.empty()) {
+    *why = "../shared is absent (set SHUTTERSCOPE_SHARED): no official RAFT-small checkpoint";
     return "";
   }
-  if (run_command("/usr/bin/python3 " + source_dir() + "/weights-tools/convert.py " + pth + " " + h5 +
-                  " >/dev/null") != 0) {
-    *why = "weights-tools/convert.py could not convert " + pth;
+  const std::string pth = shared + "/weights/raft-small.pth", sums = shared + "/weights/SHA256SUMS";
+  if (!file_exists(pth)) {
+    *why = pth + " is absent";
     return "";
   }
+  const std::string published = published_sha256(sums, "raft-small.pth");
+  if (published.empty()) {
+    *why = sums + " has no sha256 for raft-small.pth";
+    ADD_FAILURE() << *why;
+    return "";
+  }
+  const std::string actual = sha256_file(pth);
+  if (actual != published) {
+    *why = pth + " has sha256 " + actual + ", but " + sums + " publishes " + published +
+           ": a damaged or different checkpoint";
+    ADD_FAILURE() << *why;
+    return "";
+  }
+  const std::string version = converter_version();
+  if (version.empty()) {
+    *why = "weights-tools/convert.py has no CONVERTER_VERSION line";
+    ADD_FAILURE() << *why;
+    return "";
+  }
+  // One process at a time checks and converts (ctest -j runs test processes
+  // in parallel); the lock goes with the descriptor when this returns.
+  struct Lock {
+    int fd;
+    explicit Lock(const std::string& path) : fd(::open(path.c_str(), O_RDWR | O_CREAT, 0644)) {
+      if (fd >= 0) ::flock(fd, LOCK_EX);
+    }
+    ~Lock() {
+      if (fd >= 0) ::close(fd);
+    }
+  } lock(h5 + ".lock");
+  const std::string stale = stale_reason(h5, published, version);
+  if (!stale.empty()) {
+    if (run_command("/usr/bin/python3 -c 'import numpy, h5py' >/dev/null 2>&1") != 0) {
+      *why = "converting " + pth + " needs /usr/bin/python3 with numpy and h5py (python3-numpy, python3-h5py)";
+      return "";
+    }
+    std::cout << "[test_env] converting " << pth << " into " << h5 << " (" << stale << ")" << std::endl;
+    // Converted under a name of its own and renamed, so no half-written file
+    // ever has the cached name.
+    const std::string tag = ".tmp" + std::to_string(::getpid());
+    const std::string tmp = h5 + tag + ".h5";
+    const int rc = run_command("/usr/bin/python3 " + shell_quote(source_dir() + "/weights-tools/convert.py") + " " +
+                               shell_quote(pth) + " " + shell_quote(tmp) + " >/dev/null");
+    std::error_code ec;
+    if (rc != 0 || !file_exists(tmp)) {
+      std::filesystem::remove(tmp, ec);
+      *why = "weights-tools/convert.py failed on " + pth + " (status " + std::to_string(rc) + ")";
+      ADD_FAILURE() << *why;
+      return "";
+    }
+    const std::string digest = sha256_file(tmp);
+    std::ofstream(h5 + ".sha256" + tag) << digest << "  raft-small.h5\n";
+    std::filesystem::rename(tmp, h5, ec);
+    if (!ec) std::filesystem::rename(h5 + ".sha256" + tag, h5 + ".sha256", ec);
+    std::filesystem::remove(tmp, ec);
+    std::filesystem::remove(h5 + ".sha256" + tag, ec);
+    const std::string still = stale_reason(h5, published, version);
+    if (!still.empty()) {
+      *why = "the freshly converted " + h5 + " does not check out: " + still;
+      ADD_FAILURE() << *why;
+      return "";
+    }
+  }
+  verified = h5;
   return h5;
 }
 
