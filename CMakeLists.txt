@@ -80,6 +80,10 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
+# Eigen (header-only): the estimator's 2-vector maths and the tests'
+# independent GEMM/convolution references (tests/eigen_reference.h). Never in
+# the kernels: it fixes its SIMD at compile time (README, "Set up").
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
 # Every layer is its own library (core is headers only) so the dependency
 # direction is enforced by the linker as well: kernels <- nn <- models <-
@@ -114,6 +118,7 @@ file(GLOB SS_CLI_SRC CONFIGURE_DEPENDS estimator/cli/*.cpp)
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
 target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(ss_estimator PUBLIC ss_models ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+target_link_libraries(ss_estimator PRIVATE Eigen3::Eigen)
 target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                SS_VERSION="${PROJECT_VERSION}")
 
@@ -127,7 +132,7 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   file(GLOB SS_TEST_SRC CONFIGURE_DEPENDS tests/*.cpp)
   add_executable(ss_tests ${SS_TEST_SRC})
   target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR})  # tests/ and bench/ see every layer
-  target_link_libraries(ss_tests PRIVATE ss_estimator GTest::gtest GTest::gtest_main)
+  target_link_libraries(ss_tests PRIVATE ss_estimator Eigen3::Eigen GTest::gtest GTest::gtest_main)
   target_compile_definitions(ss_tests PRIVATE SS_BUILD_DIR="${CMAKE_BINARY_DIR}"
                                               SS_CLI_PATH="$<TARGET_FILE:shutterscope>")
   add_dependencies(ss_tests shutterscope)
@@ -151,10 +156,14 @@ if(SHUTTERSCOPE_BUILD_TESTS)
              COMMAND bash ${CMAKE_SOURCE_DIR}/tests/check_isa_isolation.sh $<TARGET_FILE:shutterscope>
                      $<TARGET_FILE:ss_tests>)
     # The NEON copy cannot run here, but it must keep compiling (issue #5).
+    # Always registered: where clang++ is missing the script exits 77 (ctest:
+    # skipped, with the reason), so the check never vanishes silently.
     find_program(SS_CLANGXX clang++)
-    if(SS_CLANGXX)
-      add_test(NAME KernelsCompileForAarch64 COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_aarch64_kernels.sh ${SS_CLANGXX})
+    if(NOT SS_CLANGXX)
+      set(SS_CLANGXX clang++)  # looked up again when the test runs
     endif()
+    add_test(NAME KernelsCompileForAarch64 COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_aarch64_kernels.sh ${SS_CLANGXX})
+    set_tests_properties(KernelsCompileForAarch64 PROPERTIES SKIP_RETURN_CODE 77)
     # ...and pass the kernel tests: cross-compiled and run under qemu-aarch64
     # (skipped, exit 77, where the cross compiler or qemu-user is missing).
     add_test(NAME KernelTestsOnAarch64Emulated

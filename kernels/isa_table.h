@@ -13,6 +13,19 @@
 
 namespace ss::kernels {
 
+// One call of a GEMM micro-kernel: gemm.h's GemmTile, spelled without its
+// per-ISA defaults so that one struct serves every copy (GemmTile lives in
+// each copy's own namespace). For the micro-kernel tests; the kernels
+// themselves call f32_gemm_tile directly.
+struct GemmTileArgs {
+  std::size_t ldb = 0, ldc = 0;
+  int mr = 0, nr = 0;            // 1..MR, 1..NR
+  const float* bias = nullptr;   // MR values (rows past mr too) used when first; null: zero
+  bool first = true, last = true;
+  Activation act = Activation::None;
+};
+using GemmTileFn = void (*)(int kc, const float* A, const float* B, float* C, const GemmTileArgs& t);
+
 struct KernelTable {
   Isa isa;
   int conv_mr;  // output channels per packed A panel (the GEMM tile's MR)
@@ -42,6 +55,12 @@ struct KernelTable {
   // Runs `iters` rounds of independent FMA chains; returns the FLOPs done
   // and adds the chains' values into *sink (kernels/peak.h).
   double (*fma_peak_loop)(long iters, float* sink);
+  // The GEMM micro-kernel of this copy and its tile (gemm.h: A packed
+  // [kc][gemm_mr], B rows of gemm_nr at stride ldb), and the same copy's
+  // f32_gemm_tile_scalar (same tile, portable code), for the tile tests.
+  int gemm_mr, gemm_nr;
+  GemmTileFn gemm_tile;
+  GemmTileFn gemm_tile_scalar;
 };
 
 // The table of a compiled-in ISA (the CPU is not consulted: callers check

@@ -17,6 +17,28 @@ inline namespace SS_KERNEL_NS {
 #define SS_THIS_ISA Isa::Scalar
 #endif
 
+namespace {
+// The table's ISA-neutral view of one micro-kernel call (isa_table.h).
+GemmTile gemm_tile_of(const GemmTileArgs& a) {
+  GemmTile t;
+  t.ldb = a.ldb;
+  t.ldc = a.ldc;
+  t.mr = a.mr;
+  t.nr = a.nr;
+  t.bias = a.bias;
+  t.first = a.first;
+  t.last = a.last;
+  t.act = a.act;
+  return t;
+}
+void gemm_tile_entry(int kc, const float* A, const float* B, float* C, const GemmTileArgs& a) {
+  f32_gemm_tile(kc, A, B, C, gemm_tile_of(a));
+}
+void gemm_tile_scalar_entry(int kc, const float* A, const float* B, float* C, const GemmTileArgs& a) {
+  f32_gemm_tile_scalar(kc, A, B, C, gemm_tile_of(a));
+}
+}  // namespace
+
 extern const KernelTable kTable;
 const KernelTable kTable = {
     SS_THIS_ISA,
@@ -35,6 +57,10 @@ const KernelTable kTable = {
     convex_upsample8_f32_opt,
     softmax_peak_f32_opt,
     fma_peak_loop_opt,
+    kGemmMR,
+    kGemmNR,
+    gemm_tile_entry,
+    gemm_tile_scalar_entry,
 };
 
 }  // namespace SS_KERNEL_NS

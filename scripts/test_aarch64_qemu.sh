@@ -44,8 +44,15 @@ for src in "$root"/kernels/*.cpp; do
     compile "$src" "$out/obj/$name.o" -DSS_BUILT_ISA_NEON=1 -DSS_BUILT_ISA_SCALAR=1
   fi
 done
-tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kernels)
-for t in "${tests[@]}"; do compile "$root/tests/$t.cpp" "$out/obj/$t.o" -isystem "$gtest_src/include"; done
+tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kernels test_kernels_gemm)
+# The Eigen references are headers only, for any target: the NEON copy is checked against them too.
+eigen_inc=/usr/include/eigen3
+if [[ -f "$eigen_inc/Eigen/Core" ]]; then
+  tests+=(test_kernels_eigen)
+else
+  echo "test_aarch64_qemu: $eigen_inc missing (apt-get install libeigen3-dev): test_kernels_eigen left out" >&2
+fi
+for t in "${tests[@]}"; do compile "$root/tests/$t.cpp" "$out/obj/$t.o" -isystem "$gtest_src/include" -isystem "$eigen_inc"; done
 compile "$gtest_src/src/gtest-all.cc" "$out/obj/gtest-all.o" -isystem "$gtest_src/include" -I"$gtest_src" -w
 compile "$gtest_src/src/gtest_main.cc" "$out/obj/gtest_main.o" -isystem "$gtest_src/include" -w
 for j in "${jobs[@]}"; do wait "$j"; done

@@ -1,5 +1,6 @@
 #include "estimator/method/method.h"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -17,6 +18,24 @@ void check_fields(const nn::Tensor& flow, const nn::Tensor& blur) {
     throw Error(ErrorKind::Internal, "method: flow " + flow.shape().str() + " and blur " + blur.shape().str() +
                                          " must both be (2,H,W) of one size");
 }
+
+// The 2-vector maths below is Eigen's, computed in double from the float
+// fields, where every product of two floats is exact (48 of 53 bits) and so
+// is a product with +-1: each squared norm, dot product or sum is rounded
+// only by its additions, and comes out the same bits whatever the evaluation
+// (Eigen's SSE2 packets or scalar code, FMA contraction in a -march=native
+// build) as the plain expressions it replaced.
+using Vec2 = Eigen::Vector2d;
+
+// The (u, v) vector of a (2,H,W) field (flow or blur) at (y, x).
+Vec2 vec_at(const nn::Tensor& field, int y, int x) { return Vec2(field.at(0, y, x), field.at(1, y, x)); }
+
+// |v| as std::hypot computes it, not Eigen's norm(): that is sqrt(x^2 + y^2),
+// rounded twice, and differs from hypot in the last bit for about 1 in 6
+// vectors of general doubles (the patch sums) and 1 in 160 of float-valued
+// ones (measured over a million each), so the reported magnitudes and ratios
+// would change.
+double length(const Vec2& v) { return std::hypot(v.x(), v.y()); }
 
 }  // namespace
 
@@ -54,26 +73,26 @@ std::vector<PixelTest> classify_pixels(const nn::Tensor& flow, const nn::Tensor&
   const double cos_phi = std::cos(max_angle_deg * M_PI / 180.0);
   const double min_k2 = min_blur_px * min_blur_px;
   std::vector<PixelTest> out(n);
-  // Squared norms in double: the boundaries (|f| = 1, |K| = |f|) are then
-  // decided exactly for the values a test can write down.
+  // Squared norms in double (rounded once, see Vec2): the boundaries (|f| = 1,
+  // |K| = |f|) are then decided exactly for the values a test can write down.
   for (size_t i = 0; i < n; ++i) {
-    const double a = fu[i], b = fv[i], c = ku[i], d = kv[i];
-    if (std::isfinite(a) && std::isfinite(b) && (std::isnan(c) || std::isnan(d))) {
-      out[i] = a * a + b * b <= 1.0 ? PixelTest::FlowTooSmall : PixelTest::BlurNotMeasured;
+    const Vec2 f(fu[i], fv[i]), k(ku[i], kv[i]);
+    if (f.allFinite() && k.hasNaN()) {
+      out[i] = f.squaredNorm() <= 1.0 ? PixelTest::FlowTooSmall : PixelTest::BlurNotMeasured;
       continue;
     }
-    if (!std::isfinite(a) || !std::isfinite(b) || !std::isfinite(c) || !std::isfinite(d)) {
+    if (!f.allFinite() || !k.allFinite()) {
       out[i] = PixelTest::NotFinite;
       continue;
     }
-    const double f2 = a * a + b * b, k2 = c * c + d * d;
+    const double f2 = f.squaredNorm(), k2 = k.squaredNorm();
     if (f2 <= 1.0) {
       out[i] = PixelTest::FlowTooSmall;
     } else if (k2 <= min_k2) {
       out[i] = PixelTest::BlurTooSmall;
     } else if (k2 > f2) {
       out[i] = PixelTest::BlurLongerThanFlow;
-    } else if (std::abs(a * c + b * d) < cos_phi * std::sqrt(f2 * k2)) {
+    } else if (std::abs(f.dot(k)) < cos_phi * std::sqrt(f2 * k2)) {
       out[i] = PixelTest::AngleTooLarge;
     } else {
       out[i] = PixelTest::Valid;
@@ -130,32 +149,27 @@ std::optional<double> patch_alpha(const nn::Tensor& flow, const nn::Tensor& blur
                                   const std::vector<Patch>& patches, PatchRatio ratio) {
   check_fields(flow, blur);
   const int W = flow.w();
-  double sfu = 0, sfv = 0, sku = 0, skv = 0;
+  Vec2 sf = Vec2::Zero(), sk = Vec2::Zero();  // sums of f and of the aligned K
   int64_t n = 0;
   std::vector<double> ratios;
   for (const Patch& p : patches)
     for (int y = p.y; y < p.y + p.rows(); ++y)
       for (int x = p.x; x < p.x + p.size; ++x) {
         if (!mask[size_t(y) * W + x]) continue;
-        const double a = flow.at(0, y, x), b = flow.at(1, y, x);
-        double c = blur.at(0, y, x), d = blur.at(1, y, x);
+        const Vec2 f = vec_at(flow, y, x);
+        Vec2 k = vec_at(blur, y, x);
         // K has no sign: align it with f so opposite-signed K do not cancel.
-        if (a * c + b * d < 0) {
-          c = -c;
-          d = -d;
-        }
-        sfu += a;
-        sfv += b;
-        sku += c;
-        skv += d;
-        if (ratio == PatchRatio::MedianRatios) ratios.push_back(std::hypot(c, d) / std::hypot(a, b));
+        if (f.dot(k) < 0) k = -k;
+        sf += f;
+        sk += k;
+        if (ratio == PatchRatio::MedianRatios) ratios.push_back(length(k) / length(f));
         ++n;
       }
   if (n == 0) return std::nullopt;
   if (ratio == PatchRatio::MedianRatios) return median(ratios);
-  const double nf = std::hypot(sfu, sfv);
+  const double nf = length(sf);
   if (!(nf > 0)) return std::nullopt;
-  return std::hypot(sku, skv) / nf;
+  return length(sk) / nf;
 }
 
 int border_margin_px(const nn::Tensor& flow, const MethodParams& p) {
@@ -165,8 +179,8 @@ int border_margin_px(const nn::Tensor& flow, const MethodParams& p) {
     const float* fu = flow.channel(0);
     const float* fv = flow.channel(1);
     for (size_t i = 0; i < flow.plane(); ++i) {
-      const double a = fu[i], b = fv[i];
-      if (std::isfinite(a) && std::isfinite(b)) f2 = std::max(f2, a * a + b * b);
+      const Vec2 f(fu[i], fv[i]);
+      if (f.allFinite()) f2 = std::max(f2, f.squaredNorm());
     }
     m = std::max(m, int(std::ceil(std::sqrt(f2))));
   }
@@ -284,25 +298,24 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
   // In the same pass, the statistical error of the ratio: the spread of
   // |K|/|f| over the valid pixels, over the number of independent
   // measurements among them.
-  double sfu = 0, sfv = 0, sku = 0, skv = 0, s1 = 0, s2 = 0;
+  Vec2 sf = Vec2::Zero(), sk = Vec2::Zero();  // sums of f and of K aligned with f
+  double s1 = 0, s2 = 0;
   int64_t n = 0;
   for (const Patch& q : r.patches)
     for (int y = q.y; y < q.y + q.rows(); ++y)
       for (int x = q.x; x < q.x + q.size; ++x) {
         if (!mask[size_t(y) * W + x]) continue;
-        const double a = flow.at(0, y, x), b = flow.at(1, y, x);
-        const double sg = (a * blur.at(0, y, x) + b * blur.at(1, y, x)) < 0 ? -1 : 1;
-        sfu += a;
-        sfv += b;
-        sku += sg * blur.at(0, y, x);
-        skv += sg * blur.at(1, y, x);
-        const double ratio = std::hypot(double(blur.at(0, y, x)), double(blur.at(1, y, x))) / std::hypot(a, b);
+        const Vec2 f = vec_at(flow, y, x), k = vec_at(blur, y, x);
+        const double sg = f.dot(k) < 0 ? -1 : 1;
+        sf += f;
+        sk += sg * k;
+        const double ratio = length(k) / length(f);
         s1 += ratio;
         s2 += ratio * ratio;
         ++n;
       }
-  r.mean_flow_px = std::hypot(sfu, sfv) / double(r.patch_valid);
-  r.mean_blur_px = std::hypot(sku, skv) / double(r.patch_valid);
+  r.mean_flow_px = length(sf) / double(r.patch_valid);
+  r.mean_blur_px = length(sk) / double(r.patch_valid);
   const double mean = s1 / double(n), var = std::max(0.0, s2 / double(n) - mean * mean);
   const double independent = std::max(1.0, double(n) / std::max(1, p.pixels_per_sample));
   r.alpha_sd = std::sqrt(var / independent);
