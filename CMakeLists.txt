@@ -142,6 +142,9 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   # No layer includes a header of a layer above it (the include roots above
   # make the build fail; this names the file and the rule).
   add_test(NAME LayerIncludes COMMAND bash ${CMAKE_SOURCE_DIR}/tests/check_layers.sh ${CMAKE_SOURCE_DIR})
+  # ...and the check itself fails on a planted violation of each rule.
+  add_test(NAME LayerIncludesCatchPlantedViolations
+           COMMAND bash ${CMAKE_SOURCE_DIR}/tests/check_layers_selftest.sh ${CMAKE_SOURCE_DIR})
   # Only the ISA copies may contain AVX/AVX-512/BMI instructions: a portable
   # binary whose baseline code picked up one (an inline function merged from
   # an ISA copy) would die with SIGILL on an older CPU. Meaningless in a

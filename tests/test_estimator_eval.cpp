@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "estimator/eval/evaluation.h"
+#include "estimator/report/report.h"
 #include "tests/test_env.h"
 
 using namespace ss;
@@ -103,7 +104,7 @@ TEST(EstimatorEval, TableIsTheMaePerSubsetAndGridCell) {
     EXPECT_EQ(t.clips[r].back(), 3);
     EXPECT_EQ(t.failed[r].back(), 1);
   }
-  const std::string csv = table_csv(t);
+  const std::string csv = ss::report::csv_text(ss::report::mae_table(t));
   EXPECT_NE(csv.find("config,8ms,16ms,avg,clips,no_estimate"), std::string::npos) << csv;
   EXPECT_NE(csv.find("D=30 phi=5,0.015000,0.060000,0.037500,3,1"), std::string::npos) << csv;
 }

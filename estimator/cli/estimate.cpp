@@ -21,15 +21,14 @@
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgproc.hpp>
 #include <sstream>
 
 #include "core/error.h"
-#include "estimator/viz/blur_viz.h"
 #include "estimator/viz/charts.h"
+#include "estimator/viz/estimate_viz.h"
 #include "estimator/cli/cli.h"
-#include "estimator/viz/flow_viz.h"
 #include "estimator/report/format.h"
+#include "estimator/report/report.h"
 #include "estimator/input/io.h"
 #include "estimator/method/method.h"
 #include "estimator/synth/oracle.h"
@@ -37,7 +36,6 @@
 #include "estimator/method/tamper.h"
 #include "estimator/input/weights_locator.h"
 #include "nn/profiler.h"
-#include "nn/weights.h"
 
 namespace ss::cli {
 namespace {
@@ -63,26 +61,6 @@ struct EstimateArgs {
   CommonOptions common;
 };
 
-// What the report says about a weight file. The file was loaded and
-// validated before any compute, so reading its attributes again cannot fail
-// on a real file; the blur oracle has none (est::kOracleWeights).
-json weight_identity(const std::string& path, const std::string& role) {
-  json j;
-  j["role"] = role;
-  if (path == est::kOracleWeights) {
-    j["path"] = json();
-    j["model"] = path;
-    return j;
-  }
-  j["path"] = fs::absolute(path).string();
-  const auto a = nn::WeightStore::read_attrs(path);
-  for (const char* k : {"model", "variant", "source_sha256", "converter_version"}) {
-    auto it = a.find(k);
-    j[k] = it == a.end() ? json() : json(it->second);
-  }
-  return j;
-}
-
 std::string fmt(const char* f, double v) { return est::format_number(f, v); }
 
 std::string exposure_str(double seconds) {
@@ -91,7 +69,6 @@ std::string exposure_str(double seconds) {
 
 // Text summary of why frames gave nothing.
 std::string skip_summary(const std::vector<est::FrameRecord>& recs) {
-  std::map<std::string, int> why;
   std::vector<int64_t> totals(est::kPixelTests, 0);
   for (const auto& r : recs) {
     if (r.alpha) continue;
@@ -110,183 +87,13 @@ std::string skip_summary(const std::vector<est::FrameRecord>& recs) {
   return s.str();
 }
 
-ss::RgbImage crop(const ss::RgbImage& img, int x0, int y0, int w, int h) {
-  ss::RgbImage c;
-  c.width = w;
-  c.height = h;
-  c.rgb.resize(size_t(w) * h * 3);
-  for (int y = 0; y < h; ++y)
-    std::copy_n(img.rgb.begin() + (size_t(y0 + y) * img.width + x0) * 3, size_t(w) * 3, c.rgb.begin() + size_t(y) * w * 3);
-  return c;
-}
-
-nn::Tensor crop(const nn::Tensor& t, int x0, int y0, int w, int h) {
-  nn::Tensor c = nn::Tensor::zeros({t.c(), h, w});  // (C,h,w)
-  for (int ch = 0; ch < t.c(); ++ch)
-    for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) c.at(ch, y, x) = t.at(ch, y0 + y, x0 + x);
-  return c;
-}
-
-// One labelled panel, scaled by an integer factor (nearest: pixels stay visible).
-cv::Mat panel(const ss::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
-             const std::vector<std::string>& caption = {}) {
-  cv::Mat m = io::mat_from_rgb(img), big;
-  cv::resize(m, big, {}, scale, scale, cv::INTER_NEAREST);
-  if (p)
-    cv::rectangle(big, {(p->x - ox) * scale, (p->y - oy) * scale},
-                  {(p->x - ox + p->size) * scale - 1, (p->y - oy + p->size) * scale - 1}, cv::Scalar(255, 255, 255), 2);
-  cv::Mat out(big.rows + 28 + 20 * int(caption.size()), big.cols, CV_8UC3, cv::Scalar(255, 255, 255));
-  big.copyTo(out(cv::Rect(0, 28, big.cols, big.rows)));
-  cv::putText(out, title, {4, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
-  for (size_t i = 0; i < caption.size(); ++i)
-    cv::putText(out, caption[i], {4, 28 + big.rows + 16 + 20 * int(i)}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
-  return out;
-}
-
-cv::Mat hconcat_padded(const std::vector<cv::Mat>& parts) {
-  int h = 0, w = 0;
-  for (const auto& p : parts) h = std::max(h, p.rows), w += p.cols + 10;
-  cv::Mat out(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
-  int x = 0;
-  for (const auto& p : parts) {
-    p.copyTo(out(cv::Rect(x, 0, p.cols, p.rows)));
-    x += p.cols + 10;
-  }
-  return out;
-}
-
-void write_viz(const EstimateArgs& a, const std::vector<est::FrameRecord>& recs, const est::Aggregate& agg,
-               models::OpticalFlowModel& flow_model, est::BlurSource& blur_source) {
-  fs::create_directories(a.viz_dir);
-  const fs::path dir(a.viz_dir);
-  std::vector<double> vals;
-  std::vector<int64_t> frames;
-  std::vector<std::optional<double>> series;
-  for (const auto& r : recs) {
-    frames.push_back(r.frame);
-    series.push_back(r.alpha);
-    if (r.alpha) vals.push_back(*r.alpha);
-  }
-  io::save_rgb(viz::histogram_chart(vals, "alpha_patch over " + std::to_string(vals.size()) + " frame pairs",
-                                    "alpha_patch (exposure fraction)"),
-               (dir / "alpha_histogram.png").string());
-  io::save_rgb(viz::box_chart(vals, "alpha_patch: box plot", "alpha_patch (exposure fraction)"),
-               (dir / "alpha_boxplot.png").string());
-  io::save_rgb(viz::timeline_chart(frames, series, "alpha_patch per frame (x: no estimate; band: 95% interval)",
-                                   "alpha_patch", agg.alpha, std::make_pair(agg.interval.lo, agg.interval.hi)),
-               (dir / "alpha_timeline.png").string());
-  // The frame whose alpha_patch is nearest the median (earliest on ties):
-  // the most typical one to look at.
-  const est::FrameRecord* pick = nullptr;
-  for (const auto& r : recs)
-    if (r.alpha && (!pick || std::abs(*r.alpha - *agg.alpha) < std::abs(*pick->alpha - *agg.alpha))) pick = &r;
-  if (!pick) return;
-  est::InputInfo info;
-  auto src = est::open_input(a.input, &info, {});
-  est::PairReader reader(*src, {pick->frame, 1, 1});
-  ss::RgbImage f0, f1;
-  int64_t j;
-  if (!reader.next(j, f0, f1)) return;
-  const nn::Tensor flow = flow_model.flow(f0, f1);  // (2,H,W)
-  const nn::Tensor blur = viz::blur_for_display(blur_source.blur(f0, flow).blur);  // (2,H,W)
-  const est::Patch& p = pick->patches.front();
-  // Whole frame with the patch.
-  {
-    cv::Mat m = io::mat_from_rgb(f0);
-    for (const auto& q : pick->patches) {
-      cv::rectangle(m, {q.x - 2, q.y - 2}, {q.x + q.size + 1, q.y + q.size + 1}, cv::Scalar(0, 0, 0), 3);
-      cv::rectangle(m, {q.x - 1, q.y - 1}, {q.x + q.size, q.y + q.size}, cv::Scalar(255, 230, 0), 2);
-    }
-    const std::string label = "frame " + std::to_string(pick->frame) + ": alpha_patch " + fmt("%.3f", *pick->alpha) +
-                              ", " + std::to_string(pick->patch_valid) + " valid px in the " + std::to_string(p.size) +
-                              "x" + std::to_string(p.size) + " patch";
-    cv::rectangle(m, {0, 0}, {m.cols, 26}, cv::Scalar(0, 0, 0), cv::FILLED);
-    cv::putText(m, label, {6, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-    io::save_rgb(io::rgb_from_mat(m), (dir / "patch_on_frame.png").string());
-  }
-  // Full-frame flow and blur fields.
-  io::save_rgb(viz::flow_to_rgb(flow), (dir / "flow.png").string());
-  io::save_rgb(viz::blur_to_rgb(blur, 0, true), (dir / "blur.png").string());
-  // Close-up around the patch: frame, flow, blur, and which pixels passed.
-  const int side = std::min({std::max(3 * p.size, 96), f0.width, f0.height});
-  const int x0 = std::clamp(p.x + p.size / 2 - side / 2, 0, f0.width - side);
-  const int y0 = std::clamp(p.y + p.size / 2 - side / 2, 0, f0.height - side);
-  const int scale = std::max(1, 288 / side);
-  const nn::Tensor fc = crop(flow, x0, y0, side, side);  // (2,side,side)
-  const nn::Tensor bc = crop(blur, x0, y0, side, side);  // (2,side,side)
-  auto tests = est::classify_pixels(fc, bc, a.method.max_angle_deg, a.method.min_blur_px);
-  // The border margin is the frame's, not the close-up's.
-  const int band = pick->border_px;
-  for (int y = 0; y < side; ++y)
-    for (int x = 0; x < side; ++x)
-      if (est::in_border(x0 + x, y0 + y, f0.width, f0.height, band)) tests[size_t(y) * side + x] = est::PixelTest::InBorder;
-  const float blur_len = viz::blur_auto_max_len(bc);
-  ss::RgbImage mask = crop(f0, x0, y0, side, side);
-  static const uint8_t colors[est::kPixelTests][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40},
-                                                       {240, 170, 0},  {255, 0, 255}, {60, 60, 60},
-                                                       {0, 90, 200}};
-  for (size_t i = 0; i < tests.size(); ++i)
-    for (int c = 0; c < 3; ++c)
-      mask.rgb[3 * i + c] = uint8_t((mask.rgb[3 * i + c] + 3 * colors[size_t(tests[i])][c]) / 4);
-  const std::vector<cv::Mat> parts = {
-      panel(crop(f0, x0, y0, side, side), scale, "frame " + std::to_string(pick->frame), &p, x0, y0),
-      panel(viz::flow_to_rgb(fc), scale, "flow (mean " + fmt("%.1f", pick->mean_flow_px) + " px)", &p, x0, y0),
-      panel(viz::blur_field_rgb(bc, blur_len, true, 12), scale,
-            "blur (mean " + fmt("%.1f", pick->mean_blur_px) + " px)", &p, x0, y0),
-      panel(mask, scale, "pixel tests (phi = " + fmt("%.0f", a.method.max_angle_deg) + " deg)", &p, x0, y0,
-            {"green: valid", "dark/light grey: |f| <= 1 / |K| <= " + fmt("%.2f", a.method.min_blur_px),
-             "red: |K| > |f|", "orange: angle > phi", "blue: border margin"}),
-      // The blur key at its own size: scaled with the close-ups it would be
-      // wider than the field it explains.
-      panel(viz::blur_key_rgb(blur_len, 150), 1, "blur key", nullptr, 0, 0)};
-  io::save_rgb(io::rgb_from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
-}
-
-// One frame pair's record, as every verdict's JSON carries it.
-json frame_json(const est::FrameRecord& r) {
-  json e;
-  e["frame"] = r.frame;
-  e["alpha_patch"] = r.alpha ? json(*r.alpha) : json();
-  e["alpha_sd"] = r.alpha_sd;
-  e["reason"] = r.alpha ? json() : json(r.reason);
-  e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}};
-  e["valid_in_patch"] = r.patch_valid;
-  e["valid_in_frame"] = r.valid_pixels;
-  e["mean_flow_px"] = r.mean_flow_px;
-  e["mean_blur_px"] = r.mean_blur_px;
-  e["measured_pixels"] = r.measured_pixels;
-  e["motion_q90_px"] = r.motion_q90_px;
-  e["border_px"] = r.border_px;
-  e["anisotropy"] = r.evidence.probes == 0 ? json()
-                                           : json{{"probes", r.evidence.probes},
-                                                  {"along_median_px", r.evidence.along_median_px},
-                                                  {"across_median_px", r.evidence.across_median_px},
-                                                  {"anisotropy_median_px", r.evidence.anisotropy_median_px}};
-  e["motion_check"] = r.evidence.motion_points == 0 ? json()
-                                                    : json{{"points", r.evidence.motion_points},
-                                                           {"directional", r.evidence.directional_points},
-                                                           {"unexplained", r.evidence.unexplained_points},
-                                                           {"directional_blur_px", r.evidence.directional_blur_px},
-                                                           {"flow_at_blur_px", r.evidence.directional_flow_px},
-                                                           {"disagrees", r.motion_disagrees}};
-  return e;
-}
-
 // What estimate and tamper share: the options checked, the input opened,
 // every selected pair measured. Outputs are checked by the caller first.
 struct Measured {
-  est::InputInfo info;
-  std::string flow_w, blur_w;
+  report::ClipRun clip;  // what the reports say: input, settings, weights, records, aggregate
   std::unique_ptr<models::OpticalFlowModel> flow_model;
   est::BlurSourceChoice blur;
-  std::vector<est::FrameRecord> recs;
   std::vector<bool> still;  // per record, when asked for: no pixel of the pair moves (a repeated frame)
-  est::Aggregate agg;
-  std::optional<double> fps;
-  std::string fps_source;
-  json settings;
 };
 
 // A pair in which nothing moves: the 99th percentile of |f| under 0.5 px.
@@ -323,17 +130,18 @@ void check_method_options(EstimateArgs& a) {
 // duplicated frames; a full pass over the flow that estimate does not need).
 Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   Measured out;
-  est::InputInfo& info = out.info;
+  report::ClipRun& clip = out.clip;
+  clip.input = a.input;
+  est::InputInfo& info = clip.info;
   auto src = est::open_input(a.input, &info, a.sel);
-  out.flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
-  out.flow_model = models::load_flow_model(out.flow_w, a.flow.to_flow_options());
+  const std::string flow_w = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
+  out.flow_model = models::load_flow_model(flow_w, a.flow.to_flow_options());
   if (a.blur_oracle) {
     out.blur = est::oracle_blur_source(a.blur_source, a.input, a.sel);  // no file is read
   } else {
     out.blur = est::open_blur_source(a.blur_source, a.blur_weights, a.guided);
   }
   est::BlurSourceChoice& blur = out.blur;
-  out.blur_w = blur.weights;
   est::BlurSource* blur_source = blur.source.get();
   a.blur_source = blur.kind;
   const bool guided = blur.kind == "flow-guided";
@@ -350,12 +158,13 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   est::Progress progress(!a.common.quiet, info.expected_pairs, what);
   est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
     nn::ScopedStage st("estimator");
-    out.recs.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
+    clip.records.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
     if (still_pairs) out.still.push_back(still_pair(p.flow));
   });
-  out.agg = est::aggregate(out.recs, a.method);
-  std::optional<double>& fps = out.fps;
-  std::string& fps_source = out.fps_source;
+  clip.aggregate = est::aggregate(clip.records, a.method);
+  clip.length_bias_px = a.method.length_bias_px;
+  std::optional<double>& fps = clip.fps;
+  std::string& fps_source = clip.fps_source;
   if (a.fps > 0) {
     fps = a.fps;
     fps_source = "--fps";
@@ -363,7 +172,9 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
     fps = info.fps;
     fps_source = "container";
   }
-  out.settings = {{"blur", a.blur_source},          {"blur_oracle", a.blur_oracle}, {"patch", a.method.patch},
+  clip.weights = {{"flow", report::weight_identity(flow_w, out.flow_model->name())},
+                  {"blur", report::weight_identity(blur.weights, blur_source->name())}};
+  clip.settings = {{"blur", a.blur_source},          {"blur_oracle", a.blur_oracle}, {"patch", a.method.patch},
                          {"max_angle_deg", a.method.max_angle_deg}, {"patches", a.method.patches},
                          {"ratio", a.ratio},               {"aggregate", a.aggregate},
                          {"min_blur_px", a.method.min_blur_px}, {"sample_stride", guided ? json(sample_stride) : json()},
@@ -379,192 +190,131 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   return out;
 }
 
+// The verdicts without an alpha: each prints its lines, writes its report
+// (--json only) and throws its exit code.
+
+[[noreturn]] void conclude_disagreement(const EstimateArgs& a, const report::ClipRun& run) {
+  const est::Aggregate& agg = run.aggregate;
+  std::vector<double> blur_px, flow_px, share;
+  for (const auto& r : run.records)
+    if (r.motion_disagrees) {
+      blur_px.push_back(r.evidence.directional_blur_px);
+      flow_px.push_back(r.evidence.directional_flow_px);
+      share.push_back(double(r.evidence.unexplained_points) / r.evidence.motion_points);
+    }
+  const double blur_med = *est::median(blur_px), flow_med = *est::median(flow_px);
+  const size_t pairs = run.records.size();
+  std::cout << "verdict                    blur and motion disagree (stabilised or edited footage?): cannot tell alpha\n";
+  std::cout << "why                        in " << agg.frames_disagree << " of " << pairs << " frame pairs "
+            << fmt("%.0f", 100 * *est::median(share)) << "% of the textured points (median) show "
+            << fmt("%.1f", blur_med) << " px of directional blur where the flow is " << fmt("%.1f", flow_med)
+            << " px or points another way; the method needs the flow to be the motion during the exposure\n";
+  report::Report rep = report::verdict_report(run, "blur_motion_disagree");
+  rep.doc["directional_blur_px"] = blur_med;
+  rep.doc["flow_at_blur_px"] = flow_med;
+  rep.doc["unexplained_share"] = *est::median(share);
+  report::write_report(rep, a.json_out, "");
+  throw Error(ErrorKind::Inconsistent, "blur and motion disagree in " + std::to_string(agg.frames_disagree) + " of " +
+                                           std::to_string(pairs) + " frame pairs (" + fmt("%.1f", blur_med) +
+                                           " px of blur, " + fmt("%.1f", flow_med) +
+                                           " px of flow): stabilised or edited footage? no alpha");
+}
+
+// A verdict, not a failure to run: it is reported (and written) in full,
+// then the run exits with NoEstimate's code.
+[[noreturn]] void conclude_insufficient_blur(const EstimateArgs& a, const report::ClipRun& run) {
+  const est::Aggregate& agg = run.aggregate;
+  const std::optional<double>& fps = run.fps;
+  const std::string bound = fmt("%.4f", agg.alpha_upper_bound);
+  // alpha <= 1 whatever the footage: a bound at or above 1 says nothing.
+  const bool informative = agg.alpha_upper_bound < 1;
+  std::cout << "verdict                    insufficient blur: cannot tell alpha\n";
+  if (informative)
+    std::cout << "upper bound                alpha < " << bound << "   (shutter angle < "
+              << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
+              << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
+  else
+    std::cout << "upper bound                none: alpha < " << bound
+              << " holds for any footage (alpha <= 1); the motion is too small for the blur to tell anything\n";
+  std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
+            << "below " << fmt("%.2f", agg.cutoff_px) << " px";
+  if (agg.frames_unresolved > 0) std::cout << ", or no longer along the flow than across it (the image's own softness),";
+  std::cout << " in " << agg.frames_short_blur << " of " << run.records.size() << " frame pairs; blur under "
+            << fmt("%.2f", agg.cutoff_px + agg.length_margin_px) << " px at that motion means alpha < " << bound << "\n";
+  report::Report rep = report::verdict_report(run, "insufficient_blur");
+  json& j = rep.doc;
+  j["alpha_upper_bound"] = agg.alpha_upper_bound;
+  j["bound_informative"] = informative;
+  j["shutter_angle_upper_bound_deg"] = 360 * agg.alpha_upper_bound;
+  j["exposure_upper_bound_s"] = fps ? json(agg.alpha_upper_bound / *fps) : json();
+  j["motion_px"] = agg.motion_px;
+  j["cutoff_px"] = agg.cutoff_px;
+  j["length_margin_px"] = agg.length_margin_px;
+  report::write_report(rep, a.json_out, "");
+  throw Error(ErrorKind::NoEstimate,
+              informative ? "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
+                                " px per frame, blur below " + fmt("%.2f", agg.cutoff_px + agg.length_margin_px) +
+                                " px)"
+                          : "insufficient blur: too little motion (" + fmt("%.1f", agg.motion_px) +
+                                " px per frame) to bound alpha below 1");
+}
+
+[[noreturn]] void conclude_no_valid_pixel(const EstimateArgs& a, const report::ClipRun& run) {
+  const std::vector<est::FrameRecord>& recs = run.records;
+  // The hint follows the test that excluded most pixels.
+  int64_t flow_small = 0, total = 0;
+  for (const auto& r : recs) {
+    flow_small += r.test_counts[size_t(est::PixelTest::FlowTooSmall)];
+    // The border band is excluded whatever moves: it says nothing about motion.
+    for (size_t t = 1; t < r.test_counts.size(); ++t)
+      if (t != size_t(est::PixelTest::InBorder)) total += r.test_counts[t];
+  }
+  const bool still = 2 * flow_small > total;
+  const std::string hint = still ? "is anything moving? (the method needs more than 1 px of motion per frame)"
+                                 : "blur and flow disagree; try a larger --max-angle to diagnose";
+  std::cout << "verdict                    no estimate: cannot tell alpha\n";
+  std::cout << "why                        no frame pair had a valid pixel (" << skip_summary(recs) << "); " << hint
+            << "\n";
+  report::Report rep = report::verdict_report(run, still ? "too_little_motion" : "no_valid_pixel");
+  rep.doc["reason"] = hint;
+  report::write_report(rep, a.json_out, "");
+  throw Error(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
+                                         " frame pairs had a valid pixel (excluded: " + skip_summary(recs) + "); " +
+                                         hint);
+}
+
+void print_estimate(const report::ClipRun& run) {
+  const est::Aggregate& agg = run.aggregate;
+  const double al = *agg.alpha;
+  std::cout << "alpha (exposure fraction)  " << fmt("%.4f", al) << "   95% interval " << fmt("%.4f", agg.interval.lo)
+            << " - " << fmt("%.4f", agg.interval.hi) << "\n";
+  std::cout << "shutter angle              " << fmt("%.1f", 360 * al) << " deg   (" << fmt("%.1f", 360 * agg.interval.lo)
+            << " - " << fmt("%.1f", 360 * agg.interval.hi) << ")\n";
+  if (run.fps)
+    std::cout << "exposure time              " << exposure_str(al / *run.fps) << " at " << fmt("%.3f", *run.fps)
+              << " fps (" << run.fps_source << ")\n";
+  else
+    std::cout << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
+  std::cout << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
+            << (agg.frames_skipped ? " (" + skip_summary(run.records) + ")" : std::string()) << "\n";
+  for (const auto& w : agg.warnings) std::cout << "warning: " << w << "\n";
+}
+
 void run_estimate(EstimateArgs& a) {
   apply_common_options(a.common);
   check_method_options(a);
   if (!a.json_out.empty()) io::check_output_file(a.json_out);
   if (!a.csv_out.empty()) io::check_output_file(a.csv_out);
   if (!a.viz_dir.empty()) io::check_output_folder(a.viz_dir);
-  Measured run = measure(a, "estimate", false);
-  const est::InputInfo& info = run.info;
-  const std::vector<est::FrameRecord>& recs = run.recs;
-  const est::Aggregate& agg = run.agg;
-  const std::optional<double>& fps = run.fps;
-  const std::string& fps_source = run.fps_source;
-  const json& settings = run.settings;
-  const std::string& flow_w = run.flow_w;
-  const std::string& blur_w = run.blur_w;
-  auto& flow_model = run.flow_model;
-  est::BlurSource* blur_source = run.blur.source.get();
-  auto verdict_json = [&](const std::string& verdict) {
-    json j;
-    j["verdict"] = verdict;
-    j["alpha"] = json();
-    j["frames_used"] = agg.frames_used;
-    j["frames_skipped"] = agg.frames_skipped;
-    j["frames_short_blur"] = agg.frames_short_blur;
-    j["frames_unresolved"] = agg.frames_unresolved;
-    j["frames_disagree"] = agg.frames_disagree;
-    j["fps"] = fps ? json(*fps) : json();
-    j["settings"] = settings;
-    j["input"] = {{"path", a.input}, {"width", info.width}, {"height", info.height}};
-    json fr = json::array();
-    for (const auto& r : recs) fr.push_back(frame_json(r));
-    j["frames"] = fr;
-    return j;
-  };
-  if (agg.motion_disagrees) {
-    std::vector<double> blur_px, flow_px, share;
-    for (const auto& r : recs)
-      if (r.motion_disagrees) {
-        blur_px.push_back(r.evidence.directional_blur_px);
-        flow_px.push_back(r.evidence.directional_flow_px);
-        share.push_back(double(r.evidence.unexplained_points) / r.evidence.motion_points);
-      }
-    const double blur_med = *est::median(blur_px), flow_med = *est::median(flow_px);
-    std::cout << "verdict                    blur and motion disagree (stabilised or edited footage?): cannot tell alpha\n";
-    std::cout << "why                        in " << agg.frames_disagree << " of " << recs.size() << " frame pairs "
-              << fmt("%.0f", 100 * *est::median(share)) << "% of the textured points (median) show "
-              << fmt("%.1f", blur_med) << " px of directional blur where the flow is " << fmt("%.1f", flow_med)
-              << " px or points another way; the method needs the flow to be the motion during the exposure\n";
-    if (!a.json_out.empty()) {
-      json j = verdict_json("blur_motion_disagree");
-      j["directional_blur_px"] = blur_med;
-      j["flow_at_blur_px"] = flow_med;
-      j["unexplained_share"] = *est::median(share);
-      io::write_json(a.json_out, j);
-    }
-    throw Error(ErrorKind::Inconsistent, "blur and motion disagree in " + std::to_string(agg.frames_disagree) + " of " +
-                                             std::to_string(recs.size()) + " frame pairs (" + fmt("%.1f", blur_med) +
-                                             " px of blur, " + fmt("%.1f", flow_med) +
-                                             " px of flow): stabilised or edited footage? no alpha");
-  }
-  if (agg.insufficient_blur) {
-    // A verdict, not a failure to run: it is reported (and written) in full,
-    // then the run exits with NoEstimate's code.
-    const std::string bound = fmt("%.4f", agg.alpha_upper_bound);
-    // alpha <= 1 whatever the footage: a bound at or above 1 says nothing.
-    const bool informative = agg.alpha_upper_bound < 1;
-    std::cout << "verdict                    insufficient blur: cannot tell alpha\n";
-    if (informative)
-      std::cout << "upper bound                alpha < " << bound << "   (shutter angle < "
-                << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
-                << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
-    else
-      std::cout << "upper bound                none: alpha < " << bound
-                << " holds for any footage (alpha <= 1); the motion is too small for the blur to tell anything\n";
-    std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
-              << "below " << fmt("%.2f", agg.cutoff_px) << " px";
-    if (agg.frames_unresolved > 0)
-      std::cout << ", or no longer along the flow than across it (the image's own softness),";
-    std::cout << " in " << agg.frames_short_blur << " of " << recs.size() << " frame pairs; blur under "
-              << fmt("%.2f", agg.cutoff_px + agg.length_margin_px) << " px at that motion means alpha < " << bound
-              << "\n";
-    if (!a.json_out.empty()) {
-      json j = verdict_json("insufficient_blur");
-      j["alpha_upper_bound"] = agg.alpha_upper_bound;
-      j["bound_informative"] = informative;
-      j["shutter_angle_upper_bound_deg"] = 360 * agg.alpha_upper_bound;
-      j["exposure_upper_bound_s"] = fps ? json(agg.alpha_upper_bound / *fps) : json();
-      j["motion_px"] = agg.motion_px;
-      j["cutoff_px"] = agg.cutoff_px;
-      j["length_margin_px"] = agg.length_margin_px;
-      io::write_json(a.json_out, j);
-    }
-    throw Error(ErrorKind::NoEstimate,
-                informative ? "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
-                                  " px per frame, blur below " + fmt("%.2f", agg.cutoff_px + agg.length_margin_px) +
-                                  " px)"
-                            : "insufficient blur: too little motion (" + fmt("%.1f", agg.motion_px) +
-                                  " px per frame) to bound alpha below 1");
-  }
-  if (!agg.alpha) {
-    // The hint follows the test that excluded most pixels.
-    int64_t flow_small = 0, total = 0;
-    for (const auto& r : recs) {
-      flow_small += r.test_counts[size_t(est::PixelTest::FlowTooSmall)];
-      // The border band is excluded whatever moves: it says nothing about motion.
-      for (size_t t = 1; t < r.test_counts.size(); ++t)
-        if (t != size_t(est::PixelTest::InBorder)) total += r.test_counts[t];
-    }
-    const bool still = 2 * flow_small > total;
-    const std::string hint = still ? "is anything moving? (the method needs more than 1 px of motion per frame)"
-                                   : "blur and flow disagree; try a larger --max-angle to diagnose";
-    std::cout << "verdict                    no estimate: cannot tell alpha\n";
-    std::cout << "why                        no frame pair had a valid pixel (" << skip_summary(recs) << "); " << hint
-              << "\n";
-    if (!a.json_out.empty()) {
-      json j = verdict_json(still ? "too_little_motion" : "no_valid_pixel");
-      j["reason"] = hint;
-      io::write_json(a.json_out, j);
-    }
-    throw Error(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
-                                           " frame pairs had a valid pixel (excluded: " + skip_summary(recs) + "); " +
-                                           hint);
-  }
-
-  const double al = *agg.alpha;
-  std::cout << "alpha (exposure fraction)  " << fmt("%.4f", al) << "   95% interval " << fmt("%.4f", agg.interval.lo)
-            << " - " << fmt("%.4f", agg.interval.hi) << "\n";
-  std::cout << "shutter angle              " << fmt("%.1f", 360 * al) << " deg   (" << fmt("%.1f", 360 * agg.interval.lo)
-            << " - " << fmt("%.1f", 360 * agg.interval.hi) << ")\n";
-  if (fps)
-    std::cout << "exposure time              " << exposure_str(al / *fps) << " at " << fmt("%.3f", *fps) << " fps ("
-              << fps_source << ")\n";
-  else
-    std::cout << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
-  std::cout << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
-            << (agg.frames_skipped ? " (" + skip_summary(recs) + ")" : std::string()) << "\n";
-  for (const auto& w : agg.warnings) std::cout << "warning: " << w << "\n";
-
-  if (!a.json_out.empty()) {
-    json j;
-    j["alpha"] = al;
-    j["shutter_angle_deg"] = 360 * al;
-    j["fps"] = fps ? json(*fps) : json();
-    j["fps_source"] = fps ? json(fps_source) : json();
-    j["exposure_s"] = fps ? json(al / *fps) : json();
-    j["interval"] = {{"level", 0.95},
-                     {"method", a.method.length_bias_px > 0
-                                    ? "bootstrap of the median over frames with each frame's statistical error and a "
-                                      "clip-wide blur-length error of sd " + fmt("%.2f", a.method.length_bias_px) +
-                                          " px, 2000 resamples, seed 12345"
-                                    : "percentile bootstrap of the median over frames, 2000 resamples, seed 12345"},
-                     {"alpha", {agg.interval.lo, agg.interval.hi}},
-                     {"shutter_angle_deg", {360 * agg.interval.lo, 360 * agg.interval.hi}},
-                     {"exposure_s", fps ? json{agg.interval.lo / *fps, agg.interval.hi / *fps} : json()}};
-    j["frames_used"] = agg.frames_used;
-    j["frames_skipped"] = agg.frames_skipped;
-    j["warnings"] = agg.warnings;
-    j["input"] = {{"path", a.input}, {"description", info.description}, {"width", info.width},
-                  {"height", info.height}, {"announced_frames", info.announced_frames}};
-    j["verdict"] = "estimate";
-    j["settings"] = settings;
-    j["weights"] = {{"flow", weight_identity(flow_w, flow_model->name())},
-                    {"blur", weight_identity(blur_w, blur_source->name())}};
-    json fr = json::array();
-    for (const auto& r : recs) fr.push_back(frame_json(r));
-    j["frames"] = fr;
-    io::write_json(a.json_out, j);
-  }
-  if (!a.csv_out.empty()) {
-    io::write_atomically(a.csv_out, [&](const std::string& tmp) {
-      std::ofstream f(tmp);
-      f << "frame,alpha_patch,shutter_angle_deg,patch_x,patch_y,patch_size,valid_in_patch,valid_in_frame,"
-           "mean_flow_px,mean_blur_px,reason\n";
-      for (const auto& r : recs) {
-        f << r.frame << ",";
-        if (r.alpha) f << fmt("%.6f", *r.alpha) << "," << fmt("%.3f", 360 * *r.alpha);
-        else f << ",";
-        if (!r.patches.empty()) f << "," << r.patches[0].x << "," << r.patches[0].y << "," << r.patches[0].size;
-        else f << ",,,";
-        f << "," << r.patch_valid << "," << r.valid_pixels << "," << fmt("%.4f", r.mean_flow_px) << ","
-          << fmt("%.4f", r.mean_blur_px) << ",\"" << r.reason << "\"\n";
-      }
-      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.csv_out);
-    });
-  }
-  if (!a.viz_dir.empty()) write_viz(a, recs, agg, *flow_model, *blur_source);
+  Measured m = measure(a, "estimate", false);
+  const report::ClipRun& run = m.clip;
+  if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
+  if (run.aggregate.insufficient_blur) conclude_insufficient_blur(a, run);
+  if (!run.aggregate.alpha) conclude_no_valid_pixel(a, run);
+  print_estimate(run);
+  report::write_report(report::estimate_report(run), a.json_out, a.csv_out);
+  if (!a.viz_dir.empty())
+    viz::write_estimate_viz(a.viz_dir, a.input, run.records, run.aggregate, a.method, *m.flow_model, *m.blur.source);
   finish_common_options(a.common);
 }
 
@@ -580,35 +330,34 @@ struct TamperArgs {
 // The per-pair track tamper segments, with what its report repeats.
 struct TrackInput {
   std::vector<est::TrackPoint> track;
-  json frames;  // the per-pair records (frame_json, plus "still")
-  std::optional<double> fps;
+  report::TamperRun run;  // per-pair records (frame_json, plus "still"), fps, settings, input
   std::string fps_source;
-  json settings, input;
 };
 
 TrackInput measured_track(EstimateArgs& a) {
-  Measured run = measure(a, "tamper", true);
+  Measured m = measure(a, "tamper", true);
+  const report::ClipRun& clip = m.clip;
   TrackInput in;
-  in.frames = json::array();
-  for (size_t i = 0; i < run.recs.size(); ++i) {
-    const est::FrameRecord& r = run.recs[i];
+  in.run.frames = json::array();
+  for (size_t i = 0; i < clip.records.size(); ++i) {
+    const est::FrameRecord& r = clip.records[i];
     est::TrackPoint q;
     q.frame = r.frame;
     q.alpha = r.alpha;
     q.sd = r.alpha_sd;
-    q.still = run.still[i];
+    q.still = m.still[i];
     q.disagrees = r.motion_disagrees;
     q.blur_exceeds_motion = est::blur_exceeds_motion(r);
     in.track.push_back(q);
-    json e = frame_json(r);
+    json e = report::frame_json(r);
     e["blur_exceeds_motion"] = q.blur_exceeds_motion;
-    e["still"] = bool(run.still[i]);
-    in.frames.push_back(e);
+    e["still"] = bool(m.still[i]);
+    in.run.frames.push_back(e);
   }
-  in.fps = run.fps;
-  in.fps_source = run.fps_source;
-  in.settings = run.settings;
-  in.input = {{"path", a.input}, {"width", run.info.width}, {"height", run.info.height}};
+  in.run.fps = clip.fps;
+  in.fps_source = clip.fps_source;
+  in.run.settings = clip.settings;
+  in.run.input = {{"path", a.input}, {"width", clip.info.width}, {"height", clip.info.height}};
   return in;
 }
 
@@ -622,8 +371,8 @@ TrackInput loaded_track(const std::string& path, double fps_option) {
   TrackInput in;
   try {
     const json j = json::parse(f);
-    in.frames = j.at("frames");
-    for (const auto& e : in.frames) {
+    in.run.frames = j.at("frames");
+    for (const auto& e : in.run.frames) {
       est::TrackPoint q;
       q.frame = e.at("frame").get<int>();
       if (!e.at("alpha_patch").is_null()) q.alpha = e.at("alpha_patch").get<double>();
@@ -634,13 +383,14 @@ TrackInput loaded_track(const std::string& path, double fps_option) {
       q.disagrees = mc.is_object() && mc.value("disagrees", false);
       in.track.push_back(q);
     }
-    if (j.contains("fps") && j.at("fps").is_number()) in.fps = j.at("fps").get<double>(), in.fps_source = "--track file";
-    in.settings = j.value("settings", json());
-    in.input = j.value("input", json());
+    if (j.contains("fps") && j.at("fps").is_number())
+      in.run.fps = j.at("fps").get<double>(), in.fps_source = "--track file";
+    in.run.settings = j.value("settings", json());
+    in.run.input = j.value("input", json());
   } catch (const json::exception& e) {
     throw Error(ErrorKind::BadInput, path + " is not a tamper or estimate JSON with per-pair records: " + e.what());
   }
-  if (fps_option > 0) in.fps = fps_option, in.fps_source = "--fps";
+  if (fps_option > 0) in.run.fps = fps_option, in.fps_source = "--fps";
   return in;
 }
 
@@ -663,23 +413,25 @@ void run_tamper(TamperArgs& t) {
   if (!a.json_out.empty()) io::check_output_file(a.json_out);
   if (!t.plot.empty()) io::check_output_file(t.plot);
   // The per-pair track: measured now, or read back from an earlier --json.
-  TrackInput run = t.track_json.empty() ? measured_track(a) : loaded_track(t.track_json, a.fps);
+  TrackInput in = t.track_json.empty() ? measured_track(a) : loaded_track(t.track_json, a.fps);
+  in.run.track_json = t.track_json;
+  const std::optional<double>& fps = in.run.fps;
   std::optional<double> expected;
   std::string expected_source;
   if (t.expected_alpha > 0) {
     expected = t.expected_alpha;
     expected_source = "--expected-alpha";
   } else if (t.exposure_s > 0) {
-    if (!run.fps) throw Error(ErrorKind::Usage, "--exposure needs a frame rate: the input has none; pass --fps F");
-    expected = t.exposure_s * *run.fps;
-    expected_source = "--exposure x " + run.fps_source + " fps";
+    if (!fps) throw Error(ErrorKind::Usage, "--exposure needs a frame rate: the input has none; pass --fps F");
+    expected = t.exposure_s * *fps;
+    expected_source = "--exposure x " + in.fps_source + " fps";
     if (*expected > 1)
-      throw Error(ErrorKind::Usage, "--exposure " + fmt("%g", t.exposure_s) + " s at " + fmt("%.3f", *run.fps) +
+      throw Error(ErrorKind::Usage, "--exposure " + fmt("%g", t.exposure_s) + " s at " + fmt("%.3f", *fps) +
                                         " fps is alpha " + fmt("%.3f", *expected) + " > 1: not a possible exposure");
   }
-  const std::vector<est::TrackPoint>& track = run.track;
+  const std::vector<est::TrackPoint>& track = in.track;
   const est::TamperReport rep = est::analyse_track(track, t.params, expected);
-  const char* verdict = !rep.decided ? "cannot_decide" : rep.suspicious ? "suspicious" : "clean";
+  const char* verdict = report::tamper_verdict(rep);
   std::cout << "verdict                    "
             << (!rep.decided ? "cannot decide" : rep.suspicious ? "SUSPICIOUS: exposure fraction not consistent" : "clean")
             << "\n";
@@ -695,35 +447,8 @@ void run_tamper(TamperArgs& t) {
                           : std::string())
               << ", " << s.estimates << " of " << s.points << " pairs estimated: " << s.why << "\n";
   }
-  if (!a.json_out.empty()) {
-    json j;
-    j["verdict"] = verdict;
-    j["why"] = rep.why;
-    j["reference_alpha"] = rep.reference_alpha ? json(*rep.reference_alpha) : json();
-    j["reference_source"] = expected ? json(expected_source) : json(rep.reference_source);
-    j["noise_log_alpha"] = rep.noise_log;
-    json segs = json::array();
-    for (const auto& s : rep.segments)
-      segs.push_back({{"first_frame", s.first},
-                      {"last_frame", s.last},
-                      {"pairs", s.points},
-                      {"estimates", s.estimates},
-                      {"kind", est::segment_kind_name(s.kind)},
-                      {"factor", s.factor},
-                      {"alpha", s.alpha ? json(*s.alpha) : json()},
-                      {"interval", s.alpha ? json{s.interval.lo, s.interval.hi} : json()},
-                      {"ratio", s.alpha ? json(s.ratio) : json()},
-                      {"score", s.score},
-                      {"why", s.why}});
-    j["segments"] = segs;
-    j["frames"] = run.frames;
-    j["fps"] = run.fps ? json(*run.fps) : json();
-    j["settings"] = run.settings;
-    j["tamper_settings"] = {{"threshold", t.params.threshold}, {"min_points", t.params.min_points},
-                            {"track", t.track_json.empty() ? json() : json(t.track_json)}};
-    j["input"] = run.input;
-    io::write_json(a.json_out, j);
-  }
+  report::write_report(report::tamper_report(in.run, rep, t.params, expected ? expected_source : rep.reference_source),
+                       a.json_out, "");
   if (!t.plot.empty()) {
     std::vector<int64_t> frames;
     std::vector<std::optional<double>> values;

@@ -19,6 +19,7 @@
 #include "estimator/synth/oracle.h"
 #include "estimator/method/pipeline.h"
 #include "estimator/input/weights_locator.h"
+#include "estimator/report/report.h"
 #include "nn/weights.h"
 
 namespace ss::cli {
@@ -85,8 +86,11 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
   return b;
 }
 
-void run_eval(EvalArgs& a) {
-  apply_common_options(a.common);
+// The paper's defaults (D = 30, phi = 5): the cell eval prints per clip and
+// sets beside the variants.
+bool is_paper_default(const est::GridCell& c) { return c.params.patch == 30 && c.params.max_angle_deg == 5; }
+
+void check_eval_options(const EvalArgs& a) {
   if (a.patches.empty() || a.angles.empty()) throw Error(ErrorKind::Usage, "empty --patch-grid or --angle-grid");
   for (int d : a.patches)
     if (d < 1) throw Error(ErrorKind::Usage, "--patch-grid values must be >= 1");
@@ -99,24 +103,27 @@ void run_eval(EvalArgs& a) {
     fs::create_directories(a.cache_dir, ec);
     if (!fs::is_directory(a.cache_dir)) throw Error(ErrorKind::OutputFailed, "cannot create cache folder " + a.cache_dir);
   }
+}
+
+// The dataset's clips; with --clips-per-subset the first N (by name) of each
+// subset: a quicker table, same layout.
+std::vector<est::ClipSpec> select_clips(const EvalArgs& a) {
   std::vector<est::ClipSpec> clips = est::discover_clips(a.dir);
-  if (a.per_subset > 0) {
-    // The first N clips (by name) of each subset: a quicker table, same layout.
-    std::map<std::string, int> seen;
-    std::vector<est::ClipSpec> kept;
-    for (const auto& c : clips)
-      if (seen[c.subset]++ < a.per_subset) kept.push_back(c);
-    clips = kept;
-  }
+  if (a.per_subset <= 0) return clips;
+  std::map<std::string, int> seen;
+  std::vector<est::ClipSpec> kept;
+  for (const auto& c : clips)
+    if (seen[c.subset]++ < a.per_subset) kept.push_back(c);
+  return kept;
+}
+
+// The cells every clip is measured with: the (D, phi) grid, then the
+// variants; each with the blur source's rules, as `estimate` applies them.
+// (The interval's error model is estimate's: eval reports MAE only.)
+std::vector<est::GridCell> measured_cells(const EvalArgs& a, const est::BlurSourceChoice& chosen) {
   std::vector<est::GridCell> cells = est::paper_grid(a.patches, a.angles);
-  const size_t n_grid = cells.size();
   if (a.variants)
     for (auto& v : variant_cells()) cells.push_back(v);
-  // The same source `estimate` would pick. With the oracle no file is read;
-  // its cells follow --blur's rules (flow-guided unless --blur paper).
-  const est::BlurSourceChoice chosen =
-      a.blur_oracle ? est::oracle_blur_source(a.blur_source, "", a.sel)
-                    : est::resolve_blur_source(a.blur_source, a.blur_weights);
   const bool guided = chosen.kind == "flow-guided";
   for (auto& c : cells) {
     c.params.min_blur_px = a.min_blur_px;
@@ -125,124 +132,149 @@ void run_eval(EvalArgs& a) {
     est::apply_border_option(a.border, chosen.kind, c.params);
     c.params.min_anisotropy_px = guided ? a.min_anisotropy_px : 0;
   }
-  // (The interval's error model is estimate's: eval reports MAE only.)
+  return cells;
+}
 
-  const std::string fw = a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights;
-  const std::string& bw = chosen.weights;
+// The networks, loaded the first time a clip is not in the cache.
+struct EvalNets {
+  const EvalArgs& a;
+  std::string flow_weights;
+  est::BlurSourceChoice chosen;
   std::unique_ptr<models::OpticalFlowModel> flow;
   est::BlurSourceChoice blur;
-  auto nets = [&]() {
-    if (!flow) {
-      flow = models::load_flow_model(fw, a.flow.to_flow_options());
-      if (!a.blur_oracle) blur = est::open_blur_source(chosen.kind, bw, a.guided);
-    }
-  };
+  void load() {
+    if (flow) return;
+    flow = models::load_flow_model(flow_weights, a.flow.to_flow_options());
+    if (!a.blur_oracle) blur = est::open_blur_source(chosen.kind, chosen.weights, a.guided);
+  }
+};
+
+// A cached clip's per-cell values, or nullopt (absent, unreadable or made
+// with other cells). A cache is disposable: an unreadable entry is measured
+// again, and said.
+std::optional<std::vector<std::vector<double>>> read_cache(const std::string& cpath, size_t n_cells) {
+  if (cpath.empty() || !fs::exists(cpath)) return std::nullopt;
+  try {
+    std::ifstream f(cpath);
+    json j;
+    f >> j;
+    auto per_cell = j["per_cell"].get<std::vector<std::vector<double>>>();
+    if (per_cell.size() == n_cells) return per_cell;
+  } catch (const std::exception& e) {
+    std::cerr << "warning: ignoring unreadable cache entry " << cpath << ": " << e.what() << "\n";
+  }
+  return std::nullopt;
+}
+
+// Runs the networks over one clip and every cell's method over their fields.
+est::ClipAccumulator measure_clip(const EvalArgs& a, EvalNets& nets, const est::ClipSpec& clip,
+                                  const std::vector<est::GridCell>& cells, const std::string& progress_label) {
+  nets.load();
+  est::ClipAccumulator acc(cells);
+  est::InputInfo info;
+  auto src = est::open_input(clip.path, &info, a.sel);
+  est::Progress progress(!a.common.quiet, info.expected_pairs, progress_label);
+  est::BlurSourceChoice oracle;
+  if (a.blur_oracle) {
+    if (clip.truth_path.empty())
+      throw Error(ErrorKind::BadInput, "--blur-oracle needs synth ground truth; " + clip.name + " has none");
+    oracle = est::oracle_blur_source(a.blur_source, clip.path, a.sel);
+  }
+  est::run_pairs(*src, a.sel, *nets.flow, oracle.source ? *oracle.source : *nets.blur.source, progress,
+                 [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame), p.evidence); });
+  return acc;
+}
+
+void write_cache(const std::string& cpath, const est::ClipSpec& clip, const est::ClipAccumulator& acc) {
+  io::write_atomically(cpath, [&](const std::string& tmp) {
+    std::ofstream f(tmp);
+    f << json{{"clip", clip.path}, {"per_cell", acc.per_cell}}.dump() << "\n";
+    if (!f) throw Error(ErrorKind::OutputFailed, "cannot write cache " + cpath);
+  });
+}
+
+// The results restricted to the cells `keep` selects, with those cells.
+std::pair<std::vector<est::GridCell>, std::vector<est::ClipResult>> select_cells(
+    const std::vector<est::GridCell>& cells, const std::vector<est::ClipResult>& results,
+    const std::function<bool(size_t)>& keep) {
+  std::vector<est::GridCell> kept_cells;
+  std::vector<size_t> kept;
+  for (size_t i = 0; i < cells.size(); ++i)
+    if (keep(i)) kept_cells.push_back(cells[i]), kept.push_back(i);
+  std::vector<est::ClipResult> out = results;
+  for (auto& r : out) {
+    std::vector<std::optional<double>> e;
+    std::vector<int> u;
+    for (size_t i : kept) e.push_back(r.estimate[i]), u.push_back(r.frames_used[i]);
+    r.estimate = e;
+    r.frames_used = u;
+  }
+  return {kept_cells, out};
+}
+
+void run_eval(EvalArgs& a) {
+  apply_common_options(a.common);
+  check_eval_options(a);
+  const std::vector<est::ClipSpec> clips = select_clips(a);
+  // The same source `estimate` would pick. With the oracle no file is read;
+  // its cells follow --blur's rules (flow-guided unless --blur paper).
+  EvalNets nets{a, a.weights.empty() ? io::find_default_weights("raft-" + a.raft + ".h5") : a.weights,
+                a.blur_oracle ? est::oracle_blur_source(a.blur_source, "", a.sel)
+                              : est::resolve_blur_source(a.blur_source, a.blur_weights),
+                nullptr,
+                {}};
+  const std::string& fw = nets.flow_weights;
+  const std::string& bw = nets.chosen.weights;
+  const std::vector<est::GridCell> cells = measured_cells(a, nets.chosen);
+  const size_t n_grid = a.patches.size() * a.angles.size();
+  // The cell printed per clip: the paper's default when the grid has it, else the first.
+  size_t shown = 0;
+  for (size_t i = 0; i < n_grid; ++i)
+    if (is_paper_default(cells[i])) shown = i;
 
   std::vector<est::ClipResult> results;
   json per_clip = json::array();
   for (size_t k = 0; k < clips.size(); ++k) {
     const est::ClipSpec& clip = clips[k];
-    est::ClipAccumulator acc(cells);
     const std::string cpath =
         a.cache_dir.empty() ? "" : (fs::path(a.cache_dir) / (cache_key(clip, a, fw, bw, cells) + ".json")).string();
-    bool cached = false;
-    if (!cpath.empty() && fs::exists(cpath)) {
-      try {
-        std::ifstream f(cpath);
-        json j;
-        f >> j;
-        acc.per_cell = j["per_cell"].get<std::vector<std::vector<double>>>();
-        cached = acc.per_cell.size() == cells.size();
-      } catch (const std::exception& e) {
-        // A cache is disposable: an unreadable entry is measured again, and said.
-        std::cerr << "warning: ignoring unreadable cache entry " << cpath << ": " << e.what() << "\n";
-        cached = false;
-      }
-      if (!cached) acc = est::ClipAccumulator(cells);
-    }
-    if (!cached) {
-      nets();
-      est::InputInfo info;
-      auto src = est::open_input(clip.path, &info, a.sel);
-      est::Progress progress(!a.common.quiet, info.expected_pairs,
-                             "clip " + std::to_string(k + 1) + "/" + std::to_string(clips.size()));
-      est::BlurSourceChoice oracle;
-      if (a.blur_oracle) {
-        if (clip.truth_path.empty())
-          throw Error(ErrorKind::BadInput, "--blur-oracle needs synth ground truth; " + clip.name + " has none");
-        oracle = est::oracle_blur_source(a.blur_source, clip.path, a.sel);
-      }
-      est::run_pairs(*src, a.sel, *flow, oracle.source ? *oracle.source : *blur.source, progress,
-                     [&](est::PairFields&& p) { acc.add(p.flow, p.blur, cells, int(p.frame), p.evidence); });
-      if (!cpath.empty())
-        io::write_atomically(cpath, [&](const std::string& tmp) {
-          std::ofstream f(tmp);
-          f << json{{"clip", clip.path}, {"per_cell", acc.per_cell}}.dump() << "\n";
-          if (!f) throw Error(ErrorKind::OutputFailed, "cannot write cache " + cpath);
-        });
+    est::ClipAccumulator acc(cells);
+    const auto cached = read_cache(cpath, cells.size());
+    if (cached) {
+      acc.per_cell = *cached;
+    } else {
+      acc = measure_clip(a, nets, clip, cells, "clip " + std::to_string(k + 1) + "/" + std::to_string(clips.size()));
+      if (!cpath.empty()) write_cache(cpath, clip, acc);
     }
     est::ClipResult r = acc.finish(clip);
-    // The paper's default cell (D=30, phi=5) when the grid has it, else the first.
-    size_t def = 0;
-    for (size_t i = 0; i < n_grid; ++i)
-      if (cells[i].params.patch == 30 && cells[i].params.max_angle_deg == 5) def = i;
     if (!a.common.quiet) {
       char b[256];
       std::snprintf(b, sizeof b, "%s: true %.4f, estimated %s (%s, %d frames)%s\n", clip.name.c_str(), clip.alpha,
-                    r.estimate[def] ? std::to_string(*r.estimate[def]).substr(0, 6).c_str() : "none",
-                    cells[def].label.c_str(), r.frames_used[def], cached ? " [cached]" : "");
+                    r.estimate[shown] ? std::to_string(*r.estimate[shown]).substr(0, 6).c_str() : "none",
+                    cells[shown].label.c_str(), r.frames_used[shown], cached ? " [cached]" : "");
       std::cerr << b;
     }
     json e{{"clip", clip.name}, {"path", clip.path}, {"alpha", clip.alpha}, {"subset", clip.subset}};
     json est_j = json::object();
-    for (size_t i = 0; i < cells.size(); ++i)
-      est_j[cells[i].label] = r.estimate[i] ? json(*r.estimate[i]) : json();
+    for (size_t i = 0; i < cells.size(); ++i) est_j[cells[i].label] = r.estimate[i] ? json(*r.estimate[i]) : json();
     e["estimates"] = est_j;
     per_clip.push_back(e);
     results.push_back(std::move(r));
   }
 
-  const std::vector<est::GridCell> grid(cells.begin(), cells.begin() + long(n_grid));
-  std::vector<est::ClipResult> grid_results = results;
-  for (auto& r : grid_results) {
-    r.estimate.resize(n_grid);
-    r.frames_used.resize(n_grid);
-  }
+  const auto [grid, grid_results] = select_cells(cells, results, [&](size_t i) { return i < n_grid; });
   const est::Table t = est::make_table(grid, grid_results);
   std::cout << est::table_text(t, "MAE of alpha per exposure subset (" + std::to_string(clips.size()) +
                                       " clips; avg = mean over subsets)");
-  std::string csv = est::table_csv(t);
+  std::optional<est::Table> vt;
   if (a.variants) {
-    std::vector<est::GridCell> vcells;
-    for (size_t i = 0; i < cells.size(); ++i)
-      if (i >= n_grid || (cells[i].params.patch == 30 && cells[i].params.max_angle_deg == 5)) vcells.push_back(cells[i]);
-    std::vector<est::ClipResult> vres = results;
-    for (auto& r : vres) {
-      std::vector<std::optional<double>> e;
-      std::vector<int> u;
-      for (size_t i = 0; i < cells.size(); ++i)
-        if (i >= n_grid || (cells[i].params.patch == 30 && cells[i].params.max_angle_deg == 5)) {
-          e.push_back(r.estimate[i]);
-          u.push_back(r.frames_used[i]);
-        }
-      r.estimate = e;
-      r.frames_used = u;
-    }
-    const est::Table vt = est::make_table(vcells, vres);
-    std::cout << "\n" << est::table_text(vt, "Variants (D=30, phi=5) beside the paper's method");
-    csv += est::table_csv(vt).substr(est::table_csv(vt).find('\n') + 1);
+    const auto [vcells, vres] =
+        select_cells(cells, results, [&](size_t i) { return i >= n_grid || is_paper_default(cells[i]); });
+    vt = est::make_table(vcells, vres);
+    std::cout << "\n" << est::table_text(*vt, "Variants (D=30, phi=5) beside the paper's method");
   }
-  if (!a.csv_out.empty())
-    io::write_atomically(a.csv_out, [&](const std::string& tmp) {
-      std::ofstream f(tmp);
-      f << csv;
-      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + a.csv_out);
-    });
-  if (!a.json_out.empty())
-    io::write_json(a.json_out, json{{"clips", per_clip},
-                                    {"weights", {{"flow", fw}, {"blur", bw}}},
-                                    {"iters", a.flow.iters},
-                                    {"corr", a.flow.corr}});
+  report::write_report(report::eval_report(per_clip, fw, bw, a.flow.iters, a.flow.corr, t, vt ? &*vt : nullptr),
+                       a.json_out, a.csv_out);
   finish_common_options(a.common);
 }
 

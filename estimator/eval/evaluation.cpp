@@ -215,24 +215,4 @@ std::string table_text(const Table& t, const std::string& title) {
   return s.str();
 }
 
-std::string table_csv(const Table& t) {
-  std::ostringstream s;
-  s << "config";
-  for (const auto& c : t.subsets) s << "," << c;
-  s << ",avg,clips,no_estimate\n";
-  for (size_t i = 0; i < t.rows.size(); ++i) {
-    s << t.rows[i];
-    for (const auto& v : t.mae[i]) {
-      s << ",";
-      if (v) {
-        char b[32];
-        std::snprintf(b, sizeof b, "%.6f", *v);
-        s << b;
-      }
-    }
-    s << "," << t.clips[i].back() << "," << t.failed[i].back() << "\n";
-  }
-  return s.str();
-}
-
 }  // namespace ss::est

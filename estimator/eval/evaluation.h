@@ -70,6 +70,5 @@ struct Table {
 };
 Table make_table(const std::vector<GridCell>& cells, const std::vector<ClipResult>& results);
 std::string table_text(const Table& t, const std::string& title);
-std::string table_csv(const Table& t);
 
 }  // namespace ss::est
