@@ -10,6 +10,7 @@
 #include <cmath>
 #include <random>
 
+#include "bench/textured_frame.h"
 #include "models/raft.h"
 #include "nn/profiler.h"
 
@@ -53,21 +54,7 @@ nn::WeightStore random_store(const std::string& variant, uint32_t seed) {
                                                       {"variant", variant}});
 }
 
-// A textured frame and the same texture shifted by (3, 2) px.
-ss::RgbImage frame(int w, int h, int dx, int dy) {
-  ss::RgbImage im;
-  im.width = w;
-  im.height = h;
-  im.rgb.resize(std::size_t(w) * h * 3);
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      for (int c = 0; c < 3; ++c) {
-        const double X = x - dx, Y = y - dy;
-        const double v = 128 + 60 * std::sin(0.07 * X + 0.5 * c) * std::cos(0.05 * Y) + 40 * std::sin(0.013 * X * Y / 50);
-        im.rgb[(std::size_t(y) * w + x) * 3 + c] = uint8_t(std::clamp(v, 0.0, 255.0));
-      }
-  return im;
-}
+ss::RgbImage frame(int w, int h, int dx, int dy) { return ss::bench::textured_frame(w, h, dx, dy); }
 
 void BM_Raft(benchmark::State& st, const std::string& variant) {
   const int threads = int(st.range(0));

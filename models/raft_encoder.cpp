@@ -31,122 +31,104 @@ static void add_relu(float* out, const float* skip, std::size_t n) {
 }
 
 // ---------------------------------------------------------------------------
-// ResidualBlock
+// SkipBlock and its two chains
+
+SkipBlock::SkipBlock(const std::string& p, int in_planes, int planes, Norm norm, int stride,
+                     std::vector<ConvNormReLU> chain, const std::string& norm_alias)
+    : planes_(planes), chain_(std::move(chain)) {
+  // The authors build downsample = Sequential(conv1x1, norm) only for stride
+  // != 1 (every RAFT block with a channel change is also strided); with batch
+  // norm, torch saves that BN twice (downsample.1 and the alias).
+  has_down_ = stride != 1;
+  if (!has_down_ && in_planes != planes)
+    throw Error(ErrorKind::Internal, p + ": stride-1 block with a channel change has no skip projection");
+  if (has_down_)
+    down_ = ConvNormReLU(p + ".downsample.0", p + ".downsample.1", conv_shape(in_planes, planes, 1, stride, 0), norm,
+                         /*relu=*/false, {p + "." + norm_alias});
+}
 
 ResidualBlock::ResidualBlock(const std::string& p, int in_planes, int planes, Norm norm, int stride)
-    : in_planes_(in_planes), planes_(planes), stride_(stride) {
-  conv1_ = ConvNormReLU(p + ".conv1", p + ".norm1", conv_shape(in_planes, planes, 3, stride, 1), norm);
-  conv2_ = ConvNormReLU(p + ".conv2", p + ".norm2", conv_shape(planes, planes, 3, 1, 1), norm);
-  // The authors build downsample = Sequential(conv1x1, norm3) only for stride
-  // != 1 (every RAFT block with a channel change is also strided); with batch
-  // norm, torch saves that BN as both downsample.1 and norm3.
-  has_down_ = stride != 1;
-  if (!has_down_ && in_planes != planes)
-    throw Error(ErrorKind::Internal, p + ": stride-1 block with a channel change has no skip projection");
-  if (has_down_)
-    down_ = ConvNormReLU(p + ".downsample.0", p + ".downsample.1", conv_shape(in_planes, planes, 1, stride, 0), norm,
-                         /*relu=*/false, {p + ".norm3"});
-}
-
-void ResidualBlock::manifest(Manifest& m, bool aliases) const {
-  conv1_.manifest(m, aliases);
-  conv2_.manifest(m, aliases);
-  if (has_down_) down_.manifest(m, aliases);
-}
-
-void ResidualBlock::load(const WeightStore& ws) {
-  conv1_.load(ws);
-  conv2_.load(ws);
-  if (has_down_) down_.load(ws);
-}
-
-double ResidualBlock::flops(int h, int w) const {
-  const int ho = out_h(h), wo = out_w(w);
-  return conv1_.flops(h, w) + conv2_.flops(ho, wo) + (has_down_ ? down_.flops(h, w) : 0.0);
-}
-
-std::size_t ResidualBlock::scratch_floats(int h, int w) const {
-  const int ho = out_h(h), wo = out_w(w);
-  const std::size_t n = std::size_t(planes_) * ho * wo;
-  Bump b;
-  b.take(n);                     // y1
-  if (has_down_) b.take(n);      // skip
-  std::size_t conv = std::max(conv1_.scratch_floats(h, w), conv2_.scratch_floats(ho, wo));
-  if (has_down_) conv = std::max(conv, down_.scratch_floats(h, w));
-  return b.used + conv;
-}
-
-void ResidualBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
-  const int ho = out_h(h), wo = out_w(w);
-  const std::size_t n = std::size_t(planes_) * ho * wo;
-  Bump b{scratch};
-  float* y1 = b.take(n);                          // (planes, ho, wo)
-  float* skip = has_down_ ? b.take(n) : nullptr;  // (planes, ho, wo)
-  const nn::Scratch cs = b.rest();
-  conv1_.forward(in, h, w, y1, cs);
-  conv2_.forward(y1, ho, wo, out, cs);  // out (planes, ho, wo) = y
-  if (has_down_) down_.forward(in, h, w, skip, cs);
-  add_relu(out, has_down_ ? skip : in, n);
-}
-
-// ---------------------------------------------------------------------------
-// BottleneckBlock
+    : SkipBlock(p, in_planes, planes, norm, stride,
+                {ConvNormReLU(p + ".conv1", p + ".norm1", conv_shape(in_planes, planes, 3, stride, 1), norm),
+                 ConvNormReLU(p + ".conv2", p + ".norm2", conv_shape(planes, planes, 3, 1, 1), norm)},
+                "norm3") {}
 
 BottleneckBlock::BottleneckBlock(const std::string& p, int in_planes, int planes, Norm norm, int stride)
-    : in_planes_(in_planes), planes_(planes), stride_(stride) {
-  const int q = planes / 4;
-  conv1_ = ConvNormReLU(p + ".conv1", p + ".norm1", conv_shape(in_planes, q, 1, 1, 0), norm);
-  conv2_ = ConvNormReLU(p + ".conv2", p + ".norm2", conv_shape(q, q, 3, stride, 1), norm);
-  conv3_ = ConvNormReLU(p + ".conv3", p + ".norm3", conv_shape(q, planes, 1, 1, 0), norm);
-  has_down_ = stride != 1;
-  if (!has_down_ && in_planes != planes)
-    throw Error(ErrorKind::Internal, p + ": stride-1 block with a channel change has no skip projection");
-  if (has_down_)
-    down_ = ConvNormReLU(p + ".downsample.0", p + ".downsample.1", conv_shape(in_planes, planes, 1, stride, 0), norm,
-                         /*relu=*/false, {p + ".norm4"});
-}
+    : SkipBlock(p, in_planes, planes, norm, stride,
+                {ConvNormReLU(p + ".conv1", p + ".norm1", conv_shape(in_planes, planes / 4, 1, 1, 0), norm),
+                 ConvNormReLU(p + ".conv2", p + ".norm2", conv_shape(planes / 4, planes / 4, 3, stride, 1), norm),
+                 ConvNormReLU(p + ".conv3", p + ".norm3", conv_shape(planes / 4, planes, 1, 1, 0), norm)},
+                "norm4") {}
 
-void BottleneckBlock::manifest(Manifest& m, bool aliases) const {
-  conv1_.manifest(m, aliases);
-  conv2_.manifest(m, aliases);
-  conv3_.manifest(m, aliases);
+void SkipBlock::manifest(Manifest& m, bool aliases) const {
+  for (const auto& c : chain_) c.manifest(m, aliases);
   if (has_down_) down_.manifest(m, aliases);
 }
 
-void BottleneckBlock::load(const WeightStore& ws) {
-  conv1_.load(ws);
-  conv2_.load(ws);
-  conv3_.load(ws);
+void SkipBlock::load(const WeightStore& ws) {
+  for (auto& c : chain_) c.load(ws);
   if (has_down_) down_.load(ws);
 }
 
-double BottleneckBlock::flops(int h, int w) const {
-  const int ho = out_h(h), wo = out_w(w);
-  return conv1_.flops(h, w) + conv2_.flops(h, w) + conv3_.flops(ho, wo) + (has_down_ ? down_.flops(h, w) : 0.0);
+int SkipBlock::out_h(int h) const {
+  for (const auto& c : chain_) h = c.out_h(h);
+  return h;
 }
 
-std::size_t BottleneckBlock::scratch_floats(int h, int w) const {
-  const int ho = out_h(h), wo = out_w(w), q = planes_ / 4;
+int SkipBlock::out_w(int w) const {
+  for (const auto& c : chain_) w = c.out_w(w);
+  return w;
+}
+
+double SkipBlock::flops(int h, int w) const {
+  double f = has_down_ ? down_.flops(h, w) : 0.0;
+  for (const auto& c : chain_) {
+    f += c.flops(h, w);
+    h = c.out_h(h);
+    w = c.out_w(w);
+  }
+  return f;
+}
+
+// One buffer per intermediate layer output, the projected skip, and the
+// largest layer scratch.
+std::size_t SkipBlock::scratch_floats(int h, int w) const {
   Bump b;
-  b.take(std::size_t(q) * h * w);     // y1
-  b.take(std::size_t(q) * ho * wo);   // y2
-  if (has_down_) b.take(std::size_t(planes_) * ho * wo);
-  std::size_t conv = std::max({conv1_.scratch_floats(h, w), conv2_.scratch_floats(h, w), conv3_.scratch_floats(ho, wo)});
-  if (has_down_) conv = std::max(conv, down_.scratch_floats(h, w));
+  std::size_t conv = has_down_ ? down_.scratch_floats(h, w) : 0;
+  const int ho = out_h(h), wo = out_w(w);
+  for (std::size_t i = 0; i < chain_.size(); ++i) {
+    conv = std::max(conv, chain_[i].scratch_floats(h, w));
+    h = chain_[i].out_h(h);
+    w = chain_[i].out_w(w);
+    if (i + 1 < chain_.size()) b.take(std::size_t(chain_[i].out_c()) * h * w);  // y_i
+  }
+  if (has_down_) b.take(std::size_t(planes_) * ho * wo);  // skip
   return b.used + conv;
 }
 
-void BottleneckBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
-  const int ho = out_h(h), wo = out_w(w), q = planes_ / 4;
+void SkipBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
+  const int h0 = h, w0 = w, ho = out_h(h), wo = out_w(w);
   Bump b{scratch};
-  float* y1 = b.take(std::size_t(q) * h * w);                                  // (planes/4, h, w)
-  float* y2 = b.take(std::size_t(q) * ho * wo);                                // (planes/4, ho, wo)
+  std::vector<float*> y(chain_.size());  // y[i]: (out_c_i, h_i, w_i); the last is `out`
+  {
+    int hh = h, ww = w;
+    for (std::size_t i = 0; i + 1 < chain_.size(); ++i) {
+      hh = chain_[i].out_h(hh);
+      ww = chain_[i].out_w(ww);
+      y[i] = b.take(std::size_t(chain_[i].out_c()) * hh * ww);
+    }
+  }
+  y.back() = out;                                                                 // (planes, ho, wo)
   float* skip = has_down_ ? b.take(std::size_t(planes_) * ho * wo) : nullptr;  // (planes, ho, wo)
   const nn::Scratch cs = b.rest();
-  conv1_.forward(in, h, w, y1, cs);
-  conv2_.forward(y1, h, w, y2, cs);
-  conv3_.forward(y2, ho, wo, out, cs);  // out (planes, ho, wo) = y
-  if (has_down_) down_.forward(in, h, w, skip, cs);
+  const float* x = in;
+  for (std::size_t i = 0; i < chain_.size(); ++i) {
+    chain_[i].forward(x, h, w, y[i], cs);
+    h = chain_[i].out_h(h);
+    w = chain_[i].out_w(w);
+    x = y[i];
+  }
+  if (has_down_) down_.forward(in, h0, w0, skip, cs);
   add_relu(out, has_down_ ? skip : in, std::size_t(planes_) * ho * wo);
 }
 
@@ -162,45 +144,38 @@ Encoder::Encoder(const std::string& p, Kind kind, int output_dim, Norm norm) : k
     const int stride = l == 0 ? 1 : 2;
     const std::string lp = p + ".layer" + std::to_string(l + 1);
     if (kind == Kind::Basic) {
-      res_.emplace_back(lp + ".0", in_planes, dims[l], norm, stride);
-      res_.emplace_back(lp + ".1", dims[l], dims[l], norm, 1);
+      blocks_.push_back(ResidualBlock(lp + ".0", in_planes, dims[l], norm, stride));
+      blocks_.push_back(ResidualBlock(lp + ".1", dims[l], dims[l], norm, 1));
     } else {
-      bot_.emplace_back(lp + ".0", in_planes, dims[l], norm, stride);
-      bot_.emplace_back(lp + ".1", dims[l], dims[l], norm, 1);
+      blocks_.push_back(BottleneckBlock(lp + ".0", in_planes, dims[l], norm, stride));
+      blocks_.push_back(BottleneckBlock(lp + ".1", dims[l], dims[l], norm, 1));
     }
     in_planes = dims[l];
   }
   head_ = Conv2d(p + ".conv2", conv_shape(in_planes, output_dim, 1, 1, 0));
 }
 
-template <class F>
-void Encoder::for_each_block(F&& f) const {
-  for (const auto& b : res_) f(b);
-  for (const auto& b : bot_) f(b);
-}
-
 void Encoder::manifest(Manifest& m, bool aliases) const {
   stem_.manifest(m, aliases);
-  for_each_block([&](const auto& b) { b.manifest(m, aliases); });
+  for (const auto& b : blocks_) b.manifest(m, aliases);
   head_.manifest(m, aliases);
 }
 
 void Encoder::load(const WeightStore& ws) {
   stem_.load(ws);
-  for (auto& b : res_) b.load(ws);
-  for (auto& b : bot_) b.load(ws);
+  for (auto& b : blocks_) b.load(ws);
   head_.load(ws);
 }
 
 int Encoder::out_h(int h) const {
   h = stem_.out_h(h);
-  for_each_block([&](const auto& b) { h = b.out_h(h); });
+  for (const auto& b : blocks_) h = b.out_h(h);
   return h;
 }
 
 int Encoder::out_w(int w) const {
   w = stem_.out_w(w);
-  for_each_block([&](const auto& b) { w = b.out_w(w); });
+  for (const auto& b : blocks_) w = b.out_w(w);
   return w;
 }
 
@@ -208,11 +183,11 @@ double Encoder::flops(int h, int w) const {
   double f = stem_.flops(h, w);
   h = stem_.out_h(h);
   w = stem_.out_w(w);
-  for_each_block([&](const auto& b) {
+  for (const auto& b : blocks_) {
     f += b.flops(h, w);
     h = b.out_h(h);
     w = b.out_w(w);
-  });
+  }
   return f + head_.flops(h, w);
 }
 
@@ -223,12 +198,12 @@ std::size_t Encoder::scratch_floats(int h, int w) const {
   std::size_t sc = stem_.scratch_floats(h, w);
   h = stem_.out_h(h);
   w = stem_.out_w(w);
-  for_each_block([&](const auto& b) {
+  for (const auto& b : blocks_) {
     sc = std::max(sc, b.scratch_floats(h, w));
     h = b.out_h(h);
     w = b.out_w(w);
     act = std::max(act, std::size_t(b.out_c()) * h * w);
-  });
+  }
   sc = std::max(sc, head_.scratch_floats(h, w));
   Bump b;
   b.take(act);
@@ -240,11 +215,11 @@ void Encoder::forward(const float* in, int h, int w, float* out, nn::Scratch scr
   std::size_t act = std::size_t(stem_.out_c()) * stem_.out_h(h) * stem_.out_w(w);
   {
     int hh = stem_.out_h(h), ww = stem_.out_w(w);
-    for_each_block([&](const auto& b) {
+    for (const auto& b : blocks_) {
       hh = b.out_h(hh);
       ww = b.out_w(ww);
       act = std::max(act, std::size_t(b.out_c()) * hh * ww);
-    });
+    }
   }
   Bump bump{scratch};
   float* a = bump.take(act);  // ping (C_l, h_l, w_l), the largest is (64|32, h/2, w/2)
@@ -253,12 +228,12 @@ void Encoder::forward(const float* in, int h, int w, float* out, nn::Scratch scr
   stem_.forward(in, h, w, a, cs);
   h = stem_.out_h(h);
   w = stem_.out_w(w);
-  for_each_block([&](const auto& blk) {
+  for (const auto& blk : blocks_) {
     blk.forward(a, h, w, b, cs);
     h = blk.out_h(h);
     w = blk.out_w(w);
     std::swap(a, b);
-  });
+  }
   head_.forward(a, h, w, Activation::None, out, cs);  // out (output_dim, h/8, w/8)
 }
 

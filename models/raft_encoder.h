@@ -15,51 +15,50 @@ using nn::Manifest;
 using nn::Norm;
 using nn::WeightStore;
 
-// Authors' extractor.py ResidualBlock (BasicEncoder):
-//   y = relu(norm1(conv1(x)));  y = relu(norm2(conv2(y)))   (3x3, conv1 strided)
-//   x = downsample(x) = norm3(conv1x1 strided(x))  when stride != 1
+// The authors' extractor.py blocks: a chain of conv + norm + relu layers
+// whose output joins the input (projected when strided):
+//   y = chain(x);  x = downsample(x) = norm(conv1x1 strided(x)) when stride != 1;
 //   out = relu(x + y)
-class ResidualBlock {
+// ResidualBlock and BottleneckBlock below are its two chains.
+class SkipBlock {
  public:
-  ResidualBlock() = default;
-  ResidualBlock(const std::string& prefix, int in_planes, int planes, Norm norm, int stride);
+  SkipBlock() = default;
   void manifest(Manifest& m, bool aliases = true) const;
   void load(const WeightStore& ws);
   int out_c() const { return planes_; }
-  int out_h(int h) const { return conv1_.out_h(h); }
-  int out_w(int w) const { return conv1_.out_w(w); }
+  int out_h(int h) const;
+  int out_w(int w) const;
   double flops(int h, int w) const;
   std::size_t scratch_floats(int h, int w) const;
   void forward(const float* in /* (in_planes,h,w) */, int h, int w, float* out /* (planes,Ho,Wo) */,
                nn::Scratch scratch) const;
 
+ protected:
+  // chain: the layers in order, the last one giving `planes` channels; the
+  // downsample (stride != 1 only) has its batch norm also saved as
+  // `<prefix>.<norm_alias>` by torch.
+  SkipBlock(const std::string& prefix, int in_planes, int planes, Norm norm, int stride,
+            std::vector<ConvNormReLU> chain, const std::string& norm_alias);
+
  private:
-  int in_planes_ = 0, planes_ = 0, stride_ = 1;
+  int planes_ = 0;
   bool has_down_ = false;
-  ConvNormReLU conv1_, conv2_, down_;
+  std::vector<ConvNormReLU> chain_;
+  ConvNormReLU down_;
 };
 
-// Authors' extractor.py BottleneckBlock (SmallEncoder):
-//   y = relu(norm1(conv1x1(x) -> planes/4)); y = relu(norm2(conv3x3 strided(y)));
-//   y = relu(norm3(conv1x1(y) -> planes));  x = norm4(conv1x1 strided(x)) when stride != 1
-//   out = relu(x + y)
-class BottleneckBlock {
+// ResidualBlock (BasicEncoder): conv3x3 (strided) -> conv3x3; norm3 is the
+// downsample's norm.
+class ResidualBlock : public SkipBlock {
  public:
-  BottleneckBlock() = default;
-  BottleneckBlock(const std::string& prefix, int in_planes, int planes, Norm norm, int stride);
-  void manifest(Manifest& m, bool aliases = true) const;
-  void load(const WeightStore& ws);
-  int out_c() const { return planes_; }
-  int out_h(int h) const { return conv2_.out_h(h); }
-  int out_w(int w) const { return conv2_.out_w(w); }
-  double flops(int h, int w) const;
-  std::size_t scratch_floats(int h, int w) const;
-  void forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const;
+  ResidualBlock(const std::string& prefix, int in_planes, int planes, Norm norm, int stride);
+};
 
- private:
-  int in_planes_ = 0, planes_ = 0, stride_ = 1;
-  bool has_down_ = false;
-  ConvNormReLU conv1_, conv2_, conv3_, down_;
+// BottleneckBlock (SmallEncoder): conv1x1 -> planes/4, conv3x3 (strided),
+// conv1x1 -> planes; norm4 is the downsample's norm.
+class BottleneckBlock : public SkipBlock {
+ public:
+  BottleneckBlock(const std::string& prefix, int in_planes, int planes, Norm norm, int stride);
 };
 
 // BasicEncoder (RAFT-large: 64 -> 64,96,128 residual layers) and SmallEncoder
@@ -83,13 +82,10 @@ class Encoder {
   void forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const;
 
  private:
-  template <class F>
-  void for_each_block(F&& f) const;
   Kind kind_ = Kind::Basic;
   int output_dim_ = 0;
   ConvNormReLU stem_;
-  std::vector<ResidualBlock> res_;
-  std::vector<BottleneckBlock> bot_;
+  std::vector<SkipBlock> blocks_;  // three layers of two blocks
   Conv2d head_;
 };
 

@@ -44,7 +44,7 @@ for src in "$root"/kernels/*.cpp; do
     compile "$src" "$out/obj/$name.o" -DSS_BUILT_ISA_NEON=1 -DSS_BUILT_ISA_SCALAR=1
   fi
 done
-tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kernels test_kernels_gemm)
+tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kernels test_kernels_gemm test_kernels_contracts)
 # The Eigen references are headers only, for any target: the NEON copy is checked against them too.
 eigen_inc=/usr/include/eigen3
 if [[ -f "$eigen_inc/Eigen/Core" ]]; then

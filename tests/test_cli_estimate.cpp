@@ -24,12 +24,6 @@ struct CliRun {
   std::string out, err;
 };
 
-std::string slurp(const std::string& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
 
 fs::path scratch() {
   const fs::path d = fs::path(test::cache_dir()) / "cli_estimate_test";
@@ -42,8 +36,8 @@ CliRun run_cli(const std::string& args) {
   const std::string o = (d / "stdout.txt").string(), e = (d / "stderr.txt").string();
   CliRun r;
   r.rc = test::run_command(test::cli_path() + " " + args + " >" + o + " 2>" + e);
-  r.out = slurp(o);
-  r.err = slurp(e);
+  r.out = ss::test::read_file(o);
+  r.err = ss::test::read_file(e);
   return r;
 }
 
@@ -196,7 +190,7 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
                         " --fps 15 --quiet --json " + j.string());
   // The default blur source (flow-guided): always asserted.
   ASSERT_EQ(r.rc, 0) << r.err;
-  const auto res = nlohmann::json::parse(slurp(j.string()));
+  const auto res = nlohmann::json::parse(ss::test::read_file(j.string()));
   const double alpha = res["alpha"];
   EXPECT_NEAR(alpha, 0.24, 0.03) << r.out;
   EXPECT_NEAR(double(res["shutter_angle_deg"]), 360 * alpha, 1e-9);
@@ -240,7 +234,7 @@ TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
       continue;
     }
     ASSERT_EQ(r.rc, 0) << name << ": " << r.err;
-    const auto res = nlohmann::json::parse(slurp((o / "r.json").string()));
+    const auto res = nlohmann::json::parse(ss::test::read_file((o / "r.json").string()));
     const double a = res["alpha"];
     EXPECT_GT(a, 0.0) << name;
     EXPECT_LE(a, 1.0) << name;

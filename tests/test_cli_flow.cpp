@@ -27,12 +27,6 @@ struct CliRun {
   std::string err, out;
 };
 
-std::string slurp(const std::string& p) {
-  std::ifstream f(p);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
 
 class CliFlow : public ::testing::Test {
  protected:
@@ -53,8 +47,8 @@ class CliFlow : public ::testing::Test {
     const std::string e = (dir_ / "stderr.txt").string(), o = (dir_ / "stdout.txt").string();
     CliRun r;
     r.rc = test::run_command("OMP_NUM_THREADS=2 " + test::cli_path() + " flow " + args + " >" + o + " 2>" + e);
-    r.err = slurp(e);
-    r.out = slurp(o);
+    r.err = ss::test::read_file(e);
+    r.out = ss::test::read_file(o);
     fs::remove(e);
     fs::remove(o);
     return r;

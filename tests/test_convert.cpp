@@ -38,12 +38,6 @@ namespace {
 
 std::string tools() { return test::source_dir() + "/weights-tools"; }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
 
 std::string shell_quote(const std::string& s) { return "'" + s + "'"; }
 
@@ -72,7 +66,7 @@ const std::string& checkpoint_dir(std::string* skip) {
     if (!py.empty()) {
       const std::string gen = tools() + "/make_test_checkpoints.py";
       const std::string d =
-          test::cache_dir() + "/convert_test_" + std::to_string(std::hash<std::string>{}(slurp(gen)));
+          test::cache_dir() + "/convert_test_" + std::to_string(std::hash<std::string>{}(ss::test::read_file(gen)));
       if (!test::file_exists(d + "/complete")) {
         const std::string tmp = d + ".tmp" + std::to_string(::getpid());
         std::filesystem::remove_all(tmp);
@@ -106,8 +100,8 @@ RunResult run_convert(const std::string& in, const std::string& out) {
   RunResult r;
   r.status = test::run_command(py + " " + shell_quote(tools() + "/convert.py") + " " + shell_quote(in) + " " +
                                shell_quote(out) + " >" + shell_quote(log) + " 2>" + shell_quote(errf));
-  r.out = slurp(log);
-  r.err = slurp(errf);
+  r.out = ss::test::read_file(log);
+  r.err = ss::test::read_file(errf);
   std::remove(log.c_str());
   std::remove(errf.c_str());
   return r;
@@ -116,7 +110,7 @@ RunResult run_convert(const std::string& in, const std::string& out) {
 std::string sha256_of(const std::string& path) {
   const std::string tmp = path + ".sha";
   test::run_command("sha256sum " + shell_quote(path) + " >" + shell_quote(tmp));
-  std::string s = slurp(tmp);
+  std::string s = ss::test::read_file(tmp);
   std::remove(tmp.c_str());
   return s.substr(0, 64);
 }
@@ -278,7 +272,7 @@ TEST(ConvertPy, OfficialRaftSmallCheckpoint) {
   expect_small_attrs(ws);
   EXPECT_EQ(ws.attr("source_naming"), "authors");
   EXPECT_EQ(ws.attr("source_format"), "torch-legacy");
-  const std::string sums = slurp(shared + "/weights/SHA256SUMS");
+  const std::string sums = ss::test::read_file(shared + "/weights/SHA256SUMS");
   EXPECT_EQ(ws.attr("source_sha256"), sums.substr(0, 64));
 
   // raft-small_tensors.txt: "('module.NAME', 'FloatStorage', (d0, d1, ...), offset)" per tensor,
@@ -362,31 +356,31 @@ TEST(GetWeights, SharedRaftSmallFirstCheckedAndIdempotent) {
     return test::run_command("bash " + shell_quote(script) + " --offline --shared " + shell_quote(shared_arg) +
                              " --dest " + shell_quote(to) + " >" + shell_quote(log) + " 2>&1");
   };
-  ASSERT_EQ(run(shared, dest), 0) << slurp(log);
+  ASSERT_EQ(run(shared, dest), 0) << ss::test::read_file(log);
   const std::string out = dest + "/raft-small.h5";
-  ASSERT_TRUE(test::file_exists(out)) << slurp(log);
+  ASSERT_TRUE(test::file_exists(out)) << ss::test::read_file(log);
   {
     const WeightStore ws = WeightStore::load(out);
-    EXPECT_EQ(ws.attr("source_sha256"), slurp(shared + "/weights/SHA256SUMS").substr(0, 64));
+    EXPECT_EQ(ws.attr("source_sha256"), ss::test::read_file(shared + "/weights/SHA256SUMS").substr(0, 64));
     EXPECT_EQ(ws.tensors().size(), 106u);
   }
   const auto first_write = std::filesystem::last_write_time(out);
-  ASSERT_EQ(run(shared, dest), 0) << slurp(log);
-  EXPECT_NE(slurp(log).find("raft-small.h5 is up to date"), std::string::npos) << slurp(log);
+  ASSERT_EQ(run(shared, dest), 0) << ss::test::read_file(log);
+  EXPECT_NE(ss::test::read_file(log).find("raft-small.h5 is up to date"), std::string::npos) << ss::test::read_file(log);
   EXPECT_EQ(std::filesystem::last_write_time(out), first_write) << "an up-to-date file was rewritten";
 
   // A damaged copy next to the genuine SHA256SUMS: refused, nothing written, non-zero exit.
   const std::string bad_shared = test::cache_dir() + "/get_weights_bad_shared";
   std::filesystem::remove_all(bad_shared);
   std::filesystem::create_directories(bad_shared + "/weights");
-  std::string bytes = slurp(pth);
+  std::string bytes = ss::test::read_file(pth);
   bytes[bytes.size() / 2] ^= 0x01;
   std::ofstream(bad_shared + "/weights/raft-small.pth", std::ios::binary) << bytes;
   std::filesystem::copy_file(shared + "/weights/SHA256SUMS", bad_shared + "/weights/SHA256SUMS");
   const std::string bad_dest = test::cache_dir() + "/get_weights_bad_dest";
   std::filesystem::remove_all(bad_dest);
-  EXPECT_NE(run(bad_shared, bad_dest), 0) << slurp(log);
-  EXPECT_NE(slurp(log).find("does not match the published"), std::string::npos) << slurp(log);
+  EXPECT_NE(run(bad_shared, bad_dest), 0) << ss::test::read_file(log);
+  EXPECT_NE(ss::test::read_file(log).find("does not match the published"), std::string::npos) << ss::test::read_file(log);
   EXPECT_FALSE(test::file_exists(bad_dest + "/raft-small.h5"));
   std::filesystem::remove_all(bad_shared);
 }
@@ -402,7 +396,7 @@ TEST(RaftFixtures, CommittedFilesAreWhatTheGeneratorMakes) {
   const int rc = test::run_command(py + " " + shell_quote(tools() + "/make_raft_fixtures.py") + " --verify --out-dir " +
                                    shell_quote(test::fixture_dir()) + " >" + shell_quote(log) + " 2>&1");
   if (rc == 4) GTEST_SKIP() << "fixtures were made with another torch/torchvision version";
-  EXPECT_EQ(rc, 0) << slurp(log);
+  EXPECT_EQ(rc, 0) << ss::test::read_file(log);
 }
 
 // weights-tools/raft_reference.py on the committed fixtures, repackaged as the
@@ -456,5 +450,5 @@ TEST(GetWeights, DownloadPathAgainstALocalServer) {
   const int rc = test::run_command(py + " " + shell_quote(tools() + "/check_fetch.py") +
                                    (shared.empty() ? "" : " " + shell_quote(shared)) + " >" + shell_quote(log) +
                                    " 2>&1");
-  EXPECT_EQ(rc, 0) << slurp(log);
+  EXPECT_EQ(rc, 0) << ss::test::read_file(log);
 }

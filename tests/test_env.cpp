@@ -87,16 +87,10 @@ std::string command_output(const std::string& cmd, int* status = nullptr) {
   return out;
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
 
 // convert.py's CONVERTER_VERSION = "..." line: what a fresh conversion writes.
 std::string converter_version() {
-  const std::string src = slurp(source_dir() + "/weights-tools/convert.py");
+  const std::string src = read_file(source_dir() + "/weights-tools/convert.py");
   std::smatch m;
   static const std::regex re(R"re(\nCONVERTER_VERSION = "([^"]+)")re");
   return std::regex_search(src, m, re) ? m[1].str() : "";
@@ -106,7 +100,7 @@ std::string converter_version() {
 // now; "" when it is.
 std::string stale_reason(const std::string& h5, const std::string& published, const std::string& version) {
   if (!file_exists(h5)) return "no cached " + h5;
-  const std::string recorded = slurp(h5 + ".sha256");
+  const std::string recorded = read_file(h5 + ".sha256");
   if (recorded.size() < 64) return h5 + ".sha256 is absent";
   if (recorded.substr(0, 64) != sha256_file(h5)) return h5 + " changed after it was converted";
   std::map<std::string, std::string> attrs;
@@ -246,6 +240,13 @@ std::string scratch_dir(const std::string& area) {
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir.string();
+}
+
+std::string read_file(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
 }
 
 }  // namespace ss::test

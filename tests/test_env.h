@@ -36,6 +36,8 @@ std::string official_raft_small_h5(std::string* why);
 bool file_exists(const std::string& path);
 // sha256 of a file as 64 lowercase hex digits (sha256sum); "" when unreadable.
 std::string sha256_file(const std::string& path);
+// The whole file as bytes ("" when it cannot be read).
+std::string read_file(const std::string& path);
 // The hash a SHA256SUMS file ("HASH  NAME" lines, NAME possibly "./"-prefixed)
 // gives for name; "" when it has none.
 std::string published_sha256(const std::string& sums_file, const std::string& name);

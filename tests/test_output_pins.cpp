@@ -57,12 +57,6 @@ struct Fnv64 {
   }
 };
 
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
 
 // Absolute paths and scratch folders differ between checkouts: keep the file name.
 void cut_paths(json& j) {
@@ -103,12 +97,12 @@ std::string fingerprint(const fs::path& p) {
   } else if (ext == ".h5") {
     return h5_fingerprint(p);
   } else if (ext == ".json") {
-    json j = json::parse(slurp(p), nullptr, false);
+    json j = json::parse(ss::test::read_file(p), nullptr, false);
     if (j.is_discarded()) return "unparsable";
     cut_paths(j);
     f.add(j.dump());
   } else {
-    f.add(slurp(p));
+    f.add(ss::test::read_file(p));
   }
   return f.hex();
 }
@@ -158,7 +152,7 @@ class OutputPins : public ::testing::Test {
 
   // Compares (or, when updating, records) the fingerprint of each output.
   void check(const std::string& group, const std::vector<std::string>& names) {
-    json pins = fs::exists(pins_file()) ? json::parse(slurp(pins_file())) : json::object();
+    json pins = fs::exists(pins_file()) ? json::parse(ss::test::read_file(pins_file())) : json::object();
     for (const auto& n : names) {
       const std::string got = fingerprint(out(n));
       const std::string key = group + "/" + n;

@@ -109,8 +109,8 @@ class RaftOfficial : public ::testing::Test {
     std::remove(key_file.c_str());
     EXPECT_EQ(key.size(), 64u);
     const std::string out = cache_ + "/torch_raft-small_" + tag + "_" + key.substr(0, 16) + ".flo";
-    const std::string recorded = slurp(out + ".sha256");
-    const bool reuse = test::file_exists(out) && slurp(out + ".key") == manifest && recorded.size() >= 64 &&
+    const std::string recorded = ss::test::read_file(out + ".sha256");
+    const bool reuse = test::file_exists(out) && ss::test::read_file(out + ".key") == manifest && recorded.size() >= 64 &&
                        recorded.substr(0, 64) == test::sha256_file(out);
     if (!reuse) {
       const std::string d = shared_ + "/data/";
@@ -128,12 +128,6 @@ class RaftOfficial : public ::testing::Test {
     return io::read_flo(out);
   }
 
-  static std::string slurp(const std::string& path) {
-    std::ifstream f(path, std::ios::binary);
-    std::stringstream ss;
-    ss << f.rdbuf();
-    return ss.str();
-  }
 
   std::string shared_, pth_, py_, cache_, h5_, pth_sha_, versions_;
 };

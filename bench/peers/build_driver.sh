@@ -14,7 +14,7 @@ for lib in libss_models.a libss_nn.a libss_kernels.a; do
   [[ -f "$build/$lib" ]] || { echo "build_driver: $build/$lib missing; build first (see the top of run_peers.sh)" >&2; exit 1; }
 done
 driver="$out/ss_raft_time"
-if [[ ! -x "$driver" || "$here/ss_raft_time.cpp" -nt "$driver" || "$build/libss_models.a" -nt "$driver" ||
+if [[ ! -x "$driver" || "$here/ss_raft_time.cpp" -nt "$driver" || "$root/bench/textured_frame.h" -nt "$driver" || "$build/libss_models.a" -nt "$driver" ||
       "$build/libss_kernels.a" -nt "$driver" || "$build/libss_nn.a" -nt "$driver" ]]; then
   echo "# compiling $driver" >&2
   c++ -std=gnu++17 -O3 -DNDEBUG -fopenmp -fno-math-errno \

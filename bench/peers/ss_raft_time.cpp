@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "bench/textured_frame.h"
 #include "core/error.h"
 #include "models/raft.h"
 #include "nn/heap.h"
@@ -30,22 +31,7 @@ using namespace ss;
 
 namespace {
 
-// A textured frame; the second frame is the same texture shifted by (3, 2) px,
-// like the peers' inputs (torch.roll of the first).
-ss::RgbImage frame(int w, int h, int dx, int dy) {
-  ss::RgbImage im;
-  im.width = w;
-  im.height = h;
-  im.rgb.resize(std::size_t(w) * h * 3);  // (h, w, 3)
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      for (int c = 0; c < 3; ++c) {
-        const double X = x - dx, Y = y - dy;
-        const double v = 128 + 60 * std::sin(0.07 * X + 0.5 * c) * std::cos(0.05 * Y) + 40 * std::sin(0.013 * X * Y / 50);
-        im.rgb[(std::size_t(y) * w + x) * 3 + c] = uint8_t(std::clamp(v, 0.0, 255.0));
-      }
-  return im;
-}
+ss::RgbImage frame(int w, int h, int dx, int dy) { return ss::bench::textured_frame(w, h, dx, dy); }
 
 // Both frames of a raw (2, h, w, 3) uint8 file.
 bool read_pair(const std::string& path, int w, int h, ss::RgbImage& a, ss::RgbImage& b) {
