@@ -19,27 +19,17 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct CliRun {
-  int rc = -1;
-  std::string out, err;
-};
+using test::CliRun;
 
 
+// The running test's own folder (ctest runs each test in a process of its
+// own, in parallel under -j2: no two tests share one).
 fs::path scratch() {
-  const fs::path d = fs::path(test::cache_dir()) / "cli_estimate_test";
-  fs::create_directories(d);
+  static const fs::path d = test::scratch_dir("cli_estimate");
   return d;
 }
 
-CliRun run_cli(const std::string& args) {
-  const fs::path d = scratch();
-  const std::string o = (d / "stdout.txt").string(), e = (d / "stderr.txt").string();
-  CliRun r;
-  r.rc = test::run_command(test::cli_path() + " " + args + " >" + o + " 2>" + e);
-  r.out = ss::test::read_file(o);
-  r.err = ss::test::read_file(e);
-  return r;
-}
+CliRun run_cli(const std::string& args) { return test::run_cli(args, scratch().string()); }
 
 // Seeded random weights committed by the network engineers: they load and run,
 // which is all the bad-input paths need.

@@ -22,10 +22,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct CliRun {
-  int rc = -1;
-  std::string err, out;
-};
+using test::CliRun;
 
 
 class CliFlow : public ::testing::Test {
@@ -43,16 +40,7 @@ class CliFlow : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
 
-  CliRun run(const std::string& args) {
-    const std::string e = (dir_ / "stderr.txt").string(), o = (dir_ / "stdout.txt").string();
-    CliRun r;
-    r.rc = test::run_command("OMP_NUM_THREADS=2 " + test::cli_path() + " flow " + args + " >" + o + " 2>" + e);
-    r.err = ss::test::read_file(e);
-    r.out = ss::test::read_file(o);
-    fs::remove(e);
-    fs::remove(o);
-    return r;
-  }
+  CliRun run(const std::string& args) { return test::run_cli("flow " + args, dir_.string(), "OMP_NUM_THREADS=2"); }
 
   // A bad run: the documented exit code, exactly one stderr line naming the
   // problem, and no output (nor a temporary) left in the folder.

@@ -249,4 +249,15 @@ std::string read_file(const std::string& path) {
   return ss.str();
 }
 
+CliRun run_cli(const std::string& args, const std::string& dir, const std::string& env) {
+  const std::string o = dir + "/stdout.txt", e = dir + "/stderr.txt";
+  CliRun r;
+  r.rc = run_command((env.empty() ? "" : env + " ") + cli_path() + " " + args + " >" + o + " 2>" + e);
+  r.out = read_file(o);
+  r.err = read_file(e);
+  std::remove(o.c_str());
+  std::remove(e.c_str());
+  return r;
+}
+
 }  // namespace ss::test

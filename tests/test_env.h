@@ -20,6 +20,14 @@ std::string torch_python(std::string* why);
 // Runs a shell command, returning its exit status; output goes to the test log.
 int run_command(const std::string& cmd);
 std::string cli_path();
+// One run of the built CLI: `ENV shutterscope ARGS` (ENV: shell assignments,
+// may be empty), its stdout and stderr captured through files in `dir`
+// (removed afterwards).
+struct CliRun {
+  int rc = -1;
+  std::string out, err;
+};
+CliRun run_cli(const std::string& args, const std::string& dir, const std::string& env = "");
 // The official RAFT-small (../shared/weights/raft-small.pth) converted by
 // weights-tools/convert.py into cache_dir()/raft-small.h5. The .pth's sha256
 // must equal the one ../shared/weights/SHA256SUMS publishes. The cached .h5 is
