@@ -231,6 +231,24 @@ TEST_F(OutputPins, EstimateWithBothBlurSources) {
                      "low.json", "stabilised.json"});
 }
 
+// The README's demo (scripts/demo.sh): a held-out photo, alpha 0.24.
+TEST_F(OutputPins, EstimateOnTheDemoClip) {
+  const std::string shared = ss::test::shared_dir();
+  if (shared.empty()) GTEST_SKIP() << "../shared (the demo's photo) is absent";
+  const std::string photo = shared + "/data/images/bsds500-test/100007.jpg";
+  ASSERT_TRUE(fs::exists(photo)) << photo;
+  const std::string c = out("demo");
+  ASSERT_EQ(cli("synth " + c + " --source " + photo + " --width 320 --height 240 --frames 8 --fps 15 --alpha 0.24 "
+                "--pan-x 20 --pan-y 5 --objects 1 --object-speed 6 --seed 3",
+                /*threads=*/false),
+            0);
+  ASSERT_EQ(cli("estimate " + c + " --weights " + raft_ + " --fps 15 --quiet --json " + out("demo.json") + " --csv " +
+                out("demo.csv") + " --viz " + out("viz")),
+            0);
+  check("demo", {"demo/frame_00000.png", "demo.json", "demo.csv", "viz/patch_fields.png", "viz/flow.png",
+                 "viz/blur.png"});
+}
+
 TEST_F(OutputPins, TamperAndEval) {
   fs::create_directories(out("set"));
   const std::string c = clip("set/a024", "--delete-factor 2 --delete-from 2 --delete-to 4");
