@@ -5,7 +5,9 @@
 // pack request is Internal.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <functional>
+#include <string>
 #include <vector>
 
 #include "core/error.h"
@@ -24,11 +26,16 @@ using ss::kernels::Deconv2dShape;
 using ss::kernels::KernelPath;
 using ss::kernels::ScopedKernelPath;
 
+// The message of the last error error_of caught, for the failure report.
+std::string g_last_error;
+
 // The kind of ss::Error f throws, as its exit code; 0 when it throws none.
 int error_of(const std::function<void()>& f) {
+  g_last_error.clear();
   try {
     f();
   } catch (const Error& e) {
+    g_last_error = e.what();
     return ss::exit_code(e.kind());
   }
   return 0;
@@ -94,7 +101,12 @@ TEST(KernelsContract, BothPathsCheckTheInputAndThePack) {
   const Deconv2dShape ds{3, 4, 4, 2};
   const auto dw = ss::test::random_buffer(3 * 4 * 16, 5);
   const auto deconv = ss::kernels::deconv2d_pack(ds, dw.data());
-  std::vector<float> scratch(1 << 16), out(1 << 12);
+  // As much scratch as the valid calls below need: the need depends on the
+  // ISA's tiles and packing panels (131,432 floats for this 2x2 deconvolution
+  // on NEON, fewer on AVX2), so it is asked for, not guessed.
+  std::vector<float> scratch(
+      std::max(ss::kernels::conv2d_scratch_floats(conv, 5, 5), ss::kernels::deconv2d_scratch_floats(deconv, 2, 2))),
+      out(1 << 12);
   for (KernelPath path : {KernelPath::Optimized, KernelPath::Reference}) {
     SCOPED_TRACE(path == KernelPath::Reference ? "reference" : "optimized");
     ScopedKernelPath scoped(path);
@@ -125,11 +137,13 @@ TEST(KernelsContract, BothPathsCheckTheInputAndThePack) {
                 ss::kernels::conv2d_f32(conv, in.data(), 5, 5, Activation::None, out.data(), scratch.data(),
                                         scratch.size());
               }),
-              kNone);
+              kNone)
+        << g_last_error;
     EXPECT_EQ(error_of([&] {
                 ss::kernels::deconv2d_f32(deconv, in.data(), 2, 2, out.data(), scratch.data(), scratch.size());
               }),
-              kNone);
+              kNone)
+        << g_last_error;
   }
   EXPECT_EQ(ss::kernels::conv2d_scratch_floats(conv, 4, 4), 0u);
   EXPECT_EQ(ss::kernels::deconv2d_scratch_floats(deconv, 0, 4), 0u);
