@@ -1,6 +1,7 @@
 #include "models/raft_encoder.h"
 
 #include <algorithm>
+#include <array>
 #include <cstring>
 
 #include "core/error.h"
@@ -36,6 +37,8 @@ static void add_relu(float* out, const float* skip, std::size_t n) {
 SkipBlock::SkipBlock(const std::string& p, int in_planes, int planes, Norm norm, int stride,
                      std::vector<ConvNormReLU> chain, const std::string& norm_alias)
     : planes_(planes), chain_(std::move(chain)) {
+  if (chain_.empty() || chain_.size() > kMaxChain)
+    throw Error(ErrorKind::Internal, p + ": a block chains 1 to " + std::to_string(kMaxChain) + " layers");
   // The authors build downsample = Sequential(conv1x1, norm) only for stride
   // != 1 (every RAFT block with a channel change is also strided); with batch
   // norm, torch saves that BN twice (downsample.1 and the alias).
@@ -109,7 +112,7 @@ std::size_t SkipBlock::scratch_floats(int h, int w) const {
 void SkipBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
   const int h0 = h, w0 = w, ho = out_h(h), wo = out_w(w);
   Bump b{scratch};
-  std::vector<float*> y(chain_.size());  // y[i]: (out_c_i, h_i, w_i); the last is `out`
+  std::array<float*, kMaxChain> y{};  // y[i]: (out_c_i, h_i, w_i); the last is `out` (no heap: forward never allocates)
   {
     int hh = h, ww = w;
     for (std::size_t i = 0; i + 1 < chain_.size(); ++i) {
@@ -118,7 +121,7 @@ void SkipBlock::forward(const float* in, int h, int w, float* out, nn::Scratch s
       y[i] = b.take(std::size_t(chain_[i].out_c()) * hh * ww);
     }
   }
-  y.back() = out;                                                                 // (planes, ho, wo)
+  y[chain_.size() - 1] = out;                                                                 // (planes, ho, wo)
   float* skip = has_down_ ? b.take(std::size_t(planes_) * ho * wo) : nullptr;  // (planes, ho, wo)
   const nn::Scratch cs = b.rest();
   const float* x = in;

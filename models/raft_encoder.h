@@ -41,6 +41,7 @@ class SkipBlock {
             std::vector<ConvNormReLU> chain, const std::string& norm_alias);
 
  private:
+  static constexpr std::size_t kMaxChain = 3;  // the bottleneck's three layers
   int planes_ = 0;
   bool has_down_ = false;
   std::vector<ConvNormReLU> chain_;

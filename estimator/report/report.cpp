@@ -102,9 +102,10 @@ CsvTable frames_table(const std::vector<est::FrameRecord>& records) {
     std::vector<std::string> row{std::to_string(r.frame)};
     row.push_back(r.alpha ? fmt("%.6f", *r.alpha) : "");
     row.push_back(r.alpha ? fmt("%.3f", 360 * *r.alpha) : "");
-    for (int v : {r.patches.empty() ? -1 : r.patches[0].x, r.patches.empty() ? -1 : r.patches[0].y,
-                  r.patches.empty() ? -1 : r.patches[0].size})
-      row.push_back(r.patches.empty() ? "" : std::to_string(v));
+    if (r.patches.empty())
+      row.insert(row.end(), 3, "");  // patch_x, patch_y, patch_size
+    else
+      for (int v : {r.patches[0].x, r.patches[0].y, r.patches[0].size}) row.push_back(std::to_string(v));
     row.push_back(std::to_string(r.patch_valid));
     row.push_back(std::to_string(r.valid_pixels));
     row.push_back(fmt("%.4f", r.mean_flow_px));
