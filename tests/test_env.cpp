@@ -236,7 +236,10 @@ std::string scratch_dir(const std::string& area) {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
   std::string name = std::string(info->test_suite_name()) + "." + info->name();
   std::replace(name.begin(), name.end(), '/', '_');
-  const fs::path dir = fs::path(::testing::TempDir()) / area / name;
+  // Under this build's own folder, not the machine's /tmp: two builds' suites
+  // running at once (two clones, or a sanitizer tree beside the release one)
+  // would otherwise wipe each other's folders of the same test.
+  const fs::path dir = fs::path(SS_BUILD_DIR) / "test-scratch" / area / name;
   fs::remove_all(dir);
   fs::create_directories(dir);
   return dir.string();

@@ -54,9 +54,10 @@ std::string shell_quote(const std::string& s);
 // "torch X torchvision Y numpy Z PIL W python V" of the given interpreter
 // (asked once per process); "" when it cannot import them.
 std::string torch_versions(const std::string& py);
-// A fresh, empty folder of the running test's own: <TempDir>/<area>/<suite>.<test>
-// (parameters' '/' made '_'), removed and made again. Tests run in parallel
-// under ctest -j2, each in its own process, so no two share one.
+// A fresh, empty folder of the running test's own:
+// <build dir>/test-scratch/<area>/<suite>.<test> (parameters' '/' made '_'),
+// removed and made again. Tests run in parallel under ctest -j2, each in its
+// own process, so no two share one; nor do two builds' suites.
 std::string scratch_dir(const std::string& area);
 
 }  // namespace ss::test

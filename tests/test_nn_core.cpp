@@ -10,6 +10,7 @@
 #include "nn/layers.h"
 #include "nn/tensor.h"
 #include "nn/weights.h"
+#include "test_env.h"
 #include "test_kernels_util.h"
 
 using namespace ss;
@@ -98,7 +99,7 @@ TEST(WeightStore, MissingAndNonHdf5FilesGetDistinctErrors) {
   } catch (const Error& e) {
     EXPECT_EQ(e.kind(), ErrorKind::InputMissing);
   }
-  const std::string p = ::testing::TempDir() + "/not_hdf5.h5";
+  const std::string p = ss::test::scratch_dir("nn_core") + "/not_hdf5.h5";
   FILE* f = std::fopen(p.c_str(), "wb");
   std::fputs("definitely not hdf5", f);
   std::fclose(f);
