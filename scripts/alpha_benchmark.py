@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""alpha_benchmark.py DIR [--shutterscope BIN] [--json OUT] [--markdown OUT] [-- ESTIMATE_ARGS...]
+"""alpha_benchmark.py DIR [--shutterscope BIN] [--json OUT] [--markdown OUT] [--keep-json DIR] [-- ESTIMATE_ARGS...]
 
 Runs `shutterscope estimate` on every synth clip under DIR (a folder with
 ground_truth.json, or a video X.mp4/.avi/.mkv with X.json beside it) and
@@ -46,6 +46,7 @@ def main():
     ap.add_argument("--shutterscope", default="build/shutterscope")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
+    ap.add_argument("--keep-json", metavar="DIR", help="keep each clip's estimate JSON there (clip path with / as __)")
     argv = sys.argv[1:]
     extra = argv[argv.index("--") + 1:] if "--" in argv else []
     a = ap.parse_args(argv[:argv.index("--")] if "--" in argv else argv)
@@ -69,6 +70,9 @@ def main():
             if r.returncode not in (0, 6, 8):
                 sys.exit("alpha_benchmark: %s failed (exit %d): %s" % (clip, r.returncode, r.stderr.strip()))
             res = json.load(open(out)) if os.path.exists(out) else {}
+            if a.keep_json and res:
+                os.makedirs(a.keep_json, exist_ok=True)
+                json.dump(res, open(os.path.join(a.keep_json, os.path.relpath(clip, a.dir).replace("/", "__") + ".json"), "w"))
             row["verdict"] = res.get("verdict", "no estimate")
             row["estimate"] = res.get("alpha")
             row["interval"] = res.get("interval", {}).get("alpha")
