@@ -454,6 +454,49 @@ TEST(EstimatorMethod, UnresolvedBlurIsInsufficientWithTheWiderBound) {
   EXPECT_NEAR(b.alpha_upper_bound, (1.0 + kShortBlurMarginPx) / 10.0, 1e-9);
 }
 
+// The resolution limit (flow-guided): a selected patch whose blur reads below
+// min_resolved_blur_px is "insufficient blur" with the wider bound, because
+// the length model's readings below it do not follow the true length.
+TEST(EstimatorMethod, PatchBlurBelowTheResolutionLimitIsInsufficientNotANumber) {
+  nn::Tensor f = field(40, 40, 10, 0);     // (2,40,40): 10 px per frame
+  nn::Tensor k = field(40, 40, 1.6f, 0);   // (2,40,40): 1.6 px along the flow
+  nn::Tensor k2 = field(40, 40, 2.4f, 0);  // (2,40,40): 2.4 px along the flow
+  MethodParams p;
+  p.patch = 10;
+  p.short_blur_rule = true;
+  p.min_resolved_blur_px = kFlowGuidedMinResolvedBlurPx;
+  const FrameRecord r = estimate_frame(f, k, p, 0);
+  EXPECT_FALSE(r.alpha.has_value());
+  EXPECT_TRUE(r.short_blur);
+  EXPECT_TRUE(r.unresolved);
+  EXPECT_NEAR(r.mean_blur_px, 1.6, 1e-5);  // the record still says what was read
+  EXPECT_NE(r.reason.find("resolves"), std::string::npos) << r.reason;
+  const Aggregate a = aggregate({r, r}, p);
+  ASSERT_TRUE(a.insufficient_blur);
+  EXPECT_NEAR(a.alpha_upper_bound, kUnresolvedBlurPx / 10.0, 1e-9);
+
+  // Above the limit the frame measures; the rule off, the paper's rules
+  // (no short_blur_rule) and the whole-frame pool keep the number.
+  EXPECT_NEAR(*estimate_frame(f, k2, p, 0).alpha, 0.24, 1e-6);
+  MethodParams off = p;
+  off.min_resolved_blur_px = 0;
+  EXPECT_NEAR(*estimate_frame(f, k, off, 0).alpha, 0.16, 1e-6);
+  MethodParams paper = p;
+  paper.short_blur_rule = false;
+  EXPECT_NEAR(*estimate_frame(f, k, paper, 0).alpha, 0.16, 1e-6);
+  MethodParams frame = p;
+  frame.whole_frame = true;
+  EXPECT_NEAR(*estimate_frame(f, k, frame, 0).alpha, 0.16, 1e-6);
+
+  // More resolved frames than unresolved ones: alpha from the resolved ones.
+  const FrameRecord r2 = estimate_frame(f, k2, p, 1);
+  const Aggregate b = aggregate({r, r2, r2}, p);
+  ASSERT_FALSE(b.insufficient_blur);
+  ASSERT_TRUE(b.alpha.has_value());
+  EXPECT_NEAR(*b.alpha, 0.24, 1e-6);
+  EXPECT_EQ(b.frames_short_blur, 1);
+}
+
 // The disagreement rule: a frame where most textured points show blur their
 // flow cannot explain gives no alpha; the clip gives the verdict when such
 // frames are at least as many as those that measure anything, and a warning

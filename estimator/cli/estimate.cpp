@@ -121,6 +121,7 @@ void check_method_options(EstimateArgs& a) {
 
   if (!(a.method.min_blur_px >= 0)) throw Error(ErrorKind::Usage, "--min-blur must be >= 0 px");
   if (!(a.method.min_anisotropy_px >= 0)) throw Error(ErrorKind::Usage, "--min-anisotropy must be >= 0 px");
+  if (!(a.method.min_resolved_blur_px >= 0)) throw Error(ErrorKind::Usage, "--min-resolved-blur must be >= 0 px");
   if (a.guided.across_probes < 0) throw Error(ErrorKind::Usage, "--across-probes must be >= 0");
   if (a.guided.motion_points < 0) throw Error(ErrorKind::Usage, "--motion-points must be >= 0");
   if (a.guided.stride < 1) throw Error(ErrorKind::Usage, "--sample-stride must be >= 1");
@@ -149,7 +150,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   a.method.short_blur_rule = guided;
   a.method.disagreement_rule = guided;
   est::apply_border_option(a.border, blur.kind, a.method);
-  if (!guided) a.method.min_anisotropy_px = 0;
+  if (!guided) a.method.min_anisotropy_px = a.method.min_resolved_blur_px = 0;
 
   const int sample_stride = est::effective_stride(info.width, info.height, a.guided);
   if (guided) {
@@ -182,6 +183,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
                          {"border", a.border},             {"border_px", a.method.border_px},
                          {"border_from_flow", a.method.border_from_flow},
                          {"min_anisotropy_px", a.method.min_anisotropy_px},
+                         {"min_resolved_blur_px", a.method.min_resolved_blur_px},
                          {"across_probes", guided ? json(a.guided.across_probes) : json()},
                          {"motion_points", guided ? json(a.guided.motion_points) : json()},
                          {"iters", a.flow.iters},          {"raft", a.raft},
@@ -239,7 +241,9 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
               << " holds for any footage (alpha <= 1); the motion is too small for the blur to tell anything\n";
   std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
             << "below " << fmt("%.2f", agg.cutoff_px) << " px";
-  if (agg.frames_unresolved > 0) std::cout << ", or no longer along the flow than across it (the image's own softness),";
+  if (agg.frames_unresolved > 0)
+    std::cout << ", or no longer along the flow than across it (the image's own softness), or shorter than the blur "
+                 "model resolves,";
   std::cout << " in " << agg.frames_short_blur << " of " << run.records.size() << " frame pairs; blur under "
             << fmt("%.2f", agg.cutoff_px + agg.length_margin_px) << " px at that motion means alpha < " << bound << "\n";
   report::Report rep = report::verdict_report(run, "insufficient_blur");
@@ -506,6 +510,8 @@ void add_measure_options(CLI::App* c, EstimateArgs* a) {
       ->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
   c->add_option("--min-anisotropy", a->method.min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
+  c->add_option("--min-resolved-blur", a->method.min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)
+      ->capture_default_str();
   c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
   c->add_option("--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
@@ -523,7 +529,8 @@ void add_measure_options(CLI::App* c, EstimateArgs* a) {
 
 SubcommandRegistrar reg(30, [](CLI::App& app) {
   auto a = std::make_shared<EstimateArgs>();
-  a->method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;  // the flow-guided default (off for paper)
+  a->method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;  // the flow-guided defaults (off for paper)
+  a->method.min_resolved_blur_px = est::kFlowGuidedMinResolvedBlurPx;
   CLI::App* c = app.add_subcommand("estimate", "Measure the shutter angle (exposure fraction) of a video or image folder");
   c->add_option("INPUT", a->input, "Video file, or a folder of frames (sorted by name)")->required();
   c->add_option("--json", a->json_out, "Write the result and per-frame records as JSON");

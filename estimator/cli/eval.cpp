@@ -31,6 +31,7 @@ using nlohmann::json;
 struct EvalArgs {
   std::string dir, csv_out, json_out, cache_dir, raft = "small", weights, blur_weights, blur_source, border = "auto";
   double min_blur_px = 1.0, min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;
+  double min_resolved_blur_px = est::kFlowGuidedMinResolvedBlurPx;
   est::FlowGuidedParams guided;
   std::vector<int> patches{10, 20, 30};
   std::vector<double> angles{3, 5, 7};
@@ -80,7 +81,7 @@ std::string cache_key(const est::ClipSpec& clip, const EvalArgs& a, const std::s
       << int(c.params.ratio) << ":" << c.params.min_blur_px << ":" << c.params.whole_frame << ":"
       << c.params.short_blur_rule << ":" << c.params.border_px << ":" << c.params.border_from_flow << ":"
       << c.params.min_anisotropy_px << ":" << a.guided.across_probes << ":" << c.params.disagreement_rule << ":"
-      << a.guided.motion_points;
+      << a.guided.motion_points << ":" << c.params.min_resolved_blur_px;
   char b[32];
   std::snprintf(b, sizeof b, "%016zx", std::hash<std::string>{}(s.str()));
   return b;
@@ -131,6 +132,7 @@ std::vector<est::GridCell> measured_cells(const EvalArgs& a, const est::BlurSour
     c.params.disagreement_rule = guided;
     est::apply_border_option(a.border, chosen.kind, c.params);
     c.params.min_anisotropy_px = guided ? a.min_anisotropy_px : 0;
+    c.params.min_resolved_blur_px = guided ? a.min_resolved_blur_px : 0;
   }
   return cells;
 }
@@ -304,6 +306,7 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples")->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
   c->add_option("--min-anisotropy", a->min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
+  c->add_option("--min-resolved-blur", a->min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)->capture_default_str();
   c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
   c->add_option("--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
   c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);

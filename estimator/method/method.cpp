@@ -319,6 +319,13 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
   const double mean = s1 / double(n), var = std::max(0.0, s2 / double(n) - mean * mean);
   const double independent = std::max(1.0, double(n) / std::max(1, p.pixels_per_sample));
   r.alpha_sd = std::sqrt(var / independent);
+  if (p.short_blur_rule && !p.whole_frame && p.min_resolved_blur_px > 0 && r.mean_blur_px < p.min_resolved_blur_px) {
+    r.alpha.reset();
+    r.short_blur = r.unresolved = true;
+    r.reason = "insufficient blur: the selected patch's blur reads " + format_number("%.2f", r.mean_blur_px) +
+               " px, below the " + format_number("%.2f", p.min_resolved_blur_px) +
+               " px the blur source resolves (its readings of shorter blur do not follow the length)";
+  }
   return r;
 }
 

@@ -92,6 +92,16 @@ struct MethodParams {
   // model was trained on, so a long along-reading is trusted as it is).
   // 0: off. The flow-guided default is kFlowGuidedMinAnisotropyPx.
   double min_anisotropy_px = 0;
+  // Not the paper (with short_blur_rule, on the DxD patch path): a frame
+  // whose selected patch's blur ||mean K'|| reads below this gives
+  // "insufficient blur" (unresolved) instead of an alpha_patch. Below about
+  // 2 px the flow-guided model's mean reading no longer follows the true
+  // length (docs/RESULTS.md, "Resolution limit": a true 0, 1 and 2 px read
+  // 1.65, 1.53 and 1.89 px on average above the 1 px cutoff), so such a
+  // patch cannot tell 0.5 px of blur from 2 px. Not applied to the
+  // whole-frame pool, whose ||mean K'|| cancels over varying directions.
+  // 0: off. The flow-guided default is kFlowGuidedMinResolvedBlurPx.
+  double min_resolved_blur_px = 0;
   // Not the paper (with a source that gives BlurEvidence's motion check): a
   // frame where most textured points show a directional blur that their
   // flow does not explain (BlurEvidence::unexplained_points) gives no
@@ -257,6 +267,10 @@ inline constexpr double kShortBlurMarginPx = 0.5;
 inline constexpr double kFlowGuidedMinAnisotropyPx = 0.3;
 inline constexpr double kUnresolvedBlurPx = 3.0;
 inline constexpr double kUnresolvedAlongMaxPx = 2.0;
+// The flow-guided resolution limit (MethodParams::min_resolved_blur_px):
+// the same 2 px as the "blur near the cutoff" warning, which it turns from a
+// warning beside a number into a verdict with a bound (kUnresolvedBlurPx / N).
+inline constexpr double kFlowGuidedMinResolvedBlurPx = kNearCutoffBlurPx;
 
 struct Aggregate {
   std::optional<double> alpha;  // median of the frames' alpha_patch

@@ -94,6 +94,9 @@ void apply_border_option(const std::string& option, const std::string& blur_kind
 inline constexpr const char* kMinAnisotropyOptionHelp =
     "Flow-guided: a frame whose median blur along the flow exceeds the median across it by no more than this "
     "(px) has no resolved blur and gives 'insufficient blur' (0: off)";
+inline constexpr const char* kMinResolvedBlurOptionHelp =
+    "Flow-guided: a frame whose selected patch's blur reads below this (px) gives 'insufficient blur' instead of a "
+    "number: the blur model does not resolve shorter blur (0: off)";
 inline constexpr const char* kAcrossProbesOptionHelp =
     "Flow-guided: measured samples read across the flow as well, for the anisotropy test (0: none)";
 inline constexpr const char* kMotionPointsOptionHelp =
