@@ -8,6 +8,9 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "core/error.h"
 #include "golden.h"
@@ -324,3 +327,61 @@ TEST(BlurNetTraining, ResumesBitExactAndContinuesFromShippedWeights) {
 }
 
 }  // namespace
+
+// Gong's convention (donggong1/motion-flow-syn; docs/WEIGHTS.md, "Gong's v
+// axis"): label (mu, mv) is rendered through mfuv2mo(-mv, mu), i.e. the
+// orientation ori = atan(mu / -mv) moved into [0, 180) degrees, and
+// motionBlurConv.cc draws a line along (dx, dy) = (sin ori, -cos ori) with
+// dy counting image rows downwards. This is that rule, written from the
+// formulas, as the reference the converted net must agree with.
+std::pair<double, double> gong_rendered_direction(double mu, double mv) {
+  const double u = -mv == 0 ? 1e-16 : -mv;  // mfuv2mo guards u = 0 the same way
+  double ori = std::atan(mu / u) * 180 / M_PI;
+  if (ori < 0) ori += 180;
+  const double phi = std::fmod(ori, 180) / 180 * M_PI;
+  return {std::sin(phi), -std::cos(phi)};
+}
+
+TEST(BlurNet, GongLabelsKeepTheirDirection) {
+  // A caffemodel whose every pixel names one (u, v) class pair by Gong's
+  // labels, converted by convert_caffe.py and decoded by the C++ net, must
+  // give a K (y down) along the blur Gong's renderer drew for that label;
+  // with --v-axis up (a net whose v counts upwards) the v classes mirror.
+  std::string why;
+  if (ss::test::torch_python(&why).empty()) GTEST_SKIP() << "convert_caffe.py needs numpy + h5py: " << why;
+  if (ss::test::run_command("/usr/bin/python3 -c 'import google.protobuf' 2>/dev/null") != 0)
+    GTEST_SKIP() << "make_gong_label_fixture.py needs python3-protobuf (scripts/setup.sh)";
+  const std::string dir = ss::test::scratch_dir("blur_net");
+  const std::string tools = ss::test::source_dir() + "/weights-tools/blurnet/";
+  const ss::RgbImage img = synthetic(40, 36, 3);
+  for (const auto& uv : std::vector<std::pair<int, int>>{{3, 2}, {2, -3}, {4, 1}}) {
+    const std::string caffe = dir + "/gong.caffemodel";
+    const std::string gen = "/usr/bin/python3 " + tools + "make_gong_label_fixture.py " + caffe + " " +
+                            std::to_string(uv.first) + " " + std::to_string(uv.second);
+    ASSERT_EQ(ss::test::run_command(gen), 0) << gen;
+    const auto dir_ref = gong_rendered_direction(uv.first, uv.second);
+    for (const char* axis : {"down", "up"}) {
+      const std::string out = dir + "/gong_" + axis + ".h5";
+      const std::string conv = "/usr/bin/python3 " + tools + "convert_caffe.py " + caffe + " " + out +
+                               " --n-u 5 --v-axis " + axis + " > /dev/null";
+      ASSERT_EQ(ss::test::run_command(conv), 0) << conv;
+      const ss::nn::WeightStore ws = ss::nn::WeightStore::load(out);
+      EXPECT_EQ(ws.attr("source_v_axis"), axis);
+      BlurNet net(ws, {ss::models::BlurDecode::Subpixel, 0});
+      const ss::models::BlurField f = net.blur(img);
+      const std::size_t at = std::size_t(18) * 40 + 20;  // centre pixel
+      const double kx = f.blur.data()[at], ky = f.blur.data()[f.blur.plane() + at];
+      const std::string what = std::string("label (") + std::to_string(uv.first) + ", " +
+                               std::to_string(uv.second) + "), --v-axis " + axis;
+      if (std::string(axis) == "down") {
+        EXPECT_NEAR(kx, uv.first, 1e-4) << what;
+        EXPECT_NEAR(ky, uv.second, 1e-4) << what;
+        // Parallel to Gong's rendered line (mod pi): the cross product vanishes.
+        EXPECT_NEAR(kx * dir_ref.second - ky * dir_ref.first, 0.0, 1e-4 * std::hypot(kx, ky)) << what;
+      } else {
+        EXPECT_NEAR(kx, uv.first, 1e-4) << what;
+        EXPECT_NEAR(ky, -uv.second, 1e-4) << what;
+      }
+    }
+  }
+}

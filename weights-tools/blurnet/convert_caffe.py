@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""convert_caffe.py IN.caffemodel OUT.h5 [--n-u N] [--u-classes LIST] [--v-classes LIST]
+"""convert_caffe.py IN.caffemodel OUT.h5 [--n-u N] [--u-classes LIST] [--v-classes LIST] [--v-axis down|up]
 
 Caffe blur-classifier weights (Gong et al. 2017 deploy net, or any width of
 it) -> shutterscope HDF5. Parses the protobuf WIRE FORMAT itself (numpy +
@@ -25,6 +25,30 @@ Label tables (never released with the Caffe model): u = 0..n_u-1 px and
 v = -(n_v-1)/2..(n_v-1)/2 px unless --u-classes/--v-classes give them
 (comma lists, or start:stop:step inclusive). n_u defaults to 39 when the net
 has Gong's 112 classes, else it is required.
+
+Which way v points (--v-axis, default down). The engine's K = (kx, ky) has
+y DOWN (image rows), like the flow. Gong's released synthesis code
+(donggong1/motion-flow-syn) labels with y down too, as far as the label
+means the blur it rendered, which is what a net trained on it learns:
+  * script_data_gen.m stores the label map as (mf.mu, mf.mv) ('uv_half':
+    both negated where mu < 0, so u >= 0) and renders the blurred image from
+    the same field through `[mag, ori] = mfuv2mo(-mf.mv, mf.mu)` and
+    gen_blurry_img -> motionBlurConv(x, mag, ori);
+  * utils/mfuv2mo.m: ori = atan(v ./ u) in degrees, moved into [0, 180);
+    with u = -mv, v = mu that is atan(mu / -mv);
+  * conv_opt/motionBlurConv.cc weights the offsets (l, k) with
+    |l cos(ori) + k sin(ori)| <= 1, where l is added to the column index and
+    k to the row index of the MATLAB (column-major) image: a line along
+    (dx, dy_down) = (sin ori, -cos ori), which for ori = atan(mu / -mv) is
+    parallel to (mu, mv).
+So label (u, v) is a blur along (u, v) in image coordinates with y down:
+no mirror. gen_mf.m does count rows upwards (`ty_line = [h:-1:1]'...`,
+`tmph = (1+h-hcoor)-...`), but only to shape the random field it draws;
+the field is then rendered, and labelled, as above (docs/WEIGHTS.md,
+"Gong's v axis", has the lines and a check). --v-axis up is for nets whose v
+labels count upwards: their v classes are mirrored (channel order
+reversed, values negated) so the engine reads y down. The choice is
+recorded as the attribute source_v_axis.
 """
 import hashlib
 import os
@@ -37,7 +61,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
-CONVERTER_VERSION = "blurnet-caffe 1"
+CONVERTER_VERSION = "blurnet-caffe 2"  # 2: source_v_axis, --v-axis
 CONV_LAYERS = ["conv1", "conv2", "conv3", "conv4", "conv5"]
 SCORE_LAYERS = ["score_fr", "score_pool3", "score_pool2"]
 DECONV_LAYERS = {"upscore2": 4, "upscore_pool3": 4, "upscore_pool2": 8}
@@ -209,7 +233,22 @@ def _table(spec):
     return np.array([float(x) for x in spec.split(",")])
 
 
-def net_tensors(layers, n_u=None, u_spec=None, v_spec=None):
+def mirror_v(t, n_u):
+    """Reverses the v classes of every class-indexed tensor and negates the v
+    table: a net whose channel j meant v_j upwards then means -v_j downwards,
+    with the table still increasing. score_* are (classes, cin, 1, 1) with
+    (classes,) biases; the deconvolutions are (classes in, classes out, k, k)."""
+    n = n_u + len(t["classes.v"])
+    perm = np.concatenate([np.arange(n_u), n_u + np.arange(n - n_u)[::-1]])
+    for name in SCORE_LAYERS:
+        t[name + ".weight"] = np.ascontiguousarray(t[name + ".weight"][perm])
+        t[name + ".bias"] = np.ascontiguousarray(t[name + ".bias"][perm])
+    for name in DECONV_LAYERS:
+        t[name + ".weight"] = np.ascontiguousarray(t[name + ".weight"][perm][:, perm])
+    t["classes.v"] = np.ascontiguousarray(-t["classes.v"][::-1]) + np.float32(0)  # no -0 in the table
+
+
+def net_tensors(layers, n_u=None, u_spec=None, v_spec=None, v_axis="down"):
     by = {}
     for name, typ, blobs in layers:
         if not blobs:
@@ -287,17 +326,21 @@ def net_tensors(layers, n_u=None, u_spec=None, v_spec=None):
         raise ConvertError("label tables must be strictly increasing")
     t["classes.u"] = u.astype(np.float32)
     t["classes.v"] = v.astype(np.float32)
+    if v_axis == "up":
+        mirror_v(t, n_u)
+    elif v_axis != "down":
+        raise ConvertError("--v-axis must be down or up, not %s" % v_axis)
     return t, widths
 
 
-def convert(in_path, out_path, n_u=None, u_spec=None, v_spec=None):
+def convert(in_path, out_path, n_u=None, u_spec=None, v_spec=None, v_axis="down"):
     import h5_writer
     if not os.path.isfile(in_path):
         raise ConvertError("input not found: %s" % in_path)
     with open(in_path, "rb") as f:
         buf = f.read()
     layers, fmt = parse_net(memoryview(buf))
-    tensors, widths = net_tensors(layers, n_u, u_spec, v_spec)
+    tensors, widths = net_tensors(layers, n_u, u_spec, v_spec, v_axis)
     variant = "caffe-original" if tuple(widths) == (96, 256, 512, 512, 1024) else "caffe"
     attrs = {
         "converter_version": CONVERTER_VERSION,
@@ -307,6 +350,7 @@ def convert(in_path, out_path, n_u=None, u_spec=None, v_spec=None):
         "n_u": len(tensors["classes.u"]),
         "n_v": len(tensors["classes.v"]),
         "label_tables": "assumed" if not (u_spec or v_spec) else "given",
+        "source_v_axis": v_axis,
     }
     try:
         h5_writer.write_weights(out_path, "blurnet", variant, attrs, tensors)
@@ -324,9 +368,11 @@ def main(argv):
     ap.add_argument("--n-u", type=int)
     ap.add_argument("--u-classes")
     ap.add_argument("--v-classes")
+    ap.add_argument("--v-axis", choices=["down", "up"], default="down",
+                    help="which way the source's v labels point (Gong's: down, see the module docstring)")
     a = ap.parse_args(argv[1:])
     try:
-        print(convert(a.input, a.output, a.n_u, a.u_classes, a.v_classes))
+        print(convert(a.input, a.output, a.n_u, a.u_classes, a.v_classes, a.v_axis))
     except (ConvertError, ValueError) as e:
         print("convert_caffe.py: error: %s" % e, file=sys.stderr)
         return 1
