@@ -347,14 +347,13 @@ TEST(BlurNet, GongLabelsKeepTheirDirection) {
   // labels, converted by convert_caffe.py and decoded by the C++ net, must
   // give a K (y down) along the blur Gong's renderer drew for that label;
   // with --v-axis up (a net whose v counts upwards) the v classes mirror.
-  std::string why;
-  if (ss::test::torch_python(&why).empty()) GTEST_SKIP() << "convert_caffe.py needs numpy + h5py: " << why;
-  if (ss::test::run_command("/usr/bin/python3 -c 'import google.protobuf' 2>/dev/null") != 0)
-    GTEST_SKIP() << "make_gong_label_fixture.py needs python3-protobuf (scripts/setup.sh)";
+  // No torch here: the converter needs numpy + h5py, the fixture protobuf.
+  if (ss::test::run_command("/usr/bin/python3 -c 'import numpy, h5py, google.protobuf' 2>/dev/null") != 0)
+    GTEST_SKIP() << "needs /usr/bin/python3 with numpy, h5py and protobuf (scripts/setup.sh)";
   const std::string dir = ss::test::scratch_dir("blur_net");
   const std::string tools = ss::test::source_dir() + "/weights-tools/blurnet/";
   const ss::RgbImage img = synthetic(40, 36, 3);
-  for (const auto& uv : std::vector<std::pair<int, int>>{{3, 2}, {2, -3}, {4, 1}}) {
+  for (const auto& uv : std::vector<std::pair<int, int>>{{3, 2}, {2, -3}}) {  // both signs of v
     const std::string caffe = dir + "/gong.caffemodel";
     const std::string gen = "/usr/bin/python3 " + tools + "make_gong_label_fixture.py " + caffe + " " +
                             std::to_string(uv.first) + " " + std::to_string(uv.second);
