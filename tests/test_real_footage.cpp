@@ -8,7 +8,9 @@
 //   * electronically stabilised (synth --stabilise: frames translated after
 //     the exposure, so the blur stays and the motion between frames goes):
 //     no alpha can be measured, and none may be printed;
-//   * motion under 1 px per frame: nothing the method can measure.
+//   * motion under 1 px per frame: nothing the method can measure;
+//   * a display rotation in the container (phone clips): the same numbers;
+//   * a variable frame rate: no alpha, and the verdict says why.
 // One photo with real texture (opencv-doc's fruits.jpg, installed by
 // scripts/setup.sh), alpha 0.36, a 22.8 px/frame pan (8.2 px of blur).
 // Measured on the shipped weights: 0.350 (scaled and cropped), 0.355
@@ -65,11 +67,12 @@ class RealFootage : public ::testing::Test {
     nlohmann::json json;
     std::string err;
   };
-  Result estimate(const std::string& input) {
+  // fps: "--fps 15" (the synth clip's rate), or "" for the container's.
+  Result estimate(const std::string& input, const std::string& fps = "--fps 15") {
     const std::string js = (dir_ / "r.json").string(), err = (dir_ / "err.txt").string();
     fs::remove(js);
     Result r;
-    r.rc = ss::test::run_command(ss::test::cli_path() + " estimate " + input + " --fps 15 --weights " + raft_ +
+    r.rc = ss::test::run_command(ss::test::cli_path() + " estimate " + input + " " + fps + " --weights " + raft_ +
                                  " --quiet --json " + js + " >/dev/null 2>" + err);
     std::ifstream e(err);
     std::stringstream s;
@@ -101,6 +104,50 @@ TEST_F(RealFootage, LowBitrateH264KeepsAlpha) {
   const Result r = estimate(mp4);
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_NEAR(r.json["alpha"].get<double>(), kAlpha, 0.02);
+  EXPECT_EQ(r.json["frame_timing"]["constant"], true);
+  // x264's B-frames: the frames the decoder flushes at the end come without a
+  // time (OpenCV reports 0), so their pairs are not timed.
+  EXPECT_GE(r.json["frame_timing"]["pairs_timed"].get<int>(), 3);
+  EXPECT_LE(r.json["frame_timing"]["pairs_timed"].get<int>(), 5);
+  EXPECT_NEAR(r.json["frame_timing"]["interval_ms"]["median"].get<double>(), 1000.0 / 15, 0.01);
+  EXPECT_EQ(r.json["input"]["rotation_metadata_deg"], 0);
+
+  // The same stream with a phone's 90 degree display rotation: frames are
+  // measured as stored, so every number is the same, and the frame rate
+  // now comes from the container.
+  const std::string rot = (dir_ / "rotated.mp4").string();
+  ffmpeg("-i " + mp4 + " -c copy -metadata:s:v:0 rotate=90 " + rot);
+  const Result q = estimate(rot, "");
+  ASSERT_EQ(q.rc, 0) << q.err;
+  EXPECT_EQ(q.json["input"]["rotation_metadata_deg"], 90);
+  EXPECT_EQ(q.json["input"]["width"], 320);
+  EXPECT_EQ(q.json["alpha"], r.json["alpha"]);
+  EXPECT_EQ(q.json["frames"], r.json["frames"]);
+  EXPECT_EQ(q.json["fps_source"], "container");
+  EXPECT_NEAR(q.json["fps"].get<double>(), 15, 1e-6);
+  EXPECT_NEAR(q.json["input"]["container_fps"].get<double>(), 15, 1e-6);
+}
+
+// Variable frame rate: frames 0-3 1/15 s apart, the rest 2/15 s. alpha is a
+// fraction of one interval, so there is none to give: the verdict says so
+// (exit 6), names the pair, and the measuring stops there.
+TEST_F(RealFootage, VariableFrameRateGivesNoAlpha) {
+  const std::string base = synth("base", 22, 6);
+  const std::string mp4 = (dir_ / "vfr.mp4").string();
+  ffmpeg("-framerate 15 -i " + base + "/frame_%05d.png -vf \"setpts='(N+if(gte(N,3),N-3,0))/15/TB'\" -fps_mode vfr "
+         "-video_track_timescale 90000 -c:v libx264 -bf 0 -crf 12 -pix_fmt yuv420p " + mp4);
+  const Result r = estimate(mp4, "");
+  EXPECT_EQ(r.rc, ss::exit_code(ss::ErrorKind::NoEstimate)) << r.err;
+  EXPECT_NE(r.err.find("variable frame rate"), std::string::npos) << r.err;
+  ASSERT_TRUE(fs::exists(dir_ / "r.json"));
+  EXPECT_EQ(r.json["verdict"], "variable_frame_rate");
+  EXPECT_TRUE(r.json["alpha"].is_null());
+  EXPECT_EQ(r.json["frame_timing"]["constant"], false);
+  // [the shortest pair before it, the pair that made the rate variable]
+  EXPECT_LT(r.json["frame_timing"]["first_variable_pair"][0].get<int>(), 3);
+  EXPECT_EQ(r.json["frame_timing"]["first_variable_pair"][1], 3);
+  EXPECT_NEAR(r.json["frame_timing"]["interval_ms"]["max"].get<double>(), 2000.0 / 15, 0.01);
+  EXPECT_EQ(r.json["frames"].size(), 3u);  // pairs 0-2; pair 3 stopped the run
 }
 
 // The blur of a 22.8 px pan is in every frame, the motion between frames is

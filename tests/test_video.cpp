@@ -201,3 +201,187 @@ TEST(Video, MissingAndNonVideoInputs) {
   fs::create_directories(empty);
   EXPECT_EQ(kind_of([&] { FrameSource::open(empty.string()); }, &msg), ErrorKind::BadInput);
 }
+
+// ---------------------------------------------------------------------------
+// Real-world layouts (issue 15, "Real-world video"): small files ffmpeg makes
+// the way camera and phone files differ from a plain MP4.
+
+namespace {
+
+bool have_ffmpeg() { return test::run_command("ffmpeg -version >/dev/null 2>&1") == 0; }
+
+// The numbered frames as a near-lossless H.264 MP4 (no B-frames, so every
+// frame carries its own timestamp), made by ffmpeg from an FFV1 AVI that
+// OpenCV writes; `vf` is an extra filter chain, `out_opts` extra output
+// options.
+std::string numbered_h264(const std::string& dir, const std::string& name, int n, double fps,
+                          const std::string& vf = "", const std::string& out_opts = "") {
+  const std::string avi = dir + "/" + name + "_src.avi", mp4 = dir + "/" + name;
+  write_numbered_video(avi, cv::VideoWriter::fourcc('F', 'F', 'V', '1'), n, fps);
+  const std::string cmd = "ffmpeg -loglevel error -y -i " + avi + (vf.empty() ? "" : " -vf \"" + vf + "\"") +
+                          " -c:v libx264 -preset ultrafast -crf 12 -bf 0 -pix_fmt yuv420p " + out_opts + " " + mp4;
+  EXPECT_EQ(test::run_command(cmd), 0) << cmd;
+  return mp4;
+}
+
+// The codec tags of a file's streams in order ("avc1,mp4a,gpmd,tmcd").
+std::string stream_tags(const std::string& dir, const std::string& file) {
+  const std::string out = dir + "/tags.txt";
+  test::run_command("ffprobe -v error -show_entries stream=codec_tag_string -of csv=p=0 " + file + " > " + out);
+  std::string s = test::read_file(out), r;
+  for (char c : s) r += c == '\n' ? ',' : c;
+  if (!r.empty() && r.back() == ',') r.pop_back();
+  return r;
+}
+
+int read_all_checking_order(FrameSource& src) {
+  ss::RgbImage f;
+  int n = 0;
+  while (src.read(f)) {
+    EXPECT_EQ(level_of(f), n) << "frame " << n;
+    ++n;
+  }
+  return n;
+}
+
+}  // namespace
+
+// The layout of a GoPro MP4 (HERO5 Karma, MAX): H.264 video, AAC audio, a
+// GPMF-like data track ('gpmd') and a tmcd timecode track. What stopped
+// OpenCV's reader on the real files is a run of hundreds of packets of other
+// streams between two video frames (867 fdsc packets after frame 28 of the
+// Karma sample): here 900 data packets share one timestamp at 0.5 s.
+// FFmpeg's MP4 muxer refuses a data stream without a codec ("Could not find
+// tag for codec none"), so the data track goes through a MOV first, which
+// writes ffmpeg's raw data demuxer output as 'gpmd'; ffmpeg writes no
+// 'fdsc' track at all, so the layout has one data track, not two.
+TEST(Video, GoProLikeLayoutGivesEveryFrame) {
+  if (!have_ffmpeg()) GTEST_SKIP() << "ffmpeg not installed (scripts/setup.sh installs it)";
+  const std::string d = test::scratch_dir("video");
+  const std::string v = numbered_h264(d, "v.mp4", 60, 30);
+  {
+    std::ofstream bytes(d + "/gpmf.bin", std::ios::binary);
+    for (int i = 0; i < 4000; ++i) bytes.put(char(i * 37));
+  }
+  const std::string mov = d + "/layout.mov", mp4 = d + "/gopro_like.mp4";
+  const std::string a = "ffmpeg -loglevel error -y -i " + v +
+                        " -f lavfi -i sine=frequency=440:duration=2 -f data -raw_packet_size 4 -i " + d +
+                        "/gpmf.bin -map 0:v -map 1:a -map 2:0 -c:v copy -c:a aac -c:d copy"
+                        " -bsf:d \"setts=ts=if(lt(N\\,900)\\,125\\,125+N-900):time_base=1/250\" -tag:d gpmd -f mov " +
+                        mov;
+  ASSERT_EQ(test::run_command(a), 0) << a;
+  const std::string b = "ffmpeg -loglevel error -y -i " + mov +
+                        " -map 0:0 -map 0:1 -map 0:2 -c copy -timecode 00:00:00:00 -write_tmcd 1 " + mp4;
+  ASSERT_EQ(test::run_command(b), 0) << b;
+  ASSERT_EQ(stream_tags(d, mp4), "avc1,mp4a,gpmd,tmcd");
+  {
+    // The layout does what the camera files did: a plain read loop stops early.
+    cv::VideoCapture cap(mp4, cv::CAP_FFMPEG);
+    cv::Mat m;
+    int naive = 0;
+    while (cap.read(m)) ++naive;
+    EXPECT_LT(naive, 60) << "OpenCV's reader no longer stops early on this layout: the test no longer "
+                            "exercises the retry in VideoSource::next_mat";
+  }
+  auto src = FrameSource::open(mp4);
+  EXPECT_EQ(src->announced_frames(), 60);
+  ASSERT_TRUE(src->fps().has_value());
+  EXPECT_NEAR(*src->fps(), 30, 1e-6);
+  EXPECT_EQ(read_all_checking_order(*src), 60);
+}
+
+// A phone-style clip: the frames are stored landscape and the container asks
+// for a 90 degree display rotation. Frames are delivered as stored (video.h
+// says why), the rotation is reported.
+TEST(Video, RotationMetadataIsReportedAndFramesStayAsStored) {
+  if (!have_ffmpeg()) GTEST_SKIP() << "ffmpeg not installed (scripts/setup.sh installs it)";
+  const std::string d = test::scratch_dir("video");
+  const std::string v = numbered_h264(d, "v.mp4", 20, 30);
+  const std::string rot = d + "/rotated.mp4";
+  const std::string cmd = "ffmpeg -loglevel error -y -i " + v + " -c copy -metadata:s:v:0 rotate=90 " + rot;
+  ASSERT_EQ(test::run_command(cmd), 0) << cmd;
+  {
+    // OpenCV itself would turn them (its default), and the other way from
+    // ffmpeg: what the source must not do.
+    cv::VideoCapture cap(rot, cv::CAP_FFMPEG);
+    cv::Mat m;
+    ASSERT_TRUE(cap.read(m));
+    EXPECT_EQ(m.cols, 48) << "OpenCV's auto-orientation is off by default now: update video.h's reasoning";
+  }
+  auto src = FrameSource::open(rot);
+  EXPECT_EQ(src->rotation_metadata_deg(), 90);
+  EXPECT_EQ(src->width(), 64);
+  EXPECT_EQ(src->height(), 48);
+  EXPECT_EQ(read_all_checking_order(*src), 20);
+  auto plain = FrameSource::open(v);
+  EXPECT_EQ(plain->rotation_metadata_deg(), 0);
+}
+
+// Variable frame rate: frames 0-10 1/30 s apart, the rest 2/30 s apart.
+// The timestamps read back are the ones written, and the timer calls the
+// rate variable at the first pair with the longer interval; a constant-rate
+// clip is constant.
+TEST(Video, TimestampsShowAVariableFrameRate) {
+  if (!have_ffmpeg()) GTEST_SKIP() << "ffmpeg not installed (scripts/setup.sh installs it)";
+  const std::string d = test::scratch_dir("video");
+  const std::string vfr = numbered_h264(d, "vfr.mp4", 20, 30, "setpts='(N+if(gte(N,10),N-10,0))/30/TB'",
+                                        "-fps_mode vfr -video_track_timescale 90000");
+  auto src = FrameSource::open(vfr);
+  EXPECT_EQ(read_all_checking_order(*src), 20);
+  FrameTimer timer;
+  for (int j = 0; j + 1 < 20; ++j) {
+    const auto dt = pair_interval_ms(*src, j);
+    ASSERT_TRUE(dt.has_value()) << "pair " << j;
+    EXPECT_NEAR(*dt, j < 10 ? 1000.0 / 30 : 2000.0 / 30, 0.05) << "pair " << j;
+    timer.add(j, dt);
+    EXPECT_EQ(timer.variable(), j >= 10) << "pair " << j;
+  }
+  const FrameTiming t = timer.summary();
+  EXPECT_EQ(t.pairs_timed, 19);
+  EXPECT_EQ(t.first_off_frame, 10);
+  EXPECT_LT(t.first_off_ref, 10);  // the shortest pair so far, one of 0-9
+  EXPECT_NEAR(t.min_ms, 1000.0 / 30, 0.05);
+  EXPECT_NEAR(t.max_ms, 2000.0 / 30, 0.05);
+
+  const std::string cfr = numbered_h264(d, "cfr.mp4", 20, 30);
+  auto c = FrameSource::open(cfr);
+  EXPECT_EQ(read_all_checking_order(*c), 20);
+  FrameTimer ct;
+  for (int j = 0; j + 1 < 20; ++j) ct.add(j, pair_interval_ms(*c, j));
+  EXPECT_FALSE(ct.variable());
+  EXPECT_EQ(ct.summary().pairs_timed, 19);
+  EXPECT_NEAR(ct.summary().median_ms, 1000.0 / 30, 0.05);
+  // A folder has no timestamps.
+  const fs::path folder = fs::path(d) / "frames";
+  fs::create_directories(folder);
+  for (int i = 0; i < 2; ++i) cv::imwrite((folder / ("f" + std::to_string(i) + ".png")).string(), numbered_frame(i));
+  auto f = FrameSource::open(folder.string());
+  ss::RgbImage img;
+  while (f->read(img)) {
+  }
+  EXPECT_FALSE(pair_interval_ms(*f, 0).has_value());
+}
+
+// 10-bit H.265 (yuv420p10le), as phones and cameras record HDR/log footage:
+// every frame decodes to 8-bit RGB with its content.
+TEST(Video, TenBitHevcDecodes) {
+  if (!have_ffmpeg()) GTEST_SKIP() << "ffmpeg not installed (scripts/setup.sh installs it)";
+  if (test::run_command("ffmpeg -hide_banner -encoders 2>/dev/null | grep -q libx265") != 0)
+    GTEST_SKIP() << "this ffmpeg has no libx265 encoder";
+  const std::string d = test::scratch_dir("video");
+  const std::string avi = d + "/src.avi", mkv = d + "/hevc10.mp4";
+  write_numbered_video(avi, cv::VideoWriter::fourcc('F', 'F', 'V', '1'), 24, 24);
+  const std::string cmd = "ffmpeg -loglevel error -y -i " + avi +
+                          " -c:v libx265 -preset ultrafast -x265-params log-level=error:crf=8 -pix_fmt yuv420p10le "
+                          "-tag:v hvc1 " + mkv;
+  ASSERT_EQ(test::run_command(cmd), 0) << cmd;
+  const std::string probe = d + "/pix.txt";
+  test::run_command("ffprobe -v error -select_streams v -show_entries stream=codec_name,pix_fmt -of csv=p=0 " + mkv +
+                    " > " + probe);
+  ASSERT_EQ(test::read_file(probe), "hevc,yuv420p10le\n");
+  auto src = FrameSource::open(mkv);
+  EXPECT_EQ(src->announced_frames(), 24);
+  ASSERT_TRUE(src->fps().has_value());
+  EXPECT_NEAR(*src->fps(), 24, 1e-6);
+  EXPECT_EQ(read_all_checking_order(*src), 24);
+}

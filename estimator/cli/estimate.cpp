@@ -157,11 +157,22 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
     a.method.length_bias_px = kFlowGuidedLengthBiasPx;
   }
   est::Progress progress(!a.common.quiet, info.expected_pairs, what);
-  est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
-    nn::ScopedStage st("estimator");
-    clip.records.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
-    if (still_pairs) out.still.push_back(still_pair(p.flow));
-  });
+  // A variable frame rate ends the measuring at the first pair that shows
+  // it: alpha would be a fraction of a different interval per pair.
+  struct VariableRate {};
+  est::FrameTimer timer;
+  try {
+    est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
+      nn::ScopedStage st("estimator");
+      timer.add(p.frame, p.interval_ms);
+      if (timer.variable()) throw VariableRate{};
+      clip.records.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
+      if (still_pairs) out.still.push_back(still_pair(p.flow));
+    });
+  } catch (const VariableRate&) {
+    progress.finish();
+  }
+  clip.timing = timer.summary();
   clip.aggregate = est::aggregate(clip.records, a.method);
   clip.length_bias_px = a.method.length_bias_px;
   std::optional<double>& fps = clip.fps;
@@ -219,6 +230,26 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
                                            std::to_string(pairs) + " frame pairs (" + fmt("%.1f", blur_med) +
                                            " px of blur, " + fmt("%.1f", flow_med) +
                                            " px of flow): stabilised or edited footage? no alpha");
+}
+
+std::string variable_rate_why(const est::FrameTiming& t) {
+  return "frame intervals from " + fmt("%.2f", t.min_ms) + " to " + fmt("%.2f", t.max_ms) +
+         " ms in the container's timestamps (pair at frame " + std::to_string(t.first_off_frame) +
+         " against frame " + std::to_string(t.first_off_ref) + ")";
+}
+
+// alpha is a fraction of one frame interval; with intervals that differ by
+// more than est::kIntervalTolerance it has no single value. The pairs
+// measured until then are reported; nothing is averaged.
+[[noreturn]] void conclude_variable_rate(const EstimateArgs& a, const report::ClipRun& run) {
+  const est::FrameTiming& t = run.timing;
+  std::cout << "verdict                    variable frame rate: cannot tell alpha\n";
+  std::cout << "why                        " << variable_rate_why(t)
+            << "; alpha is a fraction of one frame interval, so it has no single value (measure a constant-rate "
+               "stretch with --start and --max-frames)\n";
+  report::Report rep = report::verdict_report(run, "variable_frame_rate");
+  report::write_report(rep, a.json_out, "");
+  throw Error(ErrorKind::NoEstimate, "variable frame rate: " + variable_rate_why(t) + "; no alpha");
 }
 
 // A verdict, not a failure to run: it is reported (and written) in full,
@@ -296,6 +327,13 @@ void print_estimate(const report::ClipRun& run) {
               << " fps (" << run.fps_source << ")\n";
   else
     std::cout << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
+  if (run.timing.pairs_timed > 0)
+    std::cout << "frame timing               constant: " << fmt("%.3f", run.timing.median_ms) << " ms per frame ("
+              << fmt("%.3f", 1000 / run.timing.median_ms) << " fps) over " << run.timing.pairs_timed
+              << " pairs, from the container's timestamps\n";
+  if (run.info.rotation_metadata_deg != 0)
+    std::cout << "rotation                   the container asks for a " << run.info.rotation_metadata_deg
+              << " deg display rotation; frames are measured as stored\n";
   std::cout << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
             << (agg.frames_skipped ? " (" + skip_summary(run.records) + ")" : std::string()) << "\n";
   for (const auto& w : agg.warnings) std::cout << "warning: " << w << "\n";
@@ -309,6 +347,7 @@ void run_estimate(EstimateArgs& a) {
   if (!a.viz_dir.empty()) io::check_output_folder(a.viz_dir);
   Measured m = measure(a, "estimate", false);
   const report::ClipRun& run = m.clip;
+  if (run.timing.variable) conclude_variable_rate(a, run);
   if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
   if (run.aggregate.insufficient_blur) conclude_insufficient_blur(a, run);
   if (!run.aggregate.alpha) conclude_no_valid_pixel(a, run);
@@ -338,6 +377,10 @@ struct TrackInput {
 TrackInput measured_track(EstimateArgs& a) {
   Measured m = measure(a, "tamper", true);
   const report::ClipRun& clip = m.clip;
+  // Per-pair alphas over different intervals would differ like an edit.
+  if (clip.timing.variable)
+    throw Error(ErrorKind::NoEstimate, "variable frame rate: " + variable_rate_why(clip.timing) +
+                                           "; the per-pair alphas are not comparable");
   TrackInput in;
   in.run.frames = json::array();
   for (size_t i = 0; i < clip.records.size(); ++i) {

@@ -104,6 +104,9 @@ class VideoSource : public FrameSource {
     w_ = probe.cols;
     h_ = probe.rows;
     pending_ = probe;
+    const double rot = cap_.get(cv::CAP_PROP_ORIENTATION_META);
+    if (std::isfinite(rot)) rotation_ = int(std::lround(rot)) % 360;
+    record_timestamp(0);
     const double n = cap_.get(cv::CAP_PROP_FRAME_COUNT);
     announced_ = (std::isfinite(n) && n > 0 && n < 1e9) ? int64_t(std::llround(n)) : -1;
     const double f = cap_.get(cv::CAP_PROP_FPS);
@@ -125,8 +128,27 @@ class VideoSource : public FrameSource {
   int width() const override { return w_; }
   int height() const override { return h_; }
   std::string description() const override { return "video (" + backend_name_ + ")"; }
+  std::optional<double> timestamp_ms(int64_t frame) const override {
+    if (frame < 0 || frame >= int64_t(ts_.size()) || !std::isfinite(ts_[size_t(frame)])) return std::nullopt;
+    return ts_[size_t(frame)];
+  }
+  int rotation_metadata_deg() const override { return rotation_; }
 
  private:
+  // The presentation time of the frame just read or grabbed, as frame k's.
+  void record_timestamp(int64_t k) {
+    if (int64_t(ts_.size()) <= k) ts_.resize(size_t(k) + 1, NAN);
+    double t = NAN;
+    try {
+      t = cap_.get(cv::CAP_PROP_POS_MSEC);
+    } catch (const cv::Exception&) {
+    }
+    const bool after_last = !std::isfinite(last_ts_) || t > last_ts_;
+    if (std::isfinite(t) && t >= 0 && after_last) {
+      ts_[size_t(k)] = t;
+      last_ts_ = t;
+    }
+  }
   bool open_backend(size_t i) {
     // A backend that cannot handle the file logs its own failure on stderr;
     // ours is the one message the user should see.
@@ -136,6 +158,8 @@ class VideoSource : public FrameSource {
     try {
       cap_.release();
       ok = cap_.open(path_, backends_[i]) && cap_.isOpened();
+      // Frames as stored (see video.h); a backend without the property ignores it.
+      if (ok) cap_.set(cv::CAP_PROP_ORIENTATION_AUTO, 0);
     } catch (const cv::Exception&) {
       ok = false;
     }
@@ -171,6 +195,7 @@ class VideoSource : public FrameSource {
       if (ok) {
         if (decode && (m.cols != w_ || m.rows != h_))
           throw Error(ErrorKind::BadInput, "video frame " + std::to_string(pos_) + " changes size: " + path_);
+        record_timestamp(pos_);
         ++pos_;
         failed_reads_ = 0;
         return true;
@@ -224,6 +249,9 @@ class VideoSource : public FrameSource {
   int w_ = 0, h_ = 0;
   int64_t announced_ = -1;
   std::optional<double> fps_;
+  int rotation_ = 0;
+  std::vector<double> ts_;  // per delivered frame, ms; NaN: none
+  double last_ts_ = NAN;
 };
 
 }  // namespace
@@ -252,6 +280,37 @@ std::unique_ptr<FrameSource> FrameSource::open(const std::string& path) {
   // error; a user who wants them sets OPENCV_FFMPEG_LOGLEVEL, which wins.
   setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0);
   return std::make_unique<VideoSource>(path);
+}
+
+void FrameTimer::add(int64_t j, std::optional<double> interval_ms) {
+  if (!interval_ms) return;
+  const double dt = *interval_ms;
+  dt_.push_back(dt);
+  if (t_.pairs_timed == 0 || dt < t_.min_ms) t_.min_ms = dt, min_j_ = j;
+  if (t_.pairs_timed == 0 || dt > t_.max_ms) t_.max_ms = dt, max_j_ = j;
+  ++t_.pairs_timed;
+  if (!t_.variable && t_.max_ms > t_.min_ms * (1 + kIntervalTolerance)) {
+    t_.variable = true;
+    t_.first_off_frame = j;
+    t_.first_off_ref = j == min_j_ ? max_j_ : min_j_;
+  }
+}
+
+FrameTiming FrameTimer::summary() const {
+  FrameTiming t = t_;
+  if (!dt_.empty()) {
+    std::vector<double> s = dt_;
+    std::sort(s.begin(), s.end());
+    const size_t n = s.size();
+    t.median_ms = n % 2 ? s[n / 2] : 0.5 * (s[n / 2 - 1] + s[n / 2]);
+  }
+  return t;
+}
+
+std::optional<double> pair_interval_ms(const FrameSource& src, int64_t j) {
+  const auto a = src.timestamp_ms(j), b = src.timestamp_ms(j + 1);
+  if (!a || !b) return std::nullopt;
+  return *b - *a;
 }
 
 PairReader::PairReader(FrameSource& src, PairSelection sel) : src_(src), sel_(sel) {

@@ -91,6 +91,7 @@ std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info
     info->width = src->width();
     info->height = src->height();
     info->fps = src->fps();
+    info->rotation_metadata_deg = src->rotation_metadata_deg();
     info->announced_frames = src->announced_frames();
     info->expected_pairs = expected_pairs(src->announced_frames(), sel);
   }
@@ -105,6 +106,7 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
   while (reader.next(j, a, b)) {
     PairFields p;
     p.frame = j;
+    p.interval_ms = pair_interval_ms(src, j);
     p.flow = flow.flow(a, b);  // (2,H,W)
     BlurFields k = blur.blur(a, p.flow);
     p.blur = std::move(k.blur);  // (2,H,W)

@@ -22,6 +22,7 @@ struct PairFields {
   nn::Tensor flow;    // (2,H,W): RAFT F_i -> F_{i+1}
   nn::Tensor blur;    // (2,H,W): blur vectors of F_i (NaN where the source could not measure)
   BlurEvidence evidence;  // the source's per-frame evidence (probes == 0: none)
+  std::optional<double> interval_ms;  // F_i -> F_{i+1} from the container's timestamps; nullopt: none
 };
 
 struct BlurFields {
@@ -107,6 +108,7 @@ struct InputInfo {
   std::string path, description;
   int width = 0, height = 0;
   std::optional<double> fps;  // from the container
+  int rotation_metadata_deg = 0;  // the container's display rotation (frames are measured unturned)
   int64_t announced_frames = -1;
   int64_t expected_pairs = -1;  // -1 when the frame count is unknown
 };

@@ -116,6 +116,26 @@ CsvTable frames_table(const std::vector<est::FrameRecord>& records) {
   return t;
 }
 
+static json input_json(const ClipRun& run) {
+  return {{"path", run.input},
+          {"description", run.info.description},
+          {"width", run.info.width},
+          {"height", run.info.height},
+          {"announced_frames", run.info.announced_frames},
+          {"container_fps", or_null(run.info.fps)},
+          {"rotation_metadata_deg", run.info.rotation_metadata_deg}};
+}
+
+static json timing_json(const est::FrameTiming& t) {
+  if (t.pairs_timed == 0) return {{"source", json()}, {"pairs_timed", 0}, {"constant", json()}};
+  return {{"source", "container timestamps"},
+          {"pairs_timed", t.pairs_timed},
+          {"interval_ms", {{"min", t.min_ms}, {"median", t.median_ms}, {"max", t.max_ms}}},
+          {"tolerance", est::kIntervalTolerance},
+          {"constant", !t.variable},
+          {"first_variable_pair", t.variable ? json{t.first_off_ref, t.first_off_frame} : json()}};
+}
+
 Report estimate_report(const ClipRun& run) {
   const est::Aggregate& agg = run.aggregate;
   const double al = *agg.alpha;
@@ -139,11 +159,8 @@ Report estimate_report(const ClipRun& run) {
   j["frames_used"] = agg.frames_used;
   j["frames_skipped"] = agg.frames_skipped;
   j["warnings"] = agg.warnings;
-  j["input"] = {{"path", run.input},
-                {"description", run.info.description},
-                {"width", run.info.width},
-                {"height", run.info.height},
-                {"announced_frames", run.info.announced_frames}};
+  j["input"] = input_json(run);
+  j["frame_timing"] = timing_json(run.timing);
   j["verdict"] = "estimate";
   j["settings"] = run.settings;
   j["weights"] = run.weights;
@@ -164,8 +181,10 @@ Report verdict_report(const ClipRun& run, const std::string& verdict) {
   j["frames_unresolved"] = agg.frames_unresolved;
   j["frames_disagree"] = agg.frames_disagree;
   j["fps"] = or_null(run.fps);
+  j["fps_source"] = run.fps ? json(run.fps_source) : json();
   j["settings"] = run.settings;
-  j["input"] = {{"path", run.input}, {"width", run.info.width}, {"height", run.info.height}};
+  j["input"] = input_json(run);
+  j["frame_timing"] = timing_json(run.timing);
   j["frames"] = frames_json(run.records);
   return r;
 }

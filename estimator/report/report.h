@@ -48,6 +48,7 @@ struct ClipRun {
   est::Aggregate aggregate;
   std::optional<double> fps;  // --fps, else the container's
   std::string fps_source;     // "--fps" | "container" | "--track file"
+  est::FrameTiming timing;    // the measured pairs' intervals (pairs_timed 0: no timestamps)
   json settings;              // the measuring options
   json weights;               // {"flow": weight_identity, "blur": weight_identity}
   double length_bias_px = 0;  // the interval's blur-length error (MethodParams::length_bias_px)
