@@ -139,24 +139,34 @@ void BlurLength::carve(int n) {
   b_ = layout(carving, n);
 }
 
-nn::Tensor BlurLength::logits(const float* patches, int n, std::map<std::string, nn::Tensor>* blobs) {
+static void length_distribution(const float* lg, std::size_t stride, double* p);
+
+nn::Tensor BlurLength::logits(const float* patches, int n) {
   carve(n);
   if (patches != b_.x.data()) std::memcpy(b_.x.data(), patches, sizeof(float) * std::size_t(n) * across_ * kAlong);
   nn::ScopedStage st("blur length", flops_per_patch() * n);
+  std::string prefix;
+  if (trace_) {
+    if (batches_of_ != trace_) traced_batches_ = 0;
+    batches_of_ = trace_;
+    prefix = "batch" + std::to_string(traced_batches_++) + "_";
+    trace_->record(prefix + "input", b_.x.reshaped({n, across_, kAlong}), {"resample_along + normalise_patches"});
+  }
   const nn::Tensor* in = &b_.x;
   for (size_t i = 0; i < layers_.size(); ++i) {
     const Layer& l = layers_[i];
     nn::Tensor& out = b_.out[i];
     l.conv.forward(in->data(), in->h(), in->w(), i + 1 < layers_.size() ? Activation::ReLU : Activation::None,
                    out.data(), b_.scratch);
-    if (blobs) {
+    if (trace_) {
+      // The stacked chunk's rows of patch p, as PyTorch's (n, C, h, w); model.py's Unit holds its ReLU ("none").
       const int C = out.c(), w = out.w();
-      nn::Tensor t = nn::Tensor::zeros({n * C, l.rows_per_patch, w});  // (n*C, h, w): PyTorch's (n, C, h, w)
+      nn::Tensor t = nn::Tensor::zeros({n * C, l.rows_per_patch, w});  // (n*C, h, w)
       for (int p = 0; p < n; ++p)
         for (int c = 0; c < C; ++c)
           for (int r = 0; r < l.rows_per_patch; ++r)
             std::memcpy(&t.at(p * C + c, r, 0), &out.at(c, p * l.patch_stride + r, 0), sizeof(float) * w);
-      (*blobs)[l.name] = std::move(t);
+      trace_->record(prefix + l.name, t, {l.conv.kernel_desc()});
     }
     in = &out;
   }
@@ -164,16 +174,33 @@ nn::Tensor BlurLength::logits(const float* patches, int n, std::map<std::string,
   if (last.h() != n || last.w() != 1)
     throw Error(ErrorKind::Internal, "BlurLength: logits " + last.shape().str() + " for " + std::to_string(n) +
                                          " patches");
+  if (trace_) {
+    nn::Tensor dist = nn::Tensor::zeros({1, n, kBins});  // (1, n, bins): softmax per patch, as decode() takes it
+    for (int p = 0; p < n; ++p) {
+      double d[kBins];
+      length_distribution(last.data() + p, std::size_t(n), d);
+      for (int k = 0; k < kBins; ++k) dist.at(0, p, k) = float(d[k]);
+    }
+    trace_->record(prefix + "distribution", dist, {"softmax"});
+  }
   return last.reshaped({kBins, n, 1});
 }
 
-void BlurLength::decode(const float* lg, std::size_t stride, LengthEstimate& e) {
+// The length distribution: softmax over the bins of one patch's logits.
+static void length_distribution(const float* lg, std::size_t stride, double* p /* (kBins) */) {
+  constexpr int kBins = BlurLength::kBins;
   double mx = lg[0];
   for (int k = 1; k < kBins; ++k) mx = std::max(mx, double(lg[k * stride]));
-  double p[kBins], sum = 0;
+  double sum = 0;
   for (int k = 0; k < kBins; ++k) sum += (p[k] = std::exp(double(lg[k * stride]) - mx));
+  for (int k = 0; k < kBins; ++k) p[k] /= sum;
+}
+
+void BlurLength::decode(const float* lg, std::size_t stride, LengthEstimate& e) {
+  double p[kBins];
+  length_distribution(lg, stride, p);
   double mean = 0;
-  for (int k = 0; k < kBins; ++k) mean += (p[k] /= sum) * (k * double(kBinStep));
+  for (int k = 0; k < kBins; ++k) mean += p[k] * (k * double(kBinStep));
   double var = 0, near = 0;
   for (int k = 0; k < kBins; ++k) {
     const double d = k * double(kBinStep) - mean;

@@ -61,11 +61,14 @@ class BlurLength : public BlurLengthModel {
   float max_length() const override { return kMaxLength; }
   void measure(const float* grey, int H, int W, const kernels::OrientedPatches& p, LengthEstimate* out) override;
 
-  // Logits (kBins, n) of n normalised patches (n, across, 64), n <= kChunk. With
-  // `blobs`, a copy of every layer's output by its PyTorch name (c1 ... fc2),
-  // each cut back to what PyTorch computes: (n*C, h, w) with patch-major
-  // channels, i.e. the (n, C, h, w) tensor flattened.
-  nn::Tensor logits(const float* patches, int n, std::map<std::string, nn::Tensor>* blobs = nullptr);
+  // Logits (kBins, n) of n normalised patches (n, across, 64), n <= kChunk.
+  // Tracing (Model::set_trace) records, for the b-th chunk since the trace
+  // was set, under "batch{b}_": `input` (n, across, 64), every layer's output
+  // by its PyTorch name (c1 ... fc2), each cut back to what PyTorch computes:
+  // (n*C, h, w) with patch-major channels, i.e. the (n, C, h, w) tensor
+  // flattened; and `distribution` (1, n, kBins), the softmax of the logits
+  // the decoder reads.
+  nn::Tensor logits(const float* patches, int n);
   // expectation, spread, confidence of one patch's logits (stride between bins).
   static void decode(const float* logits, std::size_t stride, LengthEstimate& e);
   double flops_per_patch() const;
@@ -96,6 +99,8 @@ class BlurLength : public BlurLengthModel {
   Bufs b_;
   nn::Arena arena_;
   bool planned_ = false;
+  const nn::Trace* batches_of_ = nullptr;  // the trace traced_batches_ counts for
+  int traced_batches_ = 0;
 };
 
 }  // namespace ss::models

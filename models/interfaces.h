@@ -11,6 +11,7 @@
 #include "core/image.h"
 #include "kernels/resample_along.h"
 #include "nn/tensor.h"
+#include "nn/trace.h"
 
 namespace ss::models {
 
@@ -37,6 +38,15 @@ class Model {
  public:
   virtual ~Model() = default;
   virtual std::string name() const = 0;  // e.g. "raft-small", "blurnet-project-slim", "blurlength-v2"
+  // The audit trace (nn/trace.h): every named intermediate of the following
+  // runs goes to `t`, which must outlive them; null (the default) traces
+  // nothing and costs one pointer test per named point. Results do not
+  // depend on it.
+  void set_trace(nn::Trace* t) { trace_ = t; }
+  nn::Trace* trace() const { return trace_; }
+
+ protected:
+  nn::Trace* trace_ = nullptr;
 };
 
 // Which of the three interfaces a model implements.

@@ -395,11 +395,17 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
     nn::ScopedStage st("encoders", (reuse_fmap1 ? 1 : 2) * fnet_.flops(hp, wp) + cnet_.flops(hp, wp));
     pad_normalise(a, pad, b.img1);   // (3, Hp, Wp)
     pad_normalise(b2, pad, b.img2);  // (3, Hp, Wp)
+    if (trace_) {
+      emit("image1_normalised", b.img1, "pad_normalise");
+      emit("image2_normalised", b.img2, "pad_normalise");
+    }
+    // The trace names the feature encoder's layers as torch's batch of the
+    // two images does: [0] image1, [1] image2.
     if (reuse_fmap1)
       std::memcpy(b.fmap1.data(), b.fmap2.data(), b.fmap2.numel() * sizeof(float));  // fmap1 = last fmap2
     else
-      fnet_.forward(b.img1.data(), hp, wp, b.fmap1.data(), b.enc_scratch);  // fmap1 (fnet_dim, h, w)
-    fnet_.forward(b.img2.data(), hp, wp, b.fmap2.data(), b.enc_scratch);  // fmap2 (fnet_dim, h, w)
+      fnet_.forward(b.img1.data(), hp, wp, b.fmap1.data(), b.enc_scratch, trace_, "[0]");  // fmap1 (fnet_dim, h, w)
+    fnet_.forward(b.img2.data(), hp, wp, b.fmap2.data(), b.enc_scratch, trace_, "[1]");  // fmap2 (fnet_dim, h, w)
     prev_img2_ = b2.rgb;  // same size as last time: no allocation
     prev_w_ = b2.width;
     prev_h_ = b2.height;
@@ -407,16 +413,18 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
     prev_reference_ = kernels::reference_mode();
     prev_fmap2_valid_ = true;
     // cnet writes straight into [net | inp] of the GRU input buffer.
-    cnet_.forward(b.img1.data(), hp, wp, b.hx.data(), b.enc_scratch);  // (hidden + context, h, w)
+    cnet_.forward(b.img1.data(), hp, wp, b.hx.data(), b.enc_scratch, trace_);  // (hidden + context, h, w)
     nn::tanh_inplace(b.hx.channel(0), std::size_t(hd) * h * w);
     nn::relu_inplace(b.hx.channel(hd), std::size_t(cd) * h * w);
   }
   Tensor net = b.hx.channels(0, hd);  // (hidden, h, w), updated in place by the GRU
   Tensor inp = b.hx.channels(hd, cd);  // (context, h, w)
-  emit("fmap1", b.fmap1);
-  emit("fmap2", b.fmap2);
-  emit("net0", net);
-  emit("inp", inp);
+  if (trace_) {
+    emit("fmap1", b.fmap1, last_reused_fmap1_ ? "copy of the previous pair's fmap2" : "fnet.conv2[0]");
+    emit("fmap2", b.fmap2, "fnet.conv2[1]");
+    emit("net0", net, "tanh");
+    emit("inp", inp, "relu");
+  }
 
   // --- Correlation pyramid ---------------------------------------------------
   {
@@ -434,7 +442,8 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
     }
   }
   if (trace_ && mode == CorrMode::AllPairs)
-    for (int l = 0; l < b.pyr_levels; ++l) emit("corr_level" + std::to_string(l), b.corr_lvl[l]);
+    for (int l = 0; l < b.pyr_levels; ++l)
+      emit("corr_level" + std::to_string(l), b.corr_lvl[l], nn::kernel_desc(l == 0 ? "corr_all_pairs" : "avg_pool2x2"));
 
   // --- Iterations ------------------------------------------------------------
   std::memcpy(b.coords1.data(), b.coords0.data(), b.coords0.numel() * sizeof(float));
@@ -454,7 +463,7 @@ nn::Tensor Raft::run(const RgbImage& a, const RgbImage& b2, const nn::Tensor* fl
   for (int ch = 0; ch < 2; ++ch)
     for (int y = 0; y < H; ++y)
       std::memcpy(&out.at(ch, y, 0), &b.flow_up.at(ch, y + pad.top, pad.left), sizeof(float) * W);
-  emit("flow", out);
+  if (trace_) emit("flow", out, "unpad");
   return out;
 }
 
@@ -515,7 +524,7 @@ void Raft::update_step(int k, bool last) {
     if (b.pyr_levels < c.levels)
       std::memset(b.corr.channel(b.pyr_levels * taps), 0, sizeof(float) * (c.levels - b.pyr_levels) * taps * hw);
   }
-  if (trace_) emit(name("corr"), b.corr);
+  if (trace_) emit(name("corr"), b.corr, nn::kernel_desc(planned_mode_ == CorrMode::AllPairs ? "corr_lookup" : "corr_lookup_alt"));
 
   // --- Update block ----------------------------------------------------------------
   {
@@ -524,6 +533,11 @@ void Raft::update_step(int k, bool last) {
     const auto conv = [&](const nn::Conv2d& cv, const float* in, Activation act, float* out) {
       cv.forward(in, h, w, act, out, scratch);
       fl += cv.flops(h, w);
+    };
+    // The trace of a conv's output (channels [c0, c0+n) of `out`) under
+    // `named`'s module name; `ran` is the conv that computed it (a fused one).
+    const auto traced = [&](const nn::Conv2d& named, const nn::Conv2d& ran, const float* out, int n, const char* act) {
+      if (trace_) emit(name(named.name().c_str()), Tensor(const_cast<float*>(out), Shape{n, h, w}), ran.kernel_desc(), act);
     };
     Tensor flow = b.hx.channels(hd + cd + md, 2);  // (2, h, w) = coords1 - coords0, also the GRU input's tail
     {
@@ -536,15 +550,26 @@ void Raft::update_step(int k, bool last) {
     // Motion encoder: correlation and flow features, concatenated in cor_flo.
     if (c.small) {
       conv(convc1_, b.corr.data(), Activation::ReLU, b.cor_flo.channel(0));  // (96, h, w)
+      traced(convc1_, convc1_, b.cor_flo.channel(0), 96, "none");
       conv(convf1_, flow.data(), Activation::ReLU, b.f1.data());              // (64, h, w)
+      traced(convf1_, convf1_, b.f1.data(), 64, "none");
       conv(convf2_, b.f1.data(), Activation::ReLU, b.cor_flo.channel(96));    // (32, h, w)
+      traced(convf2_, convf2_, b.cor_flo.channel(96), 32, "none");
     } else {
       conv(convc1_, b.corr.data(), Activation::ReLU, b.c1.data());            // (256, h, w)
+      traced(convc1_, convc1_, b.c1.data(), 256, "none");
       conv(convc2_, b.c1.data(), Activation::ReLU, b.cor_flo.channel(0));     // (192, h, w)
+      traced(convc2_, convc2_, b.cor_flo.channel(0), 192, "none");
       conv(convf1_, flow.data(), Activation::ReLU, b.f1.data());              // (128, h, w)
+      traced(convf1_, convf1_, b.f1.data(), 128, "none");
       conv(convf2_, b.f1.data(), Activation::ReLU, b.cor_flo.channel(192));   // (64, h, w)
+      traced(convf2_, convf2_, b.cor_flo.channel(192), 64, "none");
     }
     conv(conv_, b.cor_flo.data(), Activation::ReLU, motion);  // (motion_dim, h, w); flow follows it in hx
+    // The motion encoders' convs are torchvision Conv2dNormActivation
+    // modules (ReLU inside: "none"); the module's output is [motion | flow].
+    traced(conv_, conv_, motion, md, "none");
+    if (trace_) emit(name("update_block.encoder"), b.hx.channels(hd + cd, md + 2), "concat");
 
     // GRU on hx = [net | inp | motion | flow]; rhx shares the x part.
     // Split over the threads: 4 MB per iteration at 440x1024 for RAFT-small,
@@ -554,20 +579,33 @@ void Raft::update_step(int k, bool last) {
     const int stages = c.small ? 1 : 2;
     for (int s = 0; s < stages; ++s) {
       conv(convzr_[s], b.hx.data(), Activation::Sigmoid, b.zr.data());  // (2*hidden, h, w) = [z | r]
+      traced(convz_[s], convzr_[s], b.zr.channel(0), hd, "sigmoid");
+      traced(convr_[s], convzr_[s], b.zr.channel(hd), hd, "sigmoid");
       gru_reset(b.zr.data(), b.hx.data(), b.rhx.data(), hd * hw);         // rhx[0:hd] = r * net
       conv(convq_[s], b.rhx.data(), Activation::Tanh, b.q.data());       // (hidden, h, w)
+      traced(convq_[s], convq_[s], b.q.data(), hd, "tanh");
       gru_blend(b.zr.data(), b.q.data(), b.hx.data(), hd * hw);          // net = (1-z) net + z q
     }
     const float* net = b.hx.data();  // (hidden, h, w)
+    if (trace_) emit(name("net"), b.hx.channels(0, hd), "gru_blend");
 
     // Flow head (and, when the mask is needed, mask.0 in the same pass).
     const bool need_mask = !c.small && need_up;
-    if (need_mask)
+    if (need_mask) {
       conv(fh1_mask0_, net, Activation::ReLU, b.head.data());  // (512, h, w) = [flow_head.conv1 | mask.0]
-    else
+      traced(fh1_, fh1_mask0_, b.head.channel(0), 256, "relu");
+    } else {
       conv(fh1_, net, Activation::ReLU, b.head.data());  // (256 | 128, h, w)
+      traced(fh1_, fh1_, b.head.channel(0), fh1_.shape().out_c, "relu");
+    }
     conv(fh2_, b.head.data(), Activation::None, b.delta.data());  // (2, h, w)
-    if (need_mask) conv(mask2_, b.head.channel(256), Activation::None, b.mask.data());  // (576, h, w), x0.25 folded
+    if (trace_) emit(name("delta_flow"), b.delta, fh2_.kernel_desc());
+    if (need_mask) {
+      // torchvision's mask_predictor.convrelu holds its ReLU ("none").
+      traced(mask0_, fh1_mask0_, b.head.channel(256), 256, "none");
+      conv(mask2_, b.head.channel(256), Activation::None, b.mask.data());  // (576, h, w), x0.25 folded
+      if (trace_) emit(name("mask"), b.mask, mask2_.kernel_desc());
+    }
     st.add_flops(fl);
 
     float* c1 = b.coords1.data();
@@ -579,12 +617,7 @@ void Raft::update_step(int k, bool last) {
       f[i] = c1[i] - c0[i];
     }
   }
-  if (trace_) {
-    emit(name("net"), b.hx.channels(0, hd));
-    emit(name("delta_flow"), b.delta);
-    emit(name("flow_lowres"), b.flow_lr);
-    if (!c.small) emit(name("mask"), b.mask);
-  }
+  if (trace_) emit(name("flow_lowres"), b.flow_lr, "coords1 - coords0");
 
   // --- Upsampling --------------------------------------------------------------
   if (!need_up) return;
@@ -595,7 +628,8 @@ void Raft::update_step(int k, bool last) {
     else
       kernels::convex_upsample8_f32(b.flow_lr.data(), b.mask.data(), h, w, b.flow_up.data());
   }
-  if (trace_) emit(name("flow_up"), b.flow_up);
+  if (trace_)
+    emit(name("flow_up"), b.flow_up, nn::kernel_desc(c.small ? "upsample_bilinear_ac" : "convex_upsample8"));
 }
 
 }  // namespace ss::models

@@ -74,13 +74,19 @@ class Raft : public OpticalFlowModel {
   // Returns the unpadded flow (2,H,W).
   nn::Tensor run(const RgbImage& a, const RgbImage& b, const nn::Tensor* flow_init_lowres, int iters);
 
-  // Receives every named intermediate (names as in the golden files: fmap1,
-  // fmap2, net0, inp, corr_level{l}, iter{k}_corr, iter{k}_net,
-  // iter{k}_delta_flow, iter{k}_flow_lowres, iter{k}_mask, iter{k}_flow_up,
-  // flow). Views are only valid during the call. Tracing also computes the
-  // mask and upsampled flow of every iteration, not only the last.
-  using TraceFn = std::function<void(const std::string& name, const nn::Tensor& t)>;
-  void set_trace(TraceFn f) { trace_ = std::move(f); }
+  // Tracing (Model::set_trace, nn/trace.h) receives every named
+  // intermediate, in execution order: the normalised padded inputs
+  // (image1_normalised, image2_normalised), every encoder layer by module
+  // name (fnet.* with [0] / [1] for the two images, cnet.*), fmap1, fmap2,
+  // net0, inp, corr_level{l} (all-pairs only), and per iteration k:
+  // iter{k}_corr, iter{k}_update_block.encoder.* (the motion encoder's
+  // layers and its output), iter{k}_update_block.gru.conv{z,r,q}[12] (after
+  // their sigmoid / tanh), iter{k}_net, iter{k}_update_block.flow_head.conv1,
+  // iter{k}_delta_flow, iter{k}_flow_lowres, iter{k}_update_block.mask.0 and
+  // iter{k}_mask (large), iter{k}_flow_up; then flow. The golden tests and
+  // weights-tools/compare_trace.py use these names. Views are only valid
+  // during the call. Tracing also computes the mask and upsampled flow of
+  // every iteration, not only the last (the result is unchanged).
 
   // Called with k = 0..iters-1 right before update iteration k and with
   // k = iters right after the last one, so a caller can bracket the update
@@ -119,14 +125,19 @@ class Raft : public OpticalFlowModel {
   // The single list of per-resolution buffers (raft.cpp), for a planning or
   // a carving pass.
   Bufs layout(nn::ArenaPass& al, int hp, int wp, CorrMode mode) const;
-  void emit(const std::string& name, const nn::Tensor& t) const {
-    if (trace_) trace_(name, t);
+  // Callers test trace_ first, so the names are never built without one.
+  void emit(const std::string& name, const nn::Tensor& t, std::string kernel = "",
+            const char* activation = "none") const {
+    if (!trace_) return;
+    nn::TraceMeta meta;
+    meta.kernel = std::move(kernel);
+    meta.activation = activation;
+    trace_->record(name, t, meta);
   }
   void update_step(int k, bool last);
 
   RaftConfig cfg_;
   FlowOptions opt_;
-  TraceFn trace_;
   IterationFn iter_hook_;
 
   // Layers (names are the authors' module paths).

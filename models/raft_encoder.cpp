@@ -36,7 +36,7 @@ static void add_relu(float* out, const float* skip, std::size_t n) {
 
 SkipBlock::SkipBlock(const std::string& p, int in_planes, int planes, Norm norm, int stride,
                      std::vector<ConvNormReLU> chain, const std::string& norm_alias)
-    : planes_(planes), chain_(std::move(chain)) {
+    : prefix_(p), planes_(planes), chain_(std::move(chain)) {
   if (chain_.empty() || chain_.size() > kMaxChain)
     throw Error(ErrorKind::Internal, p + ": a block chains 1 to " + std::to_string(kMaxChain) + " layers");
   // The authors build downsample = Sequential(conv1x1, norm) only for stride
@@ -109,7 +109,8 @@ std::size_t SkipBlock::scratch_floats(int h, int w) const {
   return b.used + conv;
 }
 
-void SkipBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
+void SkipBlock::forward(const float* in, int h, int w, float* out, nn::Scratch scratch, nn::Trace* trace,
+                        const char* suffix) const {
   const int h0 = h, w0 = w, ho = out_h(h), wo = out_w(w);
   Bump b{scratch};
   std::array<float*, kMaxChain> y{};  // y[i]: (out_c_i, h_i, w_i); the last is `out` (no heap: forward never allocates)
@@ -127,12 +128,17 @@ void SkipBlock::forward(const float* in, int h, int w, float* out, nn::Scratch s
   const float* x = in;
   for (std::size_t i = 0; i < chain_.size(); ++i) {
     chain_[i].forward(x, h, w, y[i], cs);
+    if (trace) chain_[i].trace(trace, y[i], h, w, suffix);
     h = chain_[i].out_h(h);
     w = chain_[i].out_w(w);
     x = y[i];
   }
-  if (has_down_) down_.forward(in, h0, w0, skip, cs);
+  if (has_down_) {
+    down_.forward(in, h0, w0, skip, cs);
+    if (trace) down_.trace(trace, skip, h0, w0, suffix);
+  }
   add_relu(out, has_down_ ? skip : in, std::size_t(planes_) * ho * wo);
+  if (trace) trace->record(prefix_ + suffix, nn::Tensor(out, nn::Shape{planes_, ho, wo}), {"add_relu"});
 }
 
 // ---------------------------------------------------------------------------
@@ -214,7 +220,8 @@ std::size_t Encoder::scratch_floats(int h, int w) const {
   return b.used + sc;
 }
 
-void Encoder::forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const {
+void Encoder::forward(const float* in, int h, int w, float* out, nn::Scratch scratch, nn::Trace* trace,
+                      const char* suffix) const {
   std::size_t act = std::size_t(stem_.out_c()) * stem_.out_h(h) * stem_.out_w(w);
   {
     int hh = stem_.out_h(h), ww = stem_.out_w(w);
@@ -229,15 +236,19 @@ void Encoder::forward(const float* in, int h, int w, float* out, nn::Scratch scr
   float* b = bump.take(act);  // pong
   const nn::Scratch cs = bump.rest();
   stem_.forward(in, h, w, a, cs);
+  if (trace) stem_.trace(trace, a, h, w, suffix);
   h = stem_.out_h(h);
   w = stem_.out_w(w);
   for (const auto& blk : blocks_) {
-    blk.forward(a, h, w, b, cs);
+    blk.forward(a, h, w, b, cs, trace, suffix);
     h = blk.out_h(h);
     w = blk.out_w(w);
     std::swap(a, b);
   }
   head_.forward(a, h, w, Activation::None, out, cs);  // out (output_dim, h/8, w/8)
+  if (trace)
+    trace->record(head_.name() + suffix, nn::Tensor(out, nn::Shape{output_dim_, head_.out_h(h), head_.out_w(w)}),
+                  {head_.kernel_desc()});
 }
 
 }  // namespace ss::models

@@ -30,8 +30,10 @@ class SkipBlock {
   int out_w(int w) const;
   double flops(int h, int w) const;
   std::size_t scratch_floats(int h, int w) const;
+  // With a trace, every chain layer's output, the projected skip and the
+  // block's output go to it under their module names + suffix.
   void forward(const float* in /* (in_planes,h,w) */, int h, int w, float* out /* (planes,Ho,Wo) */,
-               nn::Scratch scratch) const;
+               nn::Scratch scratch, nn::Trace* trace = nullptr, const char* suffix = "") const;
 
  protected:
   // chain: the layers in order, the last one giving `planes` channels; the
@@ -42,6 +44,7 @@ class SkipBlock {
 
  private:
   static constexpr std::size_t kMaxChain = 3;  // the bottleneck's three layers
+  std::string prefix_;  // "fnet.layer1.0": the block's trace name
   int planes_ = 0;
   bool has_down_ = false;
   std::vector<ConvNormReLU> chain_;
@@ -79,8 +82,11 @@ class Encoder {
   int out_w(int w) const;
   double flops(int h, int w) const;
   std::size_t scratch_floats(int h, int w) const;
-  // in (3,h,w) normalised image -> out (output_dim, out_h, out_w).
-  void forward(const float* in, int h, int w, float* out, nn::Scratch scratch) const;
+  // in (3,h,w) normalised image -> out (output_dim, out_h, out_w). With a
+  // trace, every layer's output goes to it by module name + suffix (the
+  // stem `fnet.conv1`, each block and its layers, the head `fnet.conv2`).
+  void forward(const float* in, int h, int w, float* out, nn::Scratch scratch, nn::Trace* trace = nullptr,
+               const char* suffix = "") const;
 
  private:
   Kind kind_ = Kind::Basic;

@@ -5,6 +5,7 @@
 #include <cstring>
 
 #include "core/error.h"
+#include "kernels/kernel_path.h"
 
 namespace ss::nn {
 
@@ -158,6 +159,13 @@ Conv2d Conv2d::fused(const std::vector<const Conv2d*>& parts, const WeightStore&
   return f;
 }
 
+std::string Conv2d::kernel_desc() const {
+  if (kernels::reference_mode()) return "conv2d reference";
+  std::string form = "direct";
+  if (packed_.winograd) form = shape_.kh == 3 && shape_.kw == 3 ? "winograd F(2x2,3x3)" : "winograd F(2,5)";
+  return "conv2d " + form + " " + kernels::isa_name(packed_.isa);
+}
+
 std::size_t Conv2d::scratch_floats(int h, int w) const { return kernels::conv2d_scratch_floats(packed_, h, w); }
 
 void Conv2d::forward(const float* in, int h, int w, Activation act, float* out, Scratch scratch) const {
@@ -181,6 +189,13 @@ void ConvNormReLU::forward(const float* in, int h, int w, float* out, Scratch sc
   } else {
     conv_.forward(in, h, w, relu_ ? Activation::ReLU : Activation::None, out, scratch);
   }
+}
+
+void ConvNormReLU::trace(Trace* trace, const float* out, int h, int w, const char* suffix) const {
+  if (!trace) return;
+  TraceMeta meta;
+  meta.kernel = conv_.kernel_desc() + (norm_ == Norm::Instance ? " + instance_norm" : "");
+  trace->record(name() + suffix, Tensor(const_cast<float*>(out), Shape{out_c(), out_h(h), out_w(w)}), meta);
 }
 
 // ---------------------------------------------------------------------------

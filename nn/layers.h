@@ -24,6 +24,7 @@
 #include "kernels/conv2d.h"
 #include "kernels/deconv2d.h"
 #include "nn/tensor.h"
+#include "nn/trace.h"
 #include "nn/weights.h"
 
 namespace ss::nn {
@@ -80,6 +81,12 @@ class Conv2d {
 
   const kernels::Conv2dShape& shape() const { return shape_; }
   Norm norm() const { return norm_; }
+  // The weight file prefix, which is also the layer's trace name.
+  const std::string& name() const { return prefix_; }
+  // The kernel forward() runs, for the trace (TraceMeta::kernel): the pack's
+  // form and ISA ("conv2d winograd F(2x2,3x3) avx2", "conv2d direct avx2"),
+  // or "conv2d reference" in reference mode.
+  std::string kernel_desc() const;
   int out_h(int h) const { return shape_.out_h(h); }
   int out_w(int w) const { return shape_.out_w(w); }
   double flops(int h, int w) const { return 2.0 * shape_.macs(h, w); }
@@ -113,6 +120,11 @@ class ConvNormReLU {
   double flops(int h, int w) const { return conv_.flops(h, w); }
   std::size_t scratch_floats(int h, int w) const { return conv_.scratch_floats(h, w); }
   void forward(const float* in, int h, int w, float* out, Scratch scratch) const;
+  // Hands forward()'s output `out` for an (h, w) input to `trace` (when
+  // non-null) as name() + suffix: the unit's output after its norm and ReLU,
+  // which is what torchvision's Conv2dNormActivation module returns.
+  void trace(Trace* trace, const float* out, int h, int w, const char* suffix = "") const;
+  const std::string& name() const { return conv_.name(); }
 
  private:
   Conv2d conv_;

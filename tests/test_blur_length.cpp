@@ -107,8 +107,14 @@ TEST_P(BlurLengthGolden, GreyAndOrientedPatchesMatchNumpy) {
 TEST_P(BlurLengthGolden, EveryLayerMatchesPyTorch) {
   BlurLength net(ss::nn::WeightStore::load(weights_));
   const auto& x = g_.get("patches").f32;  // (7,across,64), PyTorch's own input
-  std::map<std::string, ss::nn::Tensor> blobs;
-  const ss::nn::Tensor lg = net.logits(x.data(), 7, &blobs);  // (41, 7, 1)
+  std::map<std::string, ss::nn::Tensor> blobs;  // the layers' traced outputs, by PyTorch name
+  ss::nn::FnTrace trace([&](const std::string& name, const ss::nn::Tensor& t, const ss::nn::TraceMeta&) {
+    const std::string layer = name.substr(name.find('_') + 1);  // "batch0_c1" -> "c1"
+    if (layer != "input" && layer != "distribution") blobs[layer] = t.clone();
+  });
+  net.set_trace(&trace);
+  const ss::nn::Tensor lg = net.logits(x.data(), 7);  // (41, 7, 1)
+  net.set_trace(nullptr);
   int compared = 0;
   for (const std::string& key : g_.names()) {
     if (key.rfind("blob.", 0) != 0) continue;

@@ -52,11 +52,12 @@ struct Result {
 Result run_traced(Raft& m, const test::GoldenFile& g, CorrMode mode) {
   Result r;
   m.options().corr = mode;
-  m.set_trace([&](const std::string& name, const nn::Tensor& t) {
+  nn::FnTrace trace([&](const std::string& name, const nn::Tensor& t, const nn::TraceMeta&) {
     if (g.has(name)) r.diffs[name] = test::compare(t, g.get(name).tensor());
   });
+  m.set_trace(&trace);
   m.run(g.get("image1").rgb(), g.get("image2").rgb(), nullptr, int(g.attr_int("iters")));
-  m.set_trace({});
+  m.set_trace(nullptr);
   return r;
 }
 
