@@ -96,4 +96,48 @@ std::string for_each_dataset(hid_t group, const std::function<std::string(const 
   return ctx.error;
 }
 
+// An attribute written again replaces the old one (H5Acreate2 refuses a
+// name that exists).
+static void drop_attr(hid_t loc, const std::string& key) {
+  if (H5Aexists(loc, key.c_str()) > 0) H5Adelete(loc, key.c_str());
+}
+
+bool write_attr(hid_t loc, const std::string& key, const std::string& value) {
+  drop_attr(loc, key);
+  Id t{H5Tcopy(H5T_C_S1), H5Tclose};
+  H5Tset_size(t.id, value.empty() ? 1 : value.size());
+  H5Tset_strpad(t.id, H5T_STR_NULLTERM);
+  Id sp{H5Screate(H5S_SCALAR), H5Sclose};
+  Id a{H5Acreate2(loc, key.c_str(), t.id, sp.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  return a.id >= 0 && H5Awrite(a.id, t.id, value.c_str()) >= 0;
+}
+
+bool write_attr(hid_t loc, const std::string& key, int64_t value) {
+  drop_attr(loc, key);
+  Id sp{H5Screate(H5S_SCALAR), H5Sclose};
+  Id a{H5Acreate2(loc, key.c_str(), H5T_STD_I64LE, sp.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  return a.id >= 0 && H5Awrite(a.id, H5T_NATIVE_INT64, &value) >= 0;
+}
+
+static bool write_dataset_of(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, hid_t file_type,
+                             hid_t mem_type, const void* data) {
+  Id sp{H5Screate_simple(int(dims.size()), dims.data(), nullptr), H5Sclose};
+  // Intermediate groups ("pair0/fmap1") are made on the way; a plain name
+  // keeps the default property list, so such files stay byte for byte what
+  // they were (the output pins).
+  Id groups{name.find('/') == std::string::npos ? hid_t(-1) : H5Pcreate(H5P_LINK_CREATE), H5Pclose};
+  if (groups.id >= 0) H5Pset_create_intermediate_group(groups.id, 1);
+  const hid_t lcpl = groups.id >= 0 ? groups.id : H5P_DEFAULT;
+  Id d{H5Dcreate2(loc, name.c_str(), file_type, sp.id, lcpl, H5P_DEFAULT, H5P_DEFAULT), H5Dclose};
+  return d.id >= 0 && H5Dwrite(d.id, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) >= 0;
+}
+
+bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const float* data) {
+  return write_dataset_of(loc, name, dims, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, data);
+}
+
+bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const uint8_t* data) {
+  return write_dataset_of(loc, name, dims, H5T_STD_U8LE, H5T_NATIVE_UINT8, data);
+}
+
 }  // namespace ss::nn::h5

@@ -50,4 +50,14 @@ struct DatasetInfo {
 // stop. Returns the first error ("" when all went through).
 std::string for_each_dataset(hid_t group, const std::function<std::string(const DatasetInfo&)>& fn);
 
+// Writers (the blur CLI's file, the audit trace): a scalar string or int64
+// attribute on `loc`, and a little-endian float32 or uint8 dataset of shape
+// `dims` directly below `loc` (an attribute written again is replaced).
+// They return false when HDF5 refuses (the caller names the file in its
+// error).
+bool write_attr(hid_t loc, const std::string& key, const std::string& value);
+bool write_attr(hid_t loc, const std::string& key, int64_t value);
+bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const float* data);
+bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const uint8_t* data);
+
 }  // namespace ss::nn::h5

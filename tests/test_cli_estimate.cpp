@@ -241,3 +241,53 @@ TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
   }
   if (!ran) GTEST_SKIP() << "opencv-doc sample videos are not installed in " << dir;
 }
+
+// `estimate --trace T.h5 --trace-pairs 2`: one group per traced pair (its
+// frames and RAFT's tensors, the blur model's under pair{k}/blur), no group
+// for the pairs after them, the report the same bytes as without a trace,
+// and (with PyTorch) pair 0's RAFT tensors as torchvision computes them.
+TEST(CliEstimate, TraceHoldsTheFirstPairsAndChangesNoResult) {
+  std::string why;
+  const std::string blur = blur_weights(&why);
+  ASSERT_FALSE(blur.empty()) << why;
+  const std::string raft = test::fixture_dir() + "/raft_small_random_weights.h5";
+  const fs::path clip = scratch() / "clip";
+  const std::string photo = "/usr/share/doc/opencv-doc/examples/data/fruits.jpg";
+  ASSERT_TRUE(test::file_exists(photo)) << photo << " is missing: run scripts/setup.sh";
+  ASSERT_EQ(run_cli("synth " + clip.string() + " --source " + photo +
+                    " --width 160 --height 128 --frames 4 --alpha 0.5 --pan-x 8 --seed 5 --quiet")
+                .rc,
+            0);
+  const std::string args = "estimate " + clip.string() + " --weights " + raft + " --blur-weights " + blur +
+                           " --fps 15 --iters 3 --quiet --threads 2 --json ";
+  const fs::path plain = scratch() / "plain.json", traced = scratch() / "traced.json", trace = scratch() / "t.h5";
+  const CliRun a = run_cli(args + plain.string());
+  const CliRun b = run_cli(args + traced.string() + " --trace " + trace.string() + " --trace-pairs 2");
+  EXPECT_EQ(b.rc, a.rc) << b.err;
+  EXPECT_EQ(test::read_file(traced.string()), test::read_file(plain.string())) << "--trace changed the report";
+  ASSERT_TRUE(fs::exists(trace)) << b.err;
+
+  const auto groups = [&] {  // the root's groups, and the datasets of pair0/blur
+    std::vector<std::string> g;
+    const std::string py = "import h5py, sys\nf = h5py.File(sys.argv[1], 'r')\n"
+                           "print(' '.join(sorted(k for k in f if isinstance(f[k], h5py.Group))))\n"
+                           "print(f.attrs['pairs_traced'], f.attrs['trace_pairs'], f.attrs['blur_model'].decode())\n"
+                           "print(' '.join(k for k in ('image1', 'image2', 'fmap1', 'iter2_net', 'flow') if k not in f['pair0']))\n";
+    const std::string out = (scratch() / "groups.txt").string();
+    if (test::run_command("/usr/bin/python3 -c " + test::shell_quote(py) + " " + trace.string() + " > " + out) != 0)
+      return std::string();
+    return test::read_file(out);
+  };
+  const std::string g = groups();
+  if (g.empty()) GTEST_SKIP() << "/usr/bin/python3 with h5py is needed to read the trace's groups";
+  EXPECT_EQ(g.substr(0, g.find('\n')), "pair0 pair1") << g;
+  EXPECT_NE(g.find("\n2 2 blurlength-"), std::string::npos) << g;
+  EXPECT_EQ(g.substr(g.rfind('\n', g.size() - 2) + 1), "\n") << "pair0 lacks: " << g;
+
+  const std::string py = test::torch_python(&why);
+  if (py.empty()) GTEST_SKIP() << "no PyTorch reference: " << why;
+  const std::string log = (scratch() / "cmp.txt").string();
+  const int rc = test::run_command("nice -n 10 " + py + " " + test::source_dir() + "/weights-tools/compare_trace.py " +
+                                   trace.string() + " --group pair0 > " + log + " 2>&1");
+  EXPECT_EQ(rc, 0) << test::read_file(log);
+}

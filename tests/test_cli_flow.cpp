@@ -14,6 +14,7 @@
 
 #include "core/error.h"
 #include "estimator/input/io.h"
+#include "nn/hdf5_util.h"
 #include "tests/golden.h"
 #include "tests/test_env.h"
 
@@ -224,4 +225,72 @@ TEST_F(CliFlow, CorrBudgetSwitchesAutoToAlternate) {
   const double v = std::atof(pct.c_str());
   EXPECT_GT(v, 0.0) << r.err;
   EXPECT_LE(v, 100.0 * 9.0 / 4.0) << r.err;
+}
+
+// `--trace`: the trace holds the run's tensors under the golden files' names
+// with the values PyTorch computed (the committed fixture), its attributes
+// say what ran (the weights' sha256, the settings, a kernel per tensor, the
+// execution order), and the flow is the same bytes as without it.
+TEST_F(CliFlow, TraceHoldsTheTorchTensorsAndLeavesTheFlowUnchanged) {
+  const std::string args = img1_ + " " + img2_ + " --weights " + weights_ + " --iters 4 --corr all-pairs --threads 2";
+  const std::string plain = (dir_ / "plain.flo").string(), trace = (dir_ / "trace.h5").string();
+  ASSERT_EQ(run(args + " -o " + plain).rc, 0);
+  const CliRun r = run(args + " -o " + out_ + " --trace " + trace);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_EQ(test::read_file(out_), test::read_file(plain)) << "--trace changed the flow";
+  EXPECT_EQ(listing(), (std::set<std::string>{"a.png", "b.png", "plain.flo", "out.flo", "trace.h5"}));
+
+  const test::GoldenFile t = test::GoldenFile::load(trace);
+  const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
+  EXPECT_EQ(t.attr("format"), "shutterscope-trace");
+  EXPECT_EQ(t.attr("model"), "raft-small");
+  EXPECT_EQ(t.attr("weights_sha256"), test::sha256_file(weights_));
+  EXPECT_EQ(t.attr_int("iters"), 4);
+  EXPECT_EQ(t.attr("corr"), "all-pairs");
+  EXPECT_EQ(t.attr_int("threads"), 2);
+  EXPECT_EQ(t.get("image1").u8, g.get("image1").u8);
+  int compared = 0;
+  for (const std::string& n : g.names()) {
+    if (n == "image1" || n == "image2" || n == "warm_init" || n == "flow_warm") continue;
+    ASSERT_TRUE(t.has(n)) << "the trace lacks " << n;
+    const test::Diff d = test::compare(t.get(n).tensor(), g.get(n).tensor());
+    EXPECT_LE(d.max_abs, 1e-5 * std::max(1.0, d.ref_max)) << n;  // test_raft_golden's bound for RAFT-small
+    ++compared;
+  }
+  EXPECT_GE(compared, 4 * 6);
+  // Layer outputs by module name, as many as the fixture run has layers:
+  // 3 + 6 x 4 + 1 per encoder run (stem, each block's layers, projected skip
+  // and output, head; blocks 0 of layers 2 and 3 have a projection).
+  int fnet0 = 0;
+  for (const std::string& n : t.names()) fnet0 += n.rfind("fnet.", 0) == 0 && n.size() > 3 && n.substr(n.size() - 3) == "[0]";
+  EXPECT_EQ(fnet0, 1 + 6 * 4 + 2 + 1);
+  // Per-dataset attributes: execution order and the kernel that ran.
+  const auto dattrs = [&](const std::string& name) {
+    hid_t f = H5Fopen(trace.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    hid_t d = H5Dopen2(f, name.c_str(), H5P_DEFAULT);
+    auto a = nn::h5::read_attrs(d);
+    H5Dclose(d);
+    H5Fclose(f);
+    return a;
+  };
+  const auto idx = [&](const std::string& n) { return std::stol(dattrs(n).at("index")); };
+  EXPECT_EQ(idx("image1_normalised"), 0);
+  EXPECT_LT(idx("fnet.conv1[0]"), idx("fnet.conv1[1]"));
+  EXPECT_LT(idx("fmap1"), idx("iter0_corr"));
+  EXPECT_LT(idx("iter0_update_block.gru.convz"), idx("iter0_net"));
+  EXPECT_EQ(idx("flow"), t.attr_int("datasets") - 1);
+  const auto convz = dattrs("iter0_update_block.gru.convz");
+  EXPECT_EQ(convz.at("activation"), "sigmoid");
+  EXPECT_EQ(convz.at("kernel").rfind("conv2d ", 0), 0u) << convz.at("kernel");
+  EXPECT_NE(convz.at("kernel").find(t.attr("isa")), std::string::npos) << convz.at("kernel");
+}
+
+// A trace that cannot be written fails before any compute, with the
+// output-file exit code, and leaves neither the flow nor a partial trace.
+TEST_F(CliFlow, TraceToABadPathWritesNothing) {
+  const std::string args = img1_ + " " + img2_ + " -o " + out_ + " --weights " + weights_ + " --iters 1";
+  expect_failure(args + " --trace " + (dir_ / "no_such_dir" / "t.h5").string(), ErrorKind::OutputFailed,
+                 "output directory does not exist");
+  fs::create_directory(dir_ / "adir");
+  expect_failure(args + " --trace " + (dir_ / "adir").string(), ErrorKind::OutputFailed, "is a directory");
 }

@@ -44,6 +44,7 @@ struct BlurArgs {
   bool arrows = false;
   int tile = 0;
   int stride = est::FlowGuidedParams{}.stride;
+  TraceCliOptions trace;
   CommonOptions common;
 };
 
@@ -96,9 +97,20 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   p.max_samples = 0;  // one image: the grid is as dense as --stride says
   p.across_probes = 0;  // the frame-level evidence is the estimator's, not this command's
   p.motion_points = 0;
+  std::unique_ptr<io::TraceFile> trace = start_trace(a.trace, "blur");
+  if (trace) {
+    add_trace_model(*trace, "", model->name(), weights);
+    trace->attr("image_path", a.img);
+    trace->attr("direction", a.direction.empty() ? "per pixel from " + a.along : a.direction + " deg");
+    trace->attr("stride", int64_t(p.stride));
+    trace->image("image", img);
+    model->set_trace(trace.get());
+  }
   const auto t0 = std::chrono::steady_clock::now();
   const est::FlowGuidedField g = est::flow_guided_blur(img, dir, *model, p);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  model->set_trace(nullptr);
+  if (trace) trace->record("length", g.length.reshaped({1, g.length.h(), g.length.w()}), {"flow_guided_blur"});
   models::BlurField f{g.blur, g.confidence};
   io::write_blur_h5(a.out, f, &g.length,
                 {{"format", "shutterscope-blur"},
@@ -114,13 +126,13 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
                  {"stride", std::to_string(p.stride)},
                  {"units", "px; length along the given direction (NaN: not measured); blur = length x direction"},
                  {"shutterscope_version", SS_VERSION}});
-  if (!a.png.empty()) {
-    try {
-      io::save_rgb(viz::blur_to_rgb(viz::blur_for_display(g.blur), 0.f, a.arrows), a.png);
-    } catch (...) {
-      std::remove(a.out.c_str());  // all outputs or none
-      throw;
-    }
+  try {
+    if (!a.png.empty()) io::save_rgb(viz::blur_to_rgb(viz::blur_for_display(g.blur), 0.f, a.arrows), a.png);
+    if (trace) trace->commit();
+  } catch (...) {
+    std::remove(a.out.c_str());  // all outputs or none
+    if (!a.png.empty() && trace) std::remove(a.png.c_str());
+    throw;
   }
   std::vector<float> len;
   for (std::size_t i = 0; i < g.length.numel(); ++i)
@@ -143,6 +155,12 @@ void run_blur(BlurArgs& a) {
   apply_common_options(a.common);
   io::check_output_file(a.out);
   if (!a.png.empty()) io::check_output_file(a.png);
+  if (!a.trace.path.empty()) {
+    io::check_output_file(a.trace.path);
+    // The paper's classifier has no trace points yet (docs/ARCHITECTURE.md, "Audit trace").
+    if (a.direction.empty() && a.along.empty())
+      throw Error(ErrorKind::Usage, "--trace needs --direction or --along (the flow-guided length model)");
+  }
   if (a.tile < 0) throw Error(ErrorKind::Usage, "--tile must be >= 0");
   if (!a.direction.empty() && !a.along.empty()) throw Error(ErrorKind::Usage, "give --direction or --along, not both");
   if (!a.direction.empty()) parse_degrees(a.direction);  // before any file is read
@@ -219,6 +237,7 @@ SubcommandRegistrar reg(20, [](CLI::App& app) {
       ->capture_default_str();
   c->add_option("--tile", a->tile, "Tile side in px (>= 144; 0 = whole frame) to bound memory; output is identical")
       ->check(CLI::NonNegativeNumber);
+  add_trace_options(c, a->trace, /*with_pairs=*/false);
   add_common_options(c, a->common);
   c->callback([a] { run_blur(*a); });
 });

@@ -5,6 +5,7 @@
 #include <CLI/CLI.hpp>
 #include <functional>
 
+#include "estimator/input/trace_h5.h"
 #include "models/interfaces.h"
 #include <string>
 #include <vector>
@@ -40,5 +41,19 @@ struct FlowCliOptions {
   models::FlowOptions to_flow_options() const;
 };
 void add_flow_options(CLI::App* cmd, FlowCliOptions& o);
+
+// --trace FILE.h5 (flow, blur, estimate) and, for estimate, --trace-pairs N:
+// the audit trace (estimator/input/trace_h5.h, docs/ARCHITECTURE.md).
+struct TraceCliOptions {
+  std::string path;  // "": no trace
+  int pairs = 1;     // estimate: frame pairs traced, from the first
+};
+void add_trace_options(CLI::App* cmd, TraceCliOptions& o, bool with_pairs);
+// The trace file of a command (null without --trace), with the attributes
+// every trace carries: the run's (TraceFile::run_attrs), `model`, `weights`
+// and `weights_sha256`; `role` prefixes the last three ("" for the command's
+// main model, "blur_" for estimate's blur model, which add_trace_model adds).
+std::unique_ptr<io::TraceFile> start_trace(const TraceCliOptions& o, const std::string& command);
+void add_trace_model(io::TraceFile& t, const std::string& role, const std::string& model, const std::string& weights);
 
 }  // namespace ss::cli

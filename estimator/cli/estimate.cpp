@@ -58,6 +58,7 @@ struct EstimateArgs {
   est::MethodParams method;
   FlowCliOptions flow;
   est::PairSelection sel;
+  TraceCliOptions trace;  // estimate only (tamper shares these arguments without the option)
   CommonOptions common;
 };
 
@@ -157,11 +158,47 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
     a.method.length_bias_px = kFlowGuidedLengthBiasPx;
   }
   est::Progress progress(!a.common.quiet, info.expected_pairs, what);
+  // --trace: the first --trace-pairs pairs, pair k's tensors under
+  // "pair{k}/" (RAFT) and "pair{k}/blur/" (the blur model), its frames as
+  // pair{k}/image1 and image2; the models trace nothing after them.
+  std::unique_ptr<io::TraceFile> trace = start_trace(a.trace, what);
+  nn::PrefixTrace flow_trace(trace.get()), blur_trace(trace.get());
+  est::BeforePair before_pair;
+  if (trace) {
+    add_trace_model(*trace, "", out.flow_model->name(), flow_w);
+    if (!blur.weights.empty()) add_trace_model(*trace, "blur_", blur_source->name(), blur.weights);
+    trace->attr("input", a.input);
+    trace->attr("iters", int64_t(a.flow.iters));
+    trace->attr("corr", a.flow.corr);
+    trace->attr("corr_budget_bytes", int64_t(a.flow.to_flow_options().corr_budget_bytes));
+    trace->attr("blur", blur.kind);
+    trace->attr("trace_pairs", int64_t(a.trace.pairs));
+    before_pair = [&](int64_t k, int64_t frame, const ss::RgbImage& f1, const ss::RgbImage& f2) {
+      const bool on = k < a.trace.pairs;
+      out.flow_model->set_trace(on ? &flow_trace : nullptr);
+      blur_source->set_trace(on ? &blur_trace : nullptr);
+      if (!on) return;
+      const std::string g = "pair" + std::to_string(k);
+      flow_trace.prefix = g + "/";
+      blur_trace.prefix = g + "/blur/";
+      trace->image(g + "/image1", f1);
+      trace->image(g + "/image2", f2);
+      trace->attr(g + "_frame", frame);
+      trace->attr("pairs_traced", k + 1);
+    };
+  }
   est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
     nn::ScopedStage st("estimator");
     clip.records.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
     if (still_pairs) out.still.push_back(still_pair(p.flow));
-  });
+  }, before_pair);
+  if (trace) {
+    out.flow_model->set_trace(nullptr);
+    blur_source->set_trace(nullptr);
+    // The trace is the measurement's, complete here: it is kept whatever
+    // verdict follows (a run without an estimate is one worth auditing).
+    trace->commit();
+  }
   clip.aggregate = est::aggregate(clip.records, a.method);
   clip.length_bias_px = a.method.length_bias_px;
   std::optional<double>& fps = clip.fps;
@@ -307,6 +344,7 @@ void run_estimate(EstimateArgs& a) {
   if (!a.json_out.empty()) io::check_output_file(a.json_out);
   if (!a.csv_out.empty()) io::check_output_file(a.csv_out);
   if (!a.viz_dir.empty()) io::check_output_folder(a.viz_dir);
+  if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
   Measured m = measure(a, "estimate", false);
   const report::ClipRun& run = m.clip;
   if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
@@ -530,6 +568,7 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
   c->add_option("--csv", a->csv_out, "Write the per-frame table as CSV");
   c->add_option("--viz", a->viz_dir, "Write pictures (patch, fields, histogram, box plot, timeline) into DIR");
   add_measure_options(c, a.get());
+  add_trace_options(c, a->trace, /*with_pairs=*/true);
   c->callback([a]() { run_estimate(*a); });
 });
 

@@ -22,6 +22,7 @@ namespace {
 struct FlowArgs {
   std::string img1, img2, out, png, weights;
   FlowCliOptions flow;
+  TraceCliOptions trace;
   CommonOptions common;
 };
 
@@ -29,6 +30,7 @@ void run_flow(FlowArgs& a) {
   apply_common_options(a.common);
   io::check_output_file(a.out);
   if (!a.png.empty()) io::check_output_file(a.png);
+  if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
   const ss::RgbImage im1 = io::load_rgb(a.img1);
   const ss::RgbImage im2 = io::load_rgb(a.img2);
   if (im1.width != im2.width || im1.height != im2.height)
@@ -43,19 +45,34 @@ void run_flow(FlowArgs& a) {
   const std::string weights =
       a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
   auto model = models::load_flow_model(weights, opt);
+  // The trace is written under a temporary name while the model runs and
+  // renamed last, after the other outputs.
+  std::unique_ptr<io::TraceFile> trace = start_trace(a.trace, "flow");
+  if (trace) {
+    add_trace_model(*trace, "", model->name(), weights);
+    trace->attr("image1_path", a.img1);
+    trace->attr("image2_path", a.img2);
+    trace->attr("iters", int64_t(opt.iterations));
+    trace->attr("corr", a.flow.corr);
+    trace->attr("corr_budget_bytes", int64_t(opt.corr_budget_bytes));
+    trace->image("image1", im1);
+    trace->image("image2", im2);
+    model->set_trace(trace.get());
+  }
 
   const auto t0 = std::chrono::steady_clock::now();
   const nn::Tensor flow = model->flow(im1, im2);  // (2, H, W)
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  model->set_trace(nullptr);
 
   io::write_flo(a.out, flow);
-  if (!a.png.empty()) {
-    try {
-      io::save_rgb(viz::flow_to_rgb(flow), a.png);
-    } catch (...) {
-      std::remove(a.out.c_str());  // all outputs or none
-      throw;
-    }
+  try {
+    if (!a.png.empty()) io::save_rgb(viz::flow_to_rgb(flow), a.png);
+    if (trace) trace->commit();
+  } catch (...) {
+    std::remove(a.out.c_str());  // all outputs or none
+    if (!a.png.empty() && trace) std::remove(a.png.c_str());
+    throw;
   }
   double mean = 0;
   for (int y = 0; y < flow.h(); ++y)
@@ -78,6 +95,7 @@ SubcommandRegistrar reg(10, [](CLI::App& app) {
   c->add_option("--png", a->png, "Also write the Middlebury colour-wheel visualisation (PNG)");
   c->add_option("--weights", a->weights, "RAFT weight file (.h5 from weights-tools/convert.py); default raft-small.h5");
   add_flow_options(c, a->flow);
+  add_trace_options(c, a->trace, /*with_pairs=*/false);
   add_common_options(c, a->common);
   c->callback([a] { run_flow(*a); });
 });

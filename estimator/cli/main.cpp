@@ -44,6 +44,31 @@ void add_flow_options(CLI::App* cmd, FlowCliOptions& o) {
       ->capture_default_str();
 }
 
+void add_trace_options(CLI::App* cmd, TraceCliOptions& o, bool with_pairs) {
+  cmd->add_option("--trace", o.path,
+                  "Write an audit trace: every named intermediate tensor, the inputs, the weights' sha256 and the "
+                  "settings, as HDF5 (weights-tools/compare_trace.py compares it with PyTorch)");
+  if (with_pairs)
+    cmd->add_option("--trace-pairs", o.pairs,
+                    "With --trace: trace the first N frame pairs (a RAFT trace is ~50x the frame's float size per "
+                    "pair)")
+        ->check(CLI::PositiveNumber)
+        ->capture_default_str();
+}
+
+std::unique_ptr<io::TraceFile> start_trace(const TraceCliOptions& o, const std::string& command) {
+  if (o.path.empty()) return nullptr;
+  auto t = std::make_unique<io::TraceFile>(o.path);
+  t->run_attrs(command);
+  return t;
+}
+
+void add_trace_model(io::TraceFile& t, const std::string& role, const std::string& model, const std::string& weights) {
+  t.attr(role + "model", model);
+  t.attr(role + "weights", weights);
+  t.attr(role + "weights_sha256", io::sha256_of_file(weights));
+}
+
 models::FlowOptions FlowCliOptions::to_flow_options() const {
   models::FlowOptions f;
   f.iterations = iters;

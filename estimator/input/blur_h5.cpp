@@ -13,19 +13,11 @@ namespace ss::io {
 namespace {
 
 void put_attr(hid_t loc, const std::string& key, const std::string& value) {
-  nn::h5::Id t{H5Tcopy(H5T_C_S1), H5Tclose};
-  H5Tset_size(t.id, std::max<std::size_t>(1, value.size()));
-  H5Tset_strpad(t.id, H5T_STR_NULLTERM);
-  nn::h5::Id sp{H5Screate(H5S_SCALAR), H5Sclose};
-  nn::h5::Id a{H5Acreate2(loc, key.c_str(), t.id, sp.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
-  if (a.id < 0 || H5Awrite(a.id, t.id, value.c_str()) < 0)
-    throw Error(ErrorKind::OutputFailed, "cannot write attribute " + key);
+  if (!nn::h5::write_attr(loc, key, value)) throw Error(ErrorKind::OutputFailed, "cannot write attribute " + key);
 }
 
 void put_dataset(hid_t f, const char* name, const std::vector<hsize_t>& dims, const float* data) {
-  nn::h5::Id sp{H5Screate_simple(int(dims.size()), dims.data(), nullptr), H5Sclose};
-  nn::h5::Id d{H5Dcreate2(f, name, H5T_IEEE_F32LE, sp.id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose};
-  if (d.id < 0 || H5Dwrite(d.id, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0)
+  if (!nn::h5::write_dataset(f, name, dims, data))
     throw Error(ErrorKind::OutputFailed, std::string("cannot write dataset ") + name);
 }
 

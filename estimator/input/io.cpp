@@ -72,13 +72,16 @@ void check_output_folder(const std::string& path) {
   if (access(path.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output folder is not writable: " + path);
 }
 
-void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write) {
+std::string temp_path_for(const std::string& path) {
   namespace fs = std::filesystem;
   const fs::path target(path);
   const fs::path dir = writable_parent(target);
   // Keep the extension last so format-by-extension writers (OpenCV) still work.
-  const std::string tmp =
-      (dir / ("." + target.stem().string() + ".tmp" + std::to_string(getpid()) + target.extension().string())).string();
+  return (dir / ("." + target.stem().string() + ".tmp" + std::to_string(getpid()) + target.extension().string())).string();
+}
+
+void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write) {
+  const std::string tmp = temp_path_for(path);
   try {
     write(tmp);
   } catch (...) {

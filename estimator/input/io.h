@@ -34,6 +34,11 @@ void check_output_folder(const std::string& path);  // an existing writable fold
 // Writes `path` by calling write(tmp_path) and then renaming tmp over path,
 // so a failure never leaves a partial file. Throws Error(OutputFailed).
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write);
+// The temporary name write_atomically writes `path` under (a hidden file in
+// the same directory, so the rename is atomic), for writers that must keep
+// their file open across a computation (the audit trace). Checks the
+// directory as check_output_file does.
+std::string temp_path_for(const std::string& path);
 // A JSON document (indent 2, trailing newline) through write_atomically.
 void write_json(const std::string& path, const nlohmann::json& j);
 

@@ -98,11 +98,12 @@ std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info
 }
 
 void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, BlurSource& blur,
-               Progress& progress, const std::function<void(PairFields&&)>& on_pair) {
+               Progress& progress, const std::function<void(PairFields&&)>& on_pair, const BeforePair& before_pair) {
   PairReader reader(src, sel);
   ss::RgbImage a, b;
   int64_t j = 0;
-  while (reader.next(j, a, b)) {
+  for (int64_t n = 0; reader.next(j, a, b); ++n) {
+    if (before_pair) before_pair(n, j, a, b);
     PairFields p;
     p.frame = j;
     p.flow = flow.flow(a, b);  // (2,H,W)

@@ -37,6 +37,9 @@ class BlurSource {
   virtual ~BlurSource() = default;
   virtual std::string name() const = 0;
   virtual BlurFields blur(const ss::RgbImage& a, const nn::Tensor& flow) = 0;
+  // The model's audit trace (Model::set_trace); a source without a network
+  // (the ground-truth oracle) traces nothing.
+  virtual void set_trace(nn::Trace*) {}
 };
 
 class PaperBlurSource : public BlurSource {
@@ -45,6 +48,7 @@ class PaperBlurSource : public BlurSource {
   explicit PaperBlurSource(std::unique_ptr<models::BlurModel> m) : owned_(std::move(m)), m_(*owned_) {}
   std::string name() const override { return m_.name(); }
   BlurFields blur(const ss::RgbImage& a, const nn::Tensor&) override { return {m_.blur(a).blur, {}}; }
+  void set_trace(nn::Trace* t) override { m_.set_trace(t); }
 
  private:
   std::unique_ptr<models::BlurModel> owned_;
@@ -60,6 +64,7 @@ class FlowGuidedBlurSource : public BlurSource {
     FlowGuidedField f = flow_guided_blur(a, flow, *m_, p_);
     return {std::move(f.blur), f.evidence};
   }
+  void set_trace(nn::Trace* t) override { m_->set_trace(t); }
 
  private:
   std::unique_ptr<models::BlurLengthModel> m_;
@@ -138,7 +143,12 @@ class Progress {
 std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info, const PairSelection& sel);
 
 // Flow and blur for every selected pair, handed to on_pair in input order.
+// before_pair, when given, is called with the pair's index in the selection
+// (0, 1, ...), F_i's frame index and the two frames before the networks run
+// on them (estimate's --trace turns the models' traces on and off there).
+using BeforePair = std::function<void(int64_t k, int64_t frame, const ss::RgbImage& a, const ss::RgbImage& b)>;
 void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, BlurSource& blur,
-               Progress& progress, const std::function<void(PairFields&&)>& on_pair);
+               Progress& progress, const std::function<void(PairFields&&)>& on_pair,
+               const BeforePair& before_pair = nullptr);
 
 }  // namespace ss::est

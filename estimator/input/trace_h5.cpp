@@ -1,0 +1,113 @@
+#include "estimator/input/trace_h5.h"
+
+#include <omp.h>
+#include <openssl/evp.h>
+
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <vector>
+
+#include "core/error.h"
+#include "estimator/input/io.h"
+#include "kernels/conv2d.h"
+#include "kernels/isa.h"
+#include "kernels/kernel_path.h"
+#include "nn/hdf5_util.h"
+
+namespace ss::io {
+
+TraceFile::TraceFile(const std::string& path) : path_(path) {
+  check_output_file(path);
+  tmp_ = temp_path_for(path);
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // failures are reported as one-line errors below
+  file_ = H5Fcreate(tmp_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  if (file_ < 0) throw Error(ErrorKind::OutputFailed, "cannot create the trace " + path);
+  attr("format", "shutterscope-trace");
+  attr("trace_version", int64_t(1));
+}
+
+TraceFile::~TraceFile() {
+  if (file_ >= 0) {
+    H5Fclose(file_);
+    std::remove(tmp_.c_str());
+  }
+}
+
+void TraceFile::fail(const std::string& what) {
+  throw Error(ErrorKind::OutputFailed, "cannot write " + what + " to the trace " + path_);
+}
+
+void TraceFile::record(const std::string& name, const nn::Tensor& t, const nn::TraceMeta& meta) {
+  const std::string& full = name;
+  const std::vector<hsize_t> dims{hsize_t(t.c()), hsize_t(t.h()), hsize_t(t.w())};
+  if (!nn::h5::write_dataset(file_, full, dims, t.data())) fail("dataset " + full + " (a name traced twice?)");
+  nn::h5::Id d{H5Dopen2(file_, full.c_str(), H5P_DEFAULT), H5Dclose};
+  if (d.id < 0 || !nn::h5::write_attr(d.id, "index", index_) || !nn::h5::write_attr(d.id, "kernel", meta.kernel) ||
+      !nn::h5::write_attr(d.id, "activation", std::string(meta.activation)))
+    fail("the attributes of " + full);
+  ++index_;
+}
+
+void TraceFile::image(const std::string& name, const RgbImage& img) {
+  const std::string& full = name;
+  if (!nn::h5::write_dataset(file_, full, {hsize_t(img.height), hsize_t(img.width), 3}, img.rgb.data()))
+    fail("dataset " + full);
+}
+
+void TraceFile::attr(const std::string& key, const std::string& value) {
+  if (!nn::h5::write_attr(file_, key, value)) fail("attribute " + key);
+}
+
+void TraceFile::attr(const std::string& key, int64_t value) {
+  if (!nn::h5::write_attr(file_, key, value)) fail("attribute " + key);
+}
+
+void TraceFile::run_attrs(const std::string& command) {
+  attr("command", command);
+  attr("shutterscope_version", SS_VERSION);
+  attr("isa", kernels::isa_name(kernels::active_isa()));
+  attr("kernel_path", kernels::reference_mode() ? "reference" : "optimized");
+  attr("conv_algo", kernels::conv_algo() == kernels::ConvAlgo::Direct ? "direct" : "auto");
+  attr("threads", int64_t(omp_get_max_threads()));
+}
+
+void TraceFile::commit() {
+  attr("datasets", index_);
+  const herr_t rc = H5Fclose(file_);
+  file_ = -1;
+  if (rc < 0) {
+    std::remove(tmp_.c_str());
+    throw Error(ErrorKind::OutputFailed, "cannot write the trace " + path_);
+  }
+  if (std::rename(tmp_.c_str(), path_.c_str()) != 0) {
+    std::remove(tmp_.c_str());
+    throw Error(ErrorKind::OutputFailed, "cannot write the trace " + path_);
+  }
+}
+
+std::string sha256_of_file(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw Error(ErrorKind::InputMissing, "cannot read " + path + " to hash it");
+  std::unique_ptr<EVP_MD_CTX, void (*)(EVP_MD_CTX*)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
+  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
+    throw Error(ErrorKind::Internal, "OpenSSL cannot start a sha256");
+  std::vector<char> buf(1 << 20);
+  while (f) {
+    f.read(buf.data(), std::streamsize(buf.size()));
+    if (f.gcount() > 0) EVP_DigestUpdate(ctx.get(), buf.data(), std::size_t(f.gcount()));
+  }
+  if (f.bad()) throw Error(ErrorKind::InputMissing, "cannot read " + path + " to hash it");
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int n = 0;
+  EVP_DigestFinal_ex(ctx.get(), md, &n);
+  static const char* hex = "0123456789abcdef";
+  std::string s;
+  for (unsigned int i = 0; i < n; ++i) {
+    s += hex[md[i] >> 4];
+    s += hex[md[i] & 15];
+  }
+  return s;
+}
+
+}  // namespace ss::io
