@@ -158,4 +158,53 @@ TEST_F(BlurCliGuided, BadInputsGetTheirExitCodeAndNoOutput) {
   }
 }
 
+// `--trace`: the blur-length model's input patches, every layer and its
+// length distribution, compared with model.py by
+// weights-tools/compare_trace.py; the length field is the same with and
+// without it; a perturbed layer is named as the first divergence (so the
+// comparison can fail); the paper's classifier refuses --trace.
+TEST_F(BlurCliGuided, TraceAgreesWithPyTorchAndNamesAPerturbedLayer) {
+  std::string why;
+  const std::string py = ss::test::torch_python(&why);
+  if (py.empty()) GTEST_SKIP() << "no PyTorch reference: " << why;
+  const std::string plain = (dir_ / "plain.h5").string(), out = (dir_ / "out.h5").string(),
+                    trace = (dir_ / "trace.h5").string();
+  std::string err;
+  ASSERT_EQ(cli(img_ + " --direction 0 -o " + plain, &err), 0) << err;
+  ASSERT_EQ(cli(img_ + " --direction 0 -o " + out + " --trace " + trace, &err), 0) << err;
+  const auto bytes = [](const std::vector<float>& v) {  // NaN (not measured) compares unequal as a float
+    return std::string(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(float));
+  };
+  EXPECT_EQ(bytes(ss::test::GoldenFile::load(out).get("length").f32),
+            bytes(ss::test::GoldenFile::load(plain).get("length").f32));
+  const ss::test::GoldenFile t = ss::test::GoldenFile::load(trace);
+  EXPECT_EQ(t.attr("model").rfind("blurlength-", 0), 0u) << t.attr("model");
+  EXPECT_EQ(t.attr("direction"), "0 deg");
+  EXPECT_EQ(bytes(t.get("length").f32), bytes(ss::test::GoldenFile::load(out).get("length").f32));
+  const std::string compare = "nice -n 10 " + py + " " +
+                              ss::test::shell_quote(ss::test::source_dir() + "/weights-tools/compare_trace.py") + " ";
+  const std::string log = (dir_ / "cmp.txt").string();
+  const int rc = ss::test::run_command(compare + trace + " > " + log + " 2>&1");
+  const std::string good = ss::test::read_file(log);
+  ASSERT_EQ(rc, 0) << good;
+  for (const char* name : {"batch0_c1 ", "batch0_fc2 ", "batch0_distribution "})
+    EXPECT_NE(good.find(name), std::string::npos) << name << "\n" << good;
+  const std::string edit = py + " -c " +
+                           ss::test::shell_quote("import h5py, sys\n"
+                                                 "with h5py.File(sys.argv[1], 'r+') as f:\n"
+                                                 "    d = f['batch0_c3']; a = d[()]\n"
+                                                 "    a.flat[a.size // 3] += 0.01 * float(abs(a).max()) + 0.5\n"
+                                                 "    d[...] = a\n") +
+                           " " + trace;
+  ASSERT_EQ(ss::test::run_command(edit), 0) << edit;
+  EXPECT_EQ(ss::test::run_command(compare + trace + " > " + log + " 2>&1"), 1);
+  const std::string bad = ss::test::read_file(log);
+  EXPECT_NE(bad.find("first divergence: batch0_c3 "), std::string::npos) << bad;
+  EXPECT_NE(bad.find("; 1 tensors diverge"), std::string::npos) << bad;
+  EXPECT_EQ(cli(img_ + " -o " + (dir_ / "paper.h5").string() + " --trace " + (dir_ / "t2.h5").string(), &err),
+            ss::exit_code(ErrorKind::Usage));
+  EXPECT_NE(err.find("--trace needs --direction or --along"), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(dir_ / "t2.h5"));
+}
+
 }  // namespace

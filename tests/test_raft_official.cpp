@@ -20,6 +20,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -185,4 +186,52 @@ TEST_F(RaftOfficial, FlyingChairsEpeEqualsPyTorch) {
   std::cout << "[raft-small official, FlyingChairs 11439] alternate vs all-pairs: mean " << e.mean << " px, max "
             << e.max << " px\n";
   EXPECT_LE(e.mean, 1e-4);
+}
+
+// The audit trace (`flow --trace`) on FlyingChairs 11439 with the official
+// weights, compared with PyTorch tensor by tensor by
+// weights-tools/compare_trace.py (torchvision with forward hooks on the same
+// module names); then the same trace with one tensor perturbed must be
+// named as the first and only divergence, so the comparison can fail.
+TEST_F(RaftOfficial, TraceAgreesWithPyTorchAndNamesAPerturbedTensor) {
+  const std::string dir = test::scratch_dir("raft_trace");
+  const std::string d = shared_ + "/data/flyingchairs/";
+  const std::string trace = dir + "/trace.h5", flo = dir + "/flow.flo";
+  const test::CliRun r = test::run_cli("flow " + test::shell_quote(d + "11439_img1.ppm") + " " +
+                                           test::shell_quote(d + "11439_img2.ppm") + " -o " + test::shell_quote(flo) +
+                                           " --weights " + test::shell_quote(h5_) + " --trace " + test::shell_quote(trace),
+                                       dir, "OMP_NUM_THREADS=2");
+  ASSERT_EQ(r.rc, 0) << r.err;
+  ASSERT_TRUE(test::file_exists(trace));
+  const std::string compare = "nice -n 10 " + py_ + " " + test::shell_quote(test::source_dir() + "/weights-tools/compare_trace.py");
+  const auto run_compare = [&](const std::string& file, const std::string& log) {
+    return test::run_command(compare + " " + test::shell_quote(file) + " > " + test::shell_quote(log) + " 2>&1");
+  };
+  const int rc = run_compare(trace, dir + "/good.txt");
+  const std::string good = test::read_file(dir + "/good.txt");
+  std::cout << good.substr(good.rfind("compared "));
+  ASSERT_EQ(rc, 0) << good;
+  EXPECT_NE(good.find("agree"), std::string::npos) << good;
+  // Every layer is there: the three encoder runs' layers, 12 iterations of
+  // the update block's, the heads.
+  for (const char* name : {"fnet.layer1.0.conv1[0] ", "fnet.layer3.1[1] ", "cnet.conv2 ", "iter11_corr ",
+                           "iter0_update_block.gru.convq ", "iter11_update_block.flow_head.conv1 ", "flow "})
+    EXPECT_NE(good.find(name), std::string::npos) << "the comparison has no row for " << name << "\n" << good;
+
+  // Edited in place: a trace of this pair is 445 MB.
+  const std::string& perturbed = trace;
+  const std::string victim = "iter3_update_block.encoder.convf2";
+  const std::string edit = py_ + " -c " +
+                           test::shell_quote("import h5py, sys\n"
+                                             "with h5py.File(sys.argv[1], 'r+') as f:\n"
+                                             "    d = f[sys.argv[2]]; a = d[()]\n"
+                                             "    a.flat[a.size // 2] += 0.01 * float(abs(a).max()) + 0.5\n"
+                                             "    d[...] = a\n") +
+                           " " + test::shell_quote(perturbed) + " " + victim;
+  ASSERT_EQ(test::run_command(edit), 0) << edit;
+  EXPECT_EQ(run_compare(perturbed, dir + "/bad.txt"), 1);
+  const std::string bad = test::read_file(dir + "/bad.txt");
+  EXPECT_NE(bad.find("first divergence: " + victim + " "), std::string::npos) << bad;
+  EXPECT_NE(bad.find("; 1 tensors diverge"), std::string::npos) << bad;
+  std::filesystem::remove_all(dir);
 }

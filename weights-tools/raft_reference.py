@@ -86,11 +86,7 @@ def build_model(ckpt_path):
         naming, variant, canon = convert.raft_tensors(sd)  # authors' names, manifest-checked
     except (torch_reader.CheckpointError, convert.ConvertError) as e:
         raise SystemExit("raft_reference: error: %s" % e)
-    model = (raft_small if variant == "small" else raft_large)(weights=None)
-    model.eval()
-    target = model.state_dict()
-    tv_keys = [k for k in target if not k.endswith("num_batches_tracked")]
-    by_mapping = {k: canon[convert.torchvision_to_authors(k, variant)[-1]] for k in tv_keys}
+    model, tv_keys, by_mapping = torchvision_model(variant, canon)
     new = {}
     if variant == "small":
         stored = [v for k, v in convert._strip_module(sd).items() if not k.endswith("num_batches_tracked")]
@@ -103,11 +99,49 @@ def build_model(ckpt_path):
             new[k] = torch.from_numpy(v.astype(np.float32))
     else:
         new = {k: torch.from_numpy(v) for k, v in by_mapping.items()}
+    load_state(model, new)
+    return model, variant, naming
+
+
+def torchvision_model(variant, canon):
+    """An eval-mode torchvision raft_<variant>, its state-dict keys (without
+    num_batches_tracked) and, for each, the tensor of `canon` (authors' names,
+    as convert.py and the .h5 weight files hold them) the name mapping gives."""
+    model = (raft_small if variant == "small" else raft_large)(weights=None)
+    model.eval()
+    tv_keys = [k for k in model.state_dict() if not k.endswith("num_batches_tracked")]
+    by_mapping = {}
+    for k in tv_keys:
+        # A BatchNorm torch saves twice has two authors' names; a converted
+        # file may hold either (convert.py keeps the last).
+        names = convert.torchvision_to_authors(k, variant)
+        hit = [n for n in reversed(names) if n in canon]
+        if not hit:
+            raise SystemExit("raft_reference: error: the weights lack %s (torchvision %s)" % (names[-1], k))
+        by_mapping[k] = canon[hit[0]]
+    return model, tv_keys, by_mapping
+
+
+def load_state(model, new):
     missing, unexpected = model.load_state_dict(new, strict=False)
     if unexpected or any(not k.endswith("num_batches_tracked") for k in missing):
         raise SystemExit("raft_reference: error: state dict mismatch (missing %s, unexpected %s)"
                          % (missing[:3], unexpected[:3]))
-    return model, variant, naming
+
+
+def build_model_from_h5(h5_path):
+    """torchvision RAFT holding a converted weight file's tensors (authors'
+    names, model "raft"); returns (model, variant)."""
+    import h5py
+    with h5py.File(h5_path, "r") as f:
+        if f.attrs.get("model") not in ("raft", b"raft"):
+            raise SystemExit("raft_reference: error: %s is not a RAFT weight file" % h5_path)
+        variant = f.attrs["variant"]
+        variant = variant.decode() if isinstance(variant, bytes) else str(variant)
+        canon = {k: f[k][()].astype(np.float32) for k in f.keys()}
+    model, _keys, by_mapping = torchvision_model(variant, canon)
+    load_state(model, {k: torch.from_numpy(v) for k, v in by_mapping.items()})
+    return model, variant
 
 
 def main():
