@@ -50,8 +50,8 @@ void add_trace_options(CLI::App* cmd, TraceCliOptions& o, bool with_pairs) {
                   "settings, as HDF5 (weights-tools/compare_trace.py compares it with PyTorch)");
   if (with_pairs)
     cmd->add_option("--trace-pairs", o.pairs,
-                    "With --trace: trace the first N frame pairs (a RAFT trace is ~50x the frame's float size per "
-                    "pair)")
+                    "With --trace: trace the first N frame pairs (each pair's RAFT-small trace is about 2 KB per "
+                    "pixel: 0.9 GB at 1024x436)")
         ->check(CLI::PositiveNumber)
         ->capture_default_str();
 }
