@@ -80,8 +80,6 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
-# The audit trace records the weight file's sha256 (estimator/input/trace_h5.cpp).
-find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 # Eigen (header-only): the estimator's 2-vector maths and the tests'
 # independent GEMM/convolution references (tests/eigen_reference.h). Never in
 # the kernels: it fixes its SIMD at compile time (README, "Set up").
@@ -120,7 +118,7 @@ file(GLOB SS_CLI_SRC CONFIGURE_DEPENDS estimator/cli/*.cpp)
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
 target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(ss_estimator PUBLIC ss_models ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
-target_link_libraries(ss_estimator PRIVATE Eigen3::Eigen OpenSSL::Crypto)
+target_link_libraries(ss_estimator PRIVATE Eigen3::Eigen)
 target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                SS_VERSION="${PROJECT_VERSION}")
 

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 # torch + torchvision (PyTorch reference), numpy + h5py (converters, fixtures);
 # python3-opencv renders the blur net's synthetic training and evaluation data
 # (weights-tools/blurnet/synth.py, offline tooling, not the product).
-PKGS=(build-essential cmake pkg-config libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libeigen3-dev libssl-dev
+PKGS=(build-essential cmake pkg-config libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libeigen3-dev
       libgtest-dev libbenchmark-dev libomp-dev
       python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage python3-opencv
       opencv-doc ffmpeg

@@ -8,6 +8,7 @@
 
 #include "core/error.h"
 #include "estimator/cli/cli.h"
+#include "estimator/input/sha256.h"
 #include "kernels/isa.h"
 #include "kernels/kernel_path.h"
 #include "kernels/peak.h"

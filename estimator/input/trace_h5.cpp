@@ -1,7 +1,6 @@
 #include "estimator/input/trace_h5.h"
 
 #include <omp.h>
-#include <openssl/evp.h>
 
 #include <cstdio>
 #include <fstream>
@@ -84,30 +83,6 @@ void TraceFile::commit() {
     std::remove(tmp_.c_str());
     throw Error(ErrorKind::OutputFailed, "cannot write the trace " + path_);
   }
-}
-
-std::string sha256_of_file(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw Error(ErrorKind::InputMissing, "cannot read " + path + " to hash it");
-  std::unique_ptr<EVP_MD_CTX, void (*)(EVP_MD_CTX*)> ctx(EVP_MD_CTX_new(), EVP_MD_CTX_free);
-  if (!ctx || EVP_DigestInit_ex(ctx.get(), EVP_sha256(), nullptr) != 1)
-    throw Error(ErrorKind::Internal, "OpenSSL cannot start a sha256");
-  std::vector<char> buf(1 << 20);
-  while (f) {
-    f.read(buf.data(), std::streamsize(buf.size()));
-    if (f.gcount() > 0) EVP_DigestUpdate(ctx.get(), buf.data(), std::size_t(f.gcount()));
-  }
-  if (f.bad()) throw Error(ErrorKind::InputMissing, "cannot read " + path + " to hash it");
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int n = 0;
-  EVP_DigestFinal_ex(ctx.get(), md, &n);
-  static const char* hex = "0123456789abcdef";
-  std::string s;
-  for (unsigned int i = 0; i < n; ++i) {
-    s += hex[md[i] >> 4];
-    s += hex[md[i] & 15];
-  }
-  return s;
 }
 
 }  // namespace ss::io

@@ -56,8 +56,4 @@ class TraceFile : public nn::Trace {
   int64_t index_ = 0;
 };
 
-// sha256 of a file as 64 lowercase hex digits; Error(InputMissing) when it
-// cannot be read.
-std::string sha256_of_file(const std::string& path);
-
 }  // namespace ss::io
