@@ -9,9 +9,10 @@
 //
 // Asserted: a REGRESSION gate at the shipped weights' measured figures on
 // this set plus a margin (measured with the border margin and the
-// anisotropy rule: MAE 0.016 over the 5 clips with >= 1.5 px of blur, worst
-// subset 0.066, 6 of 7 right verdicts, 4 of 5 intervals holding the truth;
-// before the anisotropy rule 5 of 7), and that no selected patch overlaps
+// anisotropy rule and the resolution limit: MAE 0.016 over the 5 clips with
+// >= 1.5 px of blur, all 5 estimated, worst subset 0.066, 7 of 7 right
+// verdicts, 4 of 5 intervals holding the truth; 6 of 7 before the
+// resolution limit, 5 of 7 before the anisotropy rule), and that no selected patch overlaps
 // its frame's border margin. Printed beside it: the TARGETS (MAE <= 0.015,
 // <= 0.025 per subset, >= 90% right verdicts, >= 90% coverage), which the
 // shipped weights miss (docs/RESULTS.md has the 60-clip figures).
@@ -77,7 +78,7 @@ TEST(AlphaGate, ReducedBsdLikeSetWithTheDefaultBlurSource) {
               mae, worst, 100 * right, 100 * coverage);
   EXPECT_LE(mae, 0.03);
   EXPECT_LE(worst, 0.09);
-  EXPECT_GE(right, 0.7);  // one clip fewer than measured
+  EXPECT_GE(right, 0.85);  // one clip fewer than measured
   EXPECT_GE(coverage, 0.6);
   int patches = 0, in_margin = 0;
   for (const auto& r : j["rows"]) {
