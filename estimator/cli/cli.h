@@ -14,6 +14,12 @@ namespace ss::cli {
 using Registrar = std::function<void(CLI::App&)>;
 std::vector<std::pair<int, Registrar>>& registry();
 
+// The whole command line: description, --version, exactly one subcommand,
+// every registered subcommand in order. main() parses with it; the CLI
+// fuzzer (tests/fuzz/fuzz_cli.cpp) builds the same parser without running a
+// command.
+void build_app(CLI::App& app);
+
 struct SubcommandRegistrar {
   // order: position in --help
   SubcommandRegistrar(int order, Registrar r) { registry().emplace_back(order, std::move(r)); }
