@@ -42,12 +42,36 @@ h5::Id open_weight_file(const std::string& path) {
   return file;
 }
 
+// "" when dataset d's float32 values can be in a file of file_bytes: the
+// element count does not overflow, and the bytes fit in the file (stored
+// as is) or in 1032 times it (through filters: deflate, the scheme's only
+// compressor, cannot do better than about 1032:1).
+std::string dataset_claim_problem(const h5::DatasetInfo& d, hsize_t file_bytes) {
+  constexpr uint64_t kMaxValues = uint64_t(1) << 40;
+  uint64_t n = 1;
+  for (int64_t dim : d.shape) {
+    if (dim < 0 || (dim > 0 && n > kMaxValues / uint64_t(dim)))
+      return std::string("dataset '") + d.name + "' claims a shape of more than 2^40 values (corrupt file?)";
+    n *= uint64_t(dim);
+  }
+  h5::Id dcpl{H5Dget_create_plist(d.dataset), H5Pclose};
+  const int filters = dcpl.id >= 0 ? H5Pget_nfilters(dcpl.id) : 0;
+  const uint64_t limit = uint64_t(file_bytes) * (filters > 0 ? 1032 : 1);
+  if (n * 4 > limit)
+    return std::string("dataset '") + d.name + "' claims " + shape_str(d.shape) + " float32 values, " +
+           std::to_string(n * 4) + " bytes, more than the " + std::to_string(file_bytes) + "-byte file can hold" +
+           (filters > 0 ? " compressed" : "") + " (truncated or corrupt)";
+  return "";
+}
+
 }  // namespace
 
 WeightStore WeightStore::load(const std::string& path) {
   h5::Id file = open_weight_file(path);
   WeightStore ws;
   ws.path_ = path;
+  hsize_t file_bytes = 0;
+  if (H5Fget_filesize(file.id, &file_bytes) < 0) throw Error(ErrorKind::BadWeights, "cannot size weight file: " + path);
   h5::Id root{H5Gopen2(file.id, "/", H5P_DEFAULT), H5Gclose};
   ws.attrs_ = h5::read_attrs(root.id);
   const std::string err = h5::for_each_dataset(root.id, [&](const h5::DatasetInfo& d) -> std::string {
@@ -55,6 +79,13 @@ WeightStore WeightStore::load(const std::string& path) {
     t.shape = d.shape;
     if (d.type_class == H5T_FLOAT && d.type_size == 4) {
       t.dtype = "float32";
+      // The shape is the file's claim: it must be backed by the file before
+      // anything is allocated. A corrupt header claiming 2^54 values made
+      // the resize below throw std::bad_alloc (exit 1, "out of memory")
+      // instead of BadWeights, and a claim of a few GB was allocated
+      // before the read failed (found by tests/fuzz/fuzz_weights.cpp).
+      const std::string claim = dataset_claim_problem(d, file_bytes);
+      if (!claim.empty()) return claim;
       t.data.resize(static_cast<size_t>(t.numel()));
       if (!t.data.empty() &&
           H5Dread(d.dataset, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, t.data.data()) < 0)

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -145,6 +146,18 @@ nn::Tensor read_flo(const std::string& path) {
   f.read(reinterpret_cast<char*>(&h), 4);
   if (!f || tag != 202021.25f || w <= 0 || h <= 0 || w > 100000 || h > 100000)
     throw Error(ErrorKind::BadInput, "not a Middlebury .flo file: " + path);
+  // The header's size against the file's before anything is allocated: a
+  // 12-byte file whose header says 100000 x 100000 would otherwise allocate
+  // 80 GB (and fail with an internal out-of-memory error, or take the
+  // machine's memory) before the first row is found missing.
+  const int64_t need = int64_t(w) * int64_t(h) * 8;
+  f.seekg(0, std::ios::end);
+  const int64_t have = int64_t(f.tellg()) - 12;
+  f.seekg(12);
+  if (!f || have < need)
+    throw Error(ErrorKind::BadInput, "truncated .flo file: " + path + " (its header says " + std::to_string(w) + "x" +
+                                         std::to_string(h) + ", " + std::to_string(need) + " bytes of flow; it has " +
+                                         std::to_string(std::max<int64_t>(have, 0)) + ")");
   nn::Tensor t = nn::Tensor::zeros({2, h, w});
   std::vector<float> row(size_t(w) * 2);
   for (int y = 0; y < h; ++y) {
