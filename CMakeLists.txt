@@ -20,6 +20,36 @@ option(SHUTTERSCOPE_BUILD_BENCH "Build the Google Benchmark suites" ON)
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
 
+# Sanitizers for every target (scripts/test_sanitizers.sh builds such a tree
+# in build-asan and runs part of the suite in it). ON means address,undefined;
+# any other value is passed to -fsanitize= as is. Undefined behaviour aborts
+# (-fno-sanitize-recover) so that ctest sees it as a failure, not a log line.
+set(SHUTTERSCOPE_SANITIZE "" CACHE STRING "Build with -fsanitize=VALUE (ON: address,undefined; empty: no sanitizer)")
+# libFuzzer targets (tests/fuzz, clang only); they need a sanitizer to be
+# worth running, so a fuzz build without SHUTTERSCOPE_SANITIZE gets ON.
+option(SHUTTERSCOPE_FUZZ "Build the libFuzzer targets in tests/fuzz (clang only)" OFF)
+if(SHUTTERSCOPE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "SHUTTERSCOPE_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang")
+  endif()
+  if(NOT SHUTTERSCOPE_SANITIZE)
+    set(SHUTTERSCOPE_SANITIZE ON)
+  endif()
+  # Coverage feedback for libFuzzer in every library; the fuzz executables
+  # link the fuzzer itself (tests/fuzz/CMakeLists.txt).
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+if(SHUTTERSCOPE_SANITIZE)
+  if(SHUTTERSCOPE_SANITIZE STREQUAL "ON")
+    set(SS_SANITIZERS address,undefined)
+  else()
+    set(SS_SANITIZERS ${SHUTTERSCOPE_SANITIZE})
+  endif()
+  add_compile_options(-fsanitize=${SS_SANITIZERS} -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=${SS_SANITIZERS})
+  message(STATUS "shutterscope sanitizers: ${SS_SANITIZERS}")
+endif()
+
 find_package(OpenMP REQUIRED)
 
 # Kernel ISA copies: every kernels/*_isa.cpp is compiled once per ISA into an
@@ -115,6 +145,7 @@ endif()
 file(GLOB SS_EST_LIB_SRC CONFIGURE_DEPENDS estimator/method/*.cpp estimator/input/*.cpp estimator/synth/*.cpp
      estimator/eval/*.cpp estimator/viz/*.cpp estimator/report/*.cpp)
 file(GLOB SS_CLI_SRC CONFIGURE_DEPENDS estimator/cli/*.cpp)
+list(REMOVE_ITEM SS_CLI_SRC ${CMAKE_SOURCE_DIR}/estimator/cli/main.cpp)
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
 target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(ss_estimator PUBLIC ss_models ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
@@ -122,8 +153,13 @@ target_link_libraries(ss_estimator PRIVATE Eigen3::Eigen)
 target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                SS_VERSION="${PROJECT_VERSION}")
 
-add_executable(shutterscope ${SS_CLI_SRC})
-target_link_libraries(shutterscope PRIVATE ss_estimator CLI11::CLI11)
+# The command line without main() (the CLI fuzzer links it too). An object
+# library, not a static one: each command registers itself from a static
+# object nothing refers to, which a static library's link would drop.
+add_library(ss_cli OBJECT ${SS_CLI_SRC})
+target_link_libraries(ss_cli PUBLIC ss_estimator CLI11::CLI11)
+add_executable(shutterscope estimator/cli/main.cpp)
+target_link_libraries(shutterscope PRIVATE ss_cli)
 
 if(SHUTTERSCOPE_BUILD_TESTS)
   find_package(GTest REQUIRED)
@@ -173,6 +209,12 @@ if(SHUTTERSCOPE_BUILD_TESTS)
              COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/test_aarch64_qemu.sh ${CMAKE_BINARY_DIR}/aarch64-kernel-tests)
     set_tests_properties(KernelTestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1200)
   endif()
+endif()
+
+# The fuzz targets: libFuzzer executables in a fuzz build, and in every test
+# build a replay of their committed corpus as ctest cases (FuzzCorpus.*).
+if(SHUTTERSCOPE_FUZZ OR SHUTTERSCOPE_BUILD_TESTS)
+  add_subdirectory(tests/fuzz)
 endif()
 
 if(SHUTTERSCOPE_BUILD_BENCH)

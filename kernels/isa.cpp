@@ -6,6 +6,9 @@
 #include <atomic>
 #include <cstdlib>
 #include <mutex>
+#if defined(__x86_64__) && defined(__clang__) && __clang_major__ < 16
+#include <cpuid.h>
+#endif
 
 #include "core/error.h"
 #include "kernels/isa_table.h"
@@ -44,6 +47,24 @@ bool cpu_has(Isa isa) { return int(isa) <= cpu_cap() && cpu_has_uncapped(isa); }
 // -march=x86-64-v4 / -march=x86-64-v3, so the test is the same feature level:
 // libgcc's __builtin_cpu_supports reads CPUID and reports AVX/AVX-512 only
 // when XGETBV says the OS saves the ymm / zmm+opmask state.
+#if defined(__x86_64__) && defined(__clang__) && __clang_major__ < 16
+// clang before 16 (the fuzz build, docs/ROBUSTNESS.md) names no feature
+// levels in __builtin_cpu_supports: the same levels feature by feature. Its
+// runtime reports AVX/AVX2/FMA and AVX-512 only when XGETBV says the OS saves
+// the state, as libgcc does; F16C, MOVBE and LZCNT, which it does not name,
+// come from CPUID (leaf 1 ECX bits 29 and 22, leaf 0x80000001 ECX bit 5).
+bool clang_feature_level(Isa isa) {
+  __builtin_cpu_init();
+  unsigned a = 0, b = 0, c1 = 0, d = 0, c81 = 0;
+  if (!__get_cpuid(1, &a, &b, &c1, &d) || !__get_cpuid(0x80000001, &a, &b, &c81, &d)) return false;
+  const bool v3 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("bmi") &&
+                  __builtin_cpu_supports("bmi2") && (c1 >> 29 & 1) && (c1 >> 22 & 1) && (c81 >> 5 & 1);
+  if (isa == Isa::Avx2) return v3;
+  return v3 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+         __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512cd");
+}
+#endif
+
 bool cpu_has_uncapped(Isa isa) {
   switch (isa) {
     case Isa::Scalar: return true;
@@ -55,7 +76,9 @@ bool cpu_has_uncapped(Isa isa) {
 #endif
     case Isa::Avx2:
     case Isa::Avx512:
-#if defined(__x86_64__) && defined(__GNUC__)
+#if defined(__x86_64__) && defined(__clang__) && __clang_major__ < 16
+      return clang_feature_level(isa);
+#elif defined(__x86_64__) && defined(__GNUC__)
       __builtin_cpu_init();  // may run before libgcc's constructor (static initialisers)
       return isa == Isa::Avx512 ? __builtin_cpu_supports("x86-64-v4") != 0 : __builtin_cpu_supports("x86-64-v3") != 0;
 #else

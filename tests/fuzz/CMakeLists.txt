@@ -1,0 +1,27 @@
+# Fuzz targets (docs/ROBUSTNESS.md). Each fuzz_<name>.cpp defines
+# LLVMFuzzerTestOneInput and is built two ways:
+#   - in a fuzz build (SHUTTERSCOPE_FUZZ=ON, clang): fuzz_<name>, a libFuzzer
+#     executable (scripts/fuzz.sh runs them);
+#   - in every test build: replay_<name>, the same code with a main that runs
+#     each file of corpus/<name>/ once, registered as the ctest case
+#     FuzzCorpus.<name>, so the committed corpus (seeds and every input that
+#     once crashed) is replayed by CI with the normal compiler.
+set(SS_FUZZ_TARGETS weights flo frames cli)
+foreach(t IN LISTS SS_FUZZ_TARGETS)
+  set(libs ss_estimator)
+  if(t STREQUAL "cli")
+    set(libs ss_cli)
+  endif()
+  if(SHUTTERSCOPE_FUZZ)
+    add_executable(fuzz_${t} fuzz_${t}.cpp)
+    target_include_directories(fuzz_${t} PRIVATE ${CMAKE_SOURCE_DIR})
+    target_link_libraries(fuzz_${t} PRIVATE ${libs})
+    target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
+  elseif(SHUTTERSCOPE_BUILD_TESTS)
+    add_executable(replay_${t} fuzz_${t}.cpp replay_main.cpp)
+    target_include_directories(replay_${t} PRIVATE ${CMAKE_SOURCE_DIR})
+    target_link_libraries(replay_${t} PRIVATE ${libs})
+    add_test(NAME FuzzCorpus.${t} COMMAND replay_${t} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
+    set_tests_properties(FuzzCorpus.${t} PROPERTIES TIMEOUT 300)
+  endif()
+endforeach()
