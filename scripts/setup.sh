@@ -14,7 +14,7 @@ PKGS=(build-essential cmake pkg-config libopencv-dev libhdf5-dev nlohmann-json3-
       python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage python3-opencv
       opencv-doc ffmpeg
       g++-aarch64-linux-gnu qemu-user googletest  # the NEON kernels' tests, run under emulation (README)
-      clang llvm)  # KernelsCompileForAarch64: the NEON copy compiled by clang++ and disassembled by llvm-objdump
+      clang llvm)  # KernelsCompileForAarch64 (the NEON copy compiled by clang++, disassembled by llvm-objdump); libFuzzer for tests/fuzz (scripts/fuzz.sh)
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
