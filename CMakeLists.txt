@@ -16,6 +16,23 @@ endif()
 option(SHUTTERSCOPE_NATIVE "Compile the non-kernel code with -march=native (binary for this CPU only)" OFF)
 option(SHUTTERSCOPE_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(SHUTTERSCOPE_BUILD_BENCH "Build the Google Benchmark suites" ON)
+# Video files go through OpenCV's videoio in a module the executable loads the
+# first time a video is opened (estimator/input/media.h). OFF: no module and
+# no videoio at all; a video input is "built without video support" (exit
+# 10), folders of PNG/PPM frames work as before.
+option(SHUTTERSCOPE_VIDEO "Read and write video files (OpenCV videoio, loaded on first use)" ON)
+# Static linking as far as Debian's archives go (README, "Build options"):
+# libstdc++, libgcc, libgomp, OpenCV core/imgproc, HDF5 (with szip, libaec,
+# zlib) and libpng from their .a files. The OpenCV modules cannot be
+# dlopen()ed beside a static OpenCV core, so this implies no video and no
+# imgcodecs: PNG and binary PPM/PGM only.
+option(SHUTTERSCOPE_STATIC "Link statically where Debian ships archives (implies SHUTTERSCOPE_VIDEO=OFF, PNG/PPM only)" OFF)
+set(SS_VIDEO ${SHUTTERSCOPE_VIDEO})
+set(SS_IMGCODECS ON)
+if(SHUTTERSCOPE_STATIC)
+  set(SS_VIDEO OFF)
+  set(SS_IMGCODECS OFF)
+endif()
 
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
@@ -77,7 +94,17 @@ if(SHUTTERSCOPE_NATIVE)
   add_compile_options(-march=native)
 endif()
 find_package(HDF5 REQUIRED COMPONENTS C)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+# The executable links only core and imgproc; imgcodecs and videoio are in
+# the lazily loaded modules (and the tests, which write videos themselves).
+set(SS_OPENCV_COMPONENTS core imgproc)
+if(SS_IMGCODECS OR SHUTTERSCOPE_BUILD_TESTS)
+  list(APPEND SS_OPENCV_COMPONENTS imgcodecs)
+endif()
+if(SS_VIDEO)
+  list(APPEND SS_OPENCV_COMPONENTS videoio)
+endif()
+find_package(OpenCV REQUIRED COMPONENTS ${SS_OPENCV_COMPONENTS})
+find_package(PNG REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 # Eigen (header-only): the estimator's 2-vector maths and the tests'
@@ -98,7 +125,34 @@ target_link_libraries(ss_kernels PUBLIC OpenMP::OpenMP_CXX)
 file(GLOB SS_NN_SRC CONFIGURE_DEPENDS nn/*.cpp)
 add_library(ss_nn STATIC ${SS_NN_SRC})
 target_include_directories(ss_nn PUBLIC ${SS_ROOT_nn} ${HDF5_INCLUDE_DIRS})
-target_link_libraries(ss_nn PUBLIC ss_kernels ${HDF5_C_LIBRARIES})
+# HDF5 from its archive by default: Debian's libhdf5_serial.so needs libcurl,
+# libcrypto, GnuTLS, Kerberos, LDAP, ... (its S3 driver; 33 libraries) and
+# that dynamic linking was 20 of the 46 ms CPU of `--version`
+# (BENCHMARKS.md, "Start-up"); the archive (in libhdf5-dev) is built without
+# that driver and needs only szip/libaec and zlib.
+option(SHUTTERSCOPE_STATIC_HDF5 "Link HDF5 from its static archive (Debian's libhdf5-dev ships it)" ON)
+if(SHUTTERSCOPE_STATIC OR SHUTTERSCOPE_STATIC_HDF5)
+  find_library(SS_HDF5_A NAMES libhdf5_serial.a libhdf5.a PATH_SUFFIXES hdf5/serial)
+  find_library(SS_SZ_A libsz.a)
+  find_library(SS_AEC_A libaec.a)
+endif()
+if(SHUTTERSCOPE_STATIC)
+  find_library(SS_Z_A libz.a)
+endif()
+if((SHUTTERSCOPE_STATIC OR SHUTTERSCOPE_STATIC_HDF5) AND SS_HDF5_A AND SS_SZ_A AND SS_AEC_A AND (SS_Z_A OR NOT SHUTTERSCOPE_STATIC))
+  if(SHUTTERSCOPE_STATIC)
+    set(SS_HDF5_LINK ${SS_HDF5_A} ${SS_SZ_A} ${SS_AEC_A} ${SS_Z_A} ${CMAKE_DL_LIBS} m)
+  else()
+    find_package(ZLIB REQUIRED)  # shared: libpng and OpenCV load it anyway
+    set(SS_HDF5_LINK ${SS_HDF5_A} ${SS_SZ_A} ${SS_AEC_A} ZLIB::ZLIB ${CMAKE_DL_LIBS} m)
+  endif()
+  message(STATUS "shutterscope: HDF5 linked from ${SS_HDF5_A}")
+elseif(SHUTTERSCOPE_STATIC)
+  message(FATAL_ERROR "SHUTTERSCOPE_STATIC needs libhdf5_serial.a, libsz.a, libaec.a and libz.a (libhdf5-dev, libaec-dev, zlib1g-dev)")
+else()
+  set(SS_HDF5_LINK ${HDF5_C_LIBRARIES})
+endif()
+target_link_libraries(ss_nn PUBLIC ss_kernels ${SS_HDF5_LINK})
 
 file(GLOB SS_MODELS_SRC CONFIGURE_DEPENDS models/*.cpp)
 if(SS_MODELS_SRC)
@@ -115,15 +169,88 @@ endif()
 file(GLOB SS_EST_LIB_SRC CONFIGURE_DEPENDS estimator/method/*.cpp estimator/input/*.cpp estimator/synth/*.cpp
      estimator/eval/*.cpp estimator/viz/*.cpp estimator/report/*.cpp)
 file(GLOB SS_CLI_SRC CONFIGURE_DEPENDS estimator/cli/*.cpp)
+# media.cpp (the module loader) is compiled per variant below.
+list(REMOVE_ITEM SS_EST_LIB_SRC ${CMAKE_SOURCE_DIR}/estimator/input/media.cpp)
+if(SHUTTERSCOPE_STATIC)
+  foreach(m core imgproc)
+    find_library(SS_OPENCV_${m}_A libopencv_${m}.a REQUIRED)
+  endforeach()
+  find_library(SS_PNG_A libpng16.a REQUIRED)
+  # Debian's opencv_core.a was built with TBB and OpenGL interop; those two
+  # have no archive and stay shared.
+  set(SS_OPENCV_LINK ${SS_OPENCV_imgproc_A} ${SS_OPENCV_core_A} tbb GLX ${SS_PNG_A} ${SS_Z_A})
+else()
+  set(SS_OPENCV_LINK opencv_core opencv_imgproc PNG::PNG)
+endif()
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
 target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(ss_estimator PUBLIC ss_models ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+target_link_libraries(ss_estimator PUBLIC ss_models ${SS_OPENCV_LINK} nlohmann_json::nlohmann_json)
 target_link_libraries(ss_estimator PRIVATE Eigen3::Eigen)
 target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                SS_VERSION="${PROJECT_VERSION}")
 
-add_executable(shutterscope ${SS_CLI_SRC})
-target_link_libraries(shutterscope PRIVATE ss_estimator CLI11::CLI11)
+# The module loader, once per variant: ss_media is this build's, and
+# ss_media_novideo the SHUTTERSCOPE_VIDEO=OFF one, for the
+# shutterscope-novideo executable the tests run (the same objects otherwise,
+# so the variant costs one small compile and one link). Every executable
+# links ss_estimator and then exactly one of them.
+function(ss_add_media name video imgcodecs)
+  add_library(${name} STATIC estimator/input/media.cpp)
+  target_include_directories(${name} PUBLIC ${SS_ROOT_estimator})
+  target_compile_definitions(${name} PRIVATE SS_WITH_VIDEO_MODULE=${video} SS_WITH_IMGCODECS_MODULE=${imgcodecs})
+  target_link_libraries(${name} PUBLIC ${CMAKE_DL_LIBS})
+endfunction()
+if(SS_VIDEO)
+  set(SS_VIDEO_01 1)
+else()
+  set(SS_VIDEO_01 0)
+endif()
+if(SS_IMGCODECS)
+  set(SS_IMGCODECS_01 1)
+else()
+  set(SS_IMGCODECS_01 0)
+endif()
+ss_add_media(ss_media ${SS_VIDEO_01} ${SS_IMGCODECS_01})
+
+# The shared modules, written beside the executables (where media.cpp looks
+# first) and installed into lib/shutterscope. They link OpenCV only: the
+# estimator's code stays in the executable.
+function(ss_add_module name src)
+  add_library(${name} MODULE ${src})
+  target_include_directories(${name} PRIVATE ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
+  target_link_libraries(${name} PRIVATE ${ARGN})
+  set_target_properties(${name} PROPERTIES CXX_VISIBILITY_PRESET hidden LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+  target_link_options(${name} PRIVATE -Wl,--no-undefined)
+  install(TARGETS ${name} LIBRARY DESTINATION lib/shutterscope)
+endfunction()
+if(SS_IMGCODECS)
+  ss_add_module(shutterscope_imgcodecs estimator/input/modules/imgcodecs_module.cpp opencv_core opencv_imgcodecs)
+endif()
+if(SS_VIDEO)
+  ss_add_module(shutterscope_video estimator/input/modules/video_module.cpp opencv_core opencv_imgproc opencv_videoio)
+endif()
+
+# The CLI's objects once, for shutterscope and the test variant.
+add_library(ss_cli OBJECT ${SS_CLI_SRC})
+target_link_libraries(ss_cli PUBLIC ss_estimator CLI11::CLI11)
+add_executable(shutterscope $<TARGET_OBJECTS:ss_cli>)
+target_link_libraries(shutterscope PRIVATE ss_estimator ss_media CLI11::CLI11)
+if(SHUTTERSCOPE_STATIC)
+  # glibc stays shared (dlopen, NSS, and Debian has no static libtbb/libGLX).
+  target_link_options(shutterscope PRIVATE -static-libstdc++ -static-libgcc)
+  # -fopenmp makes the driver add -lgomp (the .so) at the end; the archive
+  # goes last on the line before it (CMAKE_CXX_STANDARD_LIBRARIES), so it
+  # resolves every GOMP_ symbol and --as-needed drops the .so.
+  find_library(SS_GOMP_A libgomp.a HINTS ${CMAKE_CXX_IMPLICIT_LINK_DIRECTORIES} REQUIRED)
+  set(CMAKE_CXX_STANDARD_LIBRARIES "${CMAKE_CXX_STANDARD_LIBRARIES} ${SS_GOMP_A} -lpthread")
+  target_link_options(shutterscope PRIVATE -Wl,--as-needed)
+endif()
+install(TARGETS shutterscope RUNTIME DESTINATION bin)
+if(SS_VIDEO AND SHUTTERSCOPE_BUILD_TESTS)
+  ss_add_media(ss_media_novideo 0 ${SS_IMGCODECS_01})
+  add_executable(shutterscope-novideo $<TARGET_OBJECTS:ss_cli>)
+  target_link_libraries(shutterscope-novideo PRIVATE ss_estimator ss_media_novideo CLI11::CLI11)
+endif()
 
 if(SHUTTERSCOPE_BUILD_TESTS)
   find_package(GTest REQUIRED)
@@ -132,10 +259,29 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   file(GLOB SS_TEST_SRC CONFIGURE_DEPENDS tests/*.cpp)
   add_executable(ss_tests ${SS_TEST_SRC})
   target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR})  # tests/ and bench/ see every layer
-  target_link_libraries(ss_tests PRIVATE ss_estimator Eigen3::Eigen GTest::gtest GTest::gtest_main)
+  # The tests make their own test videos and images with OpenCV (an
+  # independent writer), so they link imgcodecs (and videoio) directly.
+  set(SS_TEST_OPENCV opencv_imgcodecs)
+  if(SS_VIDEO)
+    list(APPEND SS_TEST_OPENCV opencv_videoio)
+  endif()
+  target_link_libraries(ss_tests PRIVATE ss_estimator ss_media ${SS_TEST_OPENCV} Eigen3::Eigen GTest::gtest GTest::gtest_main)
   target_compile_definitions(ss_tests PRIVATE SS_BUILD_DIR="${CMAKE_BINARY_DIR}"
                                               SS_CLI_PATH="$<TARGET_FILE:shutterscope>")
   add_dependencies(ss_tests shutterscope)
+  # tests/video_support.h: the files that read or write videos (only they
+  # see the flag, so switching it recompiles only them).
+  set_source_files_properties(tests/test_video.cpp tests/test_cli_estimate.cpp tests/test_cli_estimate_eval.cpp
+                              tests/test_real_footage.cpp tests/test_media.cpp
+                              PROPERTIES COMPILE_DEFINITIONS SS_TESTS_HAVE_VIDEO=${SS_VIDEO_01})
+  if(SS_VIDEO)
+    add_dependencies(ss_tests shutterscope_video shutterscope-novideo)
+    set_property(SOURCE tests/test_media.cpp APPEND PROPERTY COMPILE_DEFINITIONS
+                 SS_CLI_NOVIDEO_PATH="$<TARGET_FILE:shutterscope-novideo>")
+  endif()
+  if(SS_IMGCODECS)
+    add_dependencies(ss_tests shutterscope_imgcodecs)
+  endif()
   # What "a blur of L px" means, for the training renderer and the clip
   # renderer, against an interpolation-free box (issue: flow-guided length).
   add_test(NAME BlurLengthConvention
@@ -171,7 +317,10 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     # (skipped, exit 77, where the cross compiler or qemu-user is missing).
     add_test(NAME KernelTestsOnAarch64Emulated
              COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/test_aarch64_qemu.sh ${CMAKE_BINARY_DIR}/aarch64-kernel-tests)
-    set_tests_properties(KernelTestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1200)
+    # Since issue 15 it also runs nn/, models/ and their golden tests (the
+    # name is kept); the arm64 HDF5 it links is unpacked by setup.sh.
+    set_tests_properties(KernelTestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1800
+                         ENVIRONMENT "SS_AARCH64_SYSROOT=${CMAKE_BINARY_DIR}/aarch64-sysroot")
   endif()
 endif()
 
@@ -183,7 +332,7 @@ if(SHUTTERSCOPE_BUILD_BENCH)
       add_executable(ss_bench ${SS_BENCH_SRC})
       # benchmark_main supplies main(), so no bench file has to own it.
       target_include_directories(ss_bench PRIVATE ${CMAKE_SOURCE_DIR})
-      target_link_libraries(ss_bench PRIVATE ss_estimator benchmark::benchmark benchmark::benchmark_main)
+      target_link_libraries(ss_bench PRIVATE ss_estimator ss_media benchmark::benchmark benchmark::benchmark_main)
     endif()
   endif()
 endif()

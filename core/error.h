@@ -16,6 +16,7 @@ enum class ErrorKind {
   OutputFailed = 7,    // an output file or directory cannot be written
   Inconsistent = 8,    // the method ran, and the evidence contradicts its assumptions (blur the motion cannot explain)
   Suspicious = 9,      // tamper: some segment's exposure fraction disagrees with the reference (edited footage?)
+  Unsupported = 10,    // this build lacks what the input needs (SHUTTERSCOPE_VIDEO=OFF given a video, ...)
 };
 
 // Exit codes are part of the CLI contract (documented in README.md).

@@ -1,6 +1,7 @@
 // `shutterscope estimate` through the built executable: bad input gives one
 // clear line, a distinct exit code and no output files; with the real networks
 // a generated clip of known alpha is measured to within 0.03.
+#include "tests/video_support.h"
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -8,7 +9,9 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#if SS_TESTS_HAVE_VIDEO
 #include <opencv2/videoio.hpp>
+#endif
 #include <sstream>
 
 #include "core/error.h"
@@ -59,6 +62,7 @@ void expect_failure(const std::string& input_and_flags, ErrorKind kind, const st
 }
 
 void write_video(const std::string& path, int frames, int w, int h) {
+#if SS_TESTS_HAVE_VIDEO
   cv::VideoWriter vw(path, cv::CAP_FFMPEG, cv::VideoWriter::fourcc('F', 'F', 'V', '1'), 15, cv::Size(w, h));
   ASSERT_TRUE(vw.isOpened());
   for (int i = 0; i < frames; ++i) {
@@ -66,6 +70,7 @@ void write_video(const std::string& path, int frames, int w, int h) {
     cv::randu(m, 0, 255);
     vw.write(m);
   }
+#endif
 }
 
 // The committed weights of the default blur source (flow-guided length).
@@ -82,12 +87,14 @@ TEST(CliEstimate, MissingInput) {
 }
 
 TEST(CliEstimate, FileThatIsNotAVideo) {
+  SS_REQUIRE_VIDEO();
   const std::string p = (scratch() / "notes.mp4").string();
   std::ofstream(p) << "hello, I am text\n";
   expect_failure(p, ErrorKind::BadInput, "video");
 }
 
 TEST(CliEstimate, VideoOfOneFrame) {
+  SS_REQUIRE_VIDEO();
   const std::string p = (scratch() / "one.avi").string();
   write_video(p, 1, 64, 48);
   expect_failure(p, ErrorKind::BadInput, "at least 2 frames");
@@ -107,6 +114,7 @@ TEST(CliEstimate, FolderWithFramesOfDifferentSizes) {
 }
 
 TEST(CliEstimate, UnwritableOutputFailsBeforeCompute) {
+  SS_REQUIRE_VIDEO();
   const std::string v = (scratch() / "ok.avi").string();
   write_video(v, 3, 64, 48);
   // A parent that does not exist, and a parent that is a file.
@@ -122,6 +130,7 @@ TEST(CliEstimate, UnwritableOutputFailsBeforeCompute) {
 }
 
 TEST(CliEstimate, BadOptionsAreUsageErrors) {
+  SS_REQUIRE_VIDEO();
   const std::string v = (scratch() / "ok2.avi").string();
   write_video(v, 3, 64, 48);
   for (const std::string bad : {"--max-angle 95", "--border nope", "--border -3", "--border 4px"}) {
@@ -132,6 +141,7 @@ TEST(CliEstimate, BadOptionsAreUsageErrors) {
 }
 
 TEST(CliEstimate, StaticSceneGivesNoEstimate) {
+  SS_REQUIRE_VIDEO();
   std::string why;
   const std::string raft = test::official_raft_small_h5(&why);
   if (raft.empty()) GTEST_SKIP() << why;

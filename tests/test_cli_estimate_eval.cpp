@@ -1,5 +1,6 @@
 // `shutterscope eval` and `synth` through the built executable: bad input and
 // bad output give one line and their exit code; a tiny dataset runs end to end.
+#include "tests/video_support.h"
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -73,6 +74,7 @@ TEST(CliEval, SynthBadArgumentsAndUnwritableOutput) {
 }
 
 TEST(CliEval, TinyDatasetWithTheBlurOracleGivesTheTable) {
+  SS_REQUIRE_VIDEO();  // one of its clips is an .mkv
   // The oracle gives exact blur, and the random-weight RAFT some flow: this
   // checks the plumbing (discovery, grid, CSV, cache), not accuracy.
   const fs::path d = dir("tiny");

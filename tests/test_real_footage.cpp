@@ -14,6 +14,7 @@
 // Measured on the shipped weights: 0.350 (scaled and cropped), 0.355
 // (300 kbit/s). Not in the set because it fails: at 150 kbit/s the blur
 // reads short (0.307, interval 0.277-0.345, truth 0.36; docs/RESULTS.md).
+#include "tests/video_support.h"
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -95,6 +96,7 @@ TEST_F(RealFootage, ScaledAndCroppedKeepsAlpha) {
 }
 
 TEST_F(RealFootage, LowBitrateH264KeepsAlpha) {
+  SS_REQUIRE_VIDEO();
   const std::string base = synth("base", 22, 6);
   const std::string mp4 = (dir_ / "low.mp4").string();
   ffmpeg("-framerate 15 -i " + base + "/frame_%05d.png -c:v libx264 -b:v 300k -pix_fmt yuv420p " + mp4);

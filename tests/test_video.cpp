@@ -1,4 +1,6 @@
 // Frame input: generated videos and image folders, pair selection, failures.
+#include "tests/video_support.h"
+#if SS_TESTS_HAVE_VIDEO  // the whole file reads video files
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -201,3 +203,4 @@ TEST(Video, MissingAndNonVideoInputs) {
   fs::create_directories(empty);
   EXPECT_EQ(kind_of([&] { FrameSource::open(empty.string()); }, &msg), ErrorKind::BadInput);
 }
+#endif  // SS_TESTS_HAVE_VIDEO

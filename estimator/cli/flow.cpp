@@ -1,6 +1,7 @@
 // `shutterscope flow IMG1 IMG2 -o OUT.flo`: dense RAFT optical flow between
 // two images, as Middlebury .flo and optionally a colour-wheel PNG.
 #include <omp.h>
+#include <sys/resource.h>
 
 #include <chrono>
 #include <cmath>
@@ -43,6 +44,17 @@ void run_flow(FlowArgs& a) {
   const std::string weights =
       a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
   auto model = models::load_flow_model(weights, opt);
+  if (a.common.profile) {
+    // What the process spent before the network (dynamic linking, option
+    // parsing, image decoding, weight loading), as CPU time since exec: wall
+    // time on a shared machine says more about its neighbours (BENCHMARKS.md,
+    // "Start-up").
+    rusage ru{};
+    getrusage(RUSAGE_SELF, &ru);
+    const double ms = (ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) * 1e3 + (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e3;
+    std::fprintf(stderr, "start-up: %.1f ms CPU before the network (since exec; peak RSS %ld MiB)\n", ms,
+                 ru.ru_maxrss / 1024);
+  }
 
   const auto t0 = std::chrono::steady_clock::now();
   const nn::Tensor flow = model->flow(im1, im2);  // (2, H, W)

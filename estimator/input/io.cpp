@@ -7,29 +7,41 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include <opencv2/core.hpp>
 
 #include "core/error.h"
+#include "estimator/input/image_codec.h"
+#include "estimator/input/media.h"
 
 namespace ss::io {
 
 ss::RgbImage load_rgb(const std::string& path) {
   if (!std::filesystem::exists(path)) throw Error(ErrorKind::InputMissing, "no such file: " + path);
   if (std::filesystem::is_directory(path)) throw Error(ErrorKind::BadInput, "expected an image, got a directory: " + path);
-  cv::Mat bgr;
-  try {
-    bgr = cv::imread(path, cv::IMREAD_COLOR);
-  } catch (const cv::Exception&) {
-  }
-  if (bgr.empty()) throw Error(ErrorKind::BadInput, "cannot decode image (unsupported or corrupt): " + path);
+  BgrPixels px;
+  bool ok = decode_builtin(path, px) == CodecResult::Ok;
+  if (!ok) ok = media::image_module().imread(path, px);  // any other format, or a variant ours leaves to OpenCV
+  if (!ok) throw Error(ErrorKind::BadInput, "cannot decode image (unsupported or corrupt): " + path);
   ss::RgbImage img;
-  img.width = bgr.cols;
-  img.height = bgr.rows;
-  img.rgb.resize(size_t(img.width) * img.height * 3);
-  cv::Mat rgb(img.height, img.width, CV_8UC3, img.rgb.data());
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  img.width = px.width;
+  img.height = px.height;
+  img.rgb = std::move(px.bgr);
+  for (size_t i = 0; i + 2 < img.rgb.size(); i += 3) std::swap(img.rgb[i], img.rgb[i + 2]);
   return img;
+}
+
+bool write_image_file(const ss::RgbImage& img, const std::string& path) {
+  std::vector<uint8_t> bgr(img.rgb);
+  for (size_t i = 0; i + 2 < bgr.size(); i += 3) std::swap(bgr[i], bgr[i + 2]);
+  switch (encode_builtin(path, bgr.data(), img.width, img.height)) {
+    case CodecResult::Ok:
+      return true;
+    case CodecResult::Corrupt:
+      return false;
+    case CodecResult::NotHandled:
+      break;
+  }
+  return media::image_module().imwrite(path, bgr.data(), img.width, img.height);
 }
 
 cv::Mat mat_from_rgb(const ss::RgbImage& img) {
@@ -101,15 +113,7 @@ void write_json(const std::string& path, const nlohmann::json& j) {
 
 void save_rgb(const ss::RgbImage& img, const std::string& path) {
   write_atomically(path, [&](const std::string& tmp) {
-    cv::Mat rgb(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data()));
-    cv::Mat bgr;
-    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-    bool ok = false;
-    try {
-      ok = cv::imwrite(tmp, bgr);
-    } catch (const cv::Exception&) {
-    }
-    if (!ok) throw Error(ErrorKind::OutputFailed, "cannot write image " + path);
+    if (!write_image_file(img, tmp)) throw Error(ErrorKind::OutputFailed, "cannot write image " + path);
   });
 }
 

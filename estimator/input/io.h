@@ -13,11 +13,18 @@ class Mat;
 
 namespace ss::io {
 
-// Reads an image as 8-bit RGB. Throws Error(InputMissing) if the file is
-// absent, Error(BadInput) if it is not a decodable image.
+// Reads an image as 8-bit RGB: the pixels cv::imread(IMREAD_COLOR) gives.
+// PNG and binary PPM/PGM are decoded without OpenCV's imgcodecs
+// (image_codec.h); other formats load it (media.h). Throws
+// Error(InputMissing) if the file is absent, Error(BadInput) if it is not a
+// decodable image.
 ss::RgbImage load_rgb(const std::string& path);
-// Writes an RGB image (PNG by extension) atomically.
+// Writes an RGB image atomically, in the format of the extension (.png and
+// .ppm without imgcodecs, the same bytes cv::imwrite writes).
 void save_rgb(const ss::RgbImage& img, const std::string& path);
+// The same, written in place (for a file inside a temporary folder).
+// Returns false when the image cannot be written.
+bool write_image_file(const ss::RgbImage& img, const std::string& path);
 
 // An RgbImage as an 8-bit 3-channel Mat (a copy) and back. Both keep the
 // channels in RGB order: the drawing code works in RGB throughout.

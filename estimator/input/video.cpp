@@ -4,35 +4,16 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <opencv2/core/utils/logger.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
-#include <opencv2/videoio/registry.hpp>
 
 #include "core/error.h"
+#include "estimator/input/io.h"
+#include "estimator/input/media.h"
 
 namespace ss::est {
 
 namespace fs = std::filesystem;
 
 namespace {
-
-void bgr_to_rgb(const cv::Mat& bgr, ss::RgbImage& out) {
-  out.width = bgr.cols;
-  out.height = bgr.rows;
-  out.rgb.resize(size_t(out.width) * out.height * 3);
-  cv::Mat rgb(out.height, out.width, CV_8UC3, out.rgb.data());
-  if (bgr.type() == CV_8UC3) {
-    cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  } else if (bgr.type() == CV_8UC1) {
-    cv::cvtColor(bgr, rgb, cv::COLOR_GRAY2RGB);
-  } else if (bgr.type() == CV_8UC4) {
-    cv::cvtColor(bgr, rgb, cv::COLOR_BGRA2RGB);
-  } else {
-    throw Error(ErrorKind::BadInput, "unsupported frame pixel format (OpenCV type " + std::to_string(bgr.type()) + ")");
-  }
-}
 
 bool is_image_ext(std::string e) {
   std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
@@ -46,19 +27,18 @@ class FolderSource : public FrameSource {
  public:
   explicit FolderSource(const std::string& dir) : dir_(dir), files_(list_image_files(dir)) {
     if (files_.empty()) throw Error(ErrorKind::BadInput, "no image files in folder: " + dir);
-    cv::Mat first = decode(files_[0]);
-    w_ = first.cols;
-    h_ = first.rows;
+    const ss::RgbImage first = io::load_rgb(files_[0]);
+    w_ = first.width;
+    h_ = first.height;
   }
   bool read(ss::RgbImage& out) override {
     if (pos_ >= int64_t(files_.size())) return false;
     const std::string& f = files_[size_t(pos_)];
-    cv::Mat m = decode(f);
-    if (m.cols != w_ || m.rows != h_)
-      throw Error(ErrorKind::BadInput, "frame size differs: " + f + " is " + std::to_string(m.cols) + "x" +
-                                           std::to_string(m.rows) + ", " + files_[0] + " is " + std::to_string(w_) +
+    out = io::load_rgb(f);
+    if (out.width != w_ || out.height != h_)
+      throw Error(ErrorKind::BadInput, "frame size differs: " + f + " is " + std::to_string(out.width) + "x" +
+                                           std::to_string(out.height) + ", " + files_[0] + " is " + std::to_string(w_) +
                                            "x" + std::to_string(h_));
-    bgr_to_rgb(m, out);
     ++pos_;
     return true;
   }
@@ -74,156 +54,9 @@ class FolderSource : public FrameSource {
   std::string description() const override { return "image folder (" + std::to_string(files_.size()) + " images)"; }
 
  private:
-  static cv::Mat decode(const std::string& f) {
-    cv::Mat m;
-    try {
-      m = cv::imread(f, cv::IMREAD_COLOR);
-    } catch (const cv::Exception&) {
-    }
-    if (m.empty()) throw Error(ErrorKind::BadInput, "cannot decode image: " + f);
-    return m;
-  }
   std::string dir_;
   std::vector<std::string> files_;
   int w_ = 0, h_ = 0;
-};
-
-class VideoSource : public FrameSource {
- public:
-  explicit VideoSource(const std::string& path) : path_(path) {
-    // OpenCV's default choice first (what a user's other tools see), then every
-    // stream backend by name as fallbacks for files that stop early.
-    backends_.push_back(cv::CAP_ANY);
-    for (int b : {int(cv::CAP_FFMPEG), int(cv::CAP_GSTREAMER)})
-      if (cv::videoio_registry::hasBackend(cv::VideoCaptureAPIs(b))) backends_.push_back(b);
-    if (!open_backend(0))
-      throw Error(ErrorKind::BadInput, "not a readable video or image folder: " + path);
-    cv::Mat probe;
-    if (!cap_.read(probe) || probe.empty())
-      throw Error(ErrorKind::BadInput, "no decodable frame in video: " + path);
-    w_ = probe.cols;
-    h_ = probe.rows;
-    pending_ = probe;
-    const double n = cap_.get(cv::CAP_PROP_FRAME_COUNT);
-    announced_ = (std::isfinite(n) && n > 0 && n < 1e9) ? int64_t(std::llround(n)) : -1;
-    const double f = cap_.get(cv::CAP_PROP_FPS);
-    if (std::isfinite(f) && f > 0.5 && f < 10000) fps_ = f;
-  }
-
-  bool read(ss::RgbImage& out) override {
-    cv::Mat m;
-    if (!next_mat(m, true)) return false;
-    bgr_to_rgb(m, out);
-    return true;
-  }
-  bool skip() override {
-    cv::Mat m;
-    return next_mat(m, false);
-  }
-  std::optional<double> fps() const override { return fps_; }
-  int64_t announced_frames() const override { return announced_; }
-  int width() const override { return w_; }
-  int height() const override { return h_; }
-  std::string description() const override { return "video (" + backend_name_ + ")"; }
-
- private:
-  bool open_backend(size_t i) {
-    // A backend that cannot handle the file logs its own failure on stderr;
-    // ours is the one message the user should see.
-    const auto level = cv::utils::logging::getLogLevel();
-    cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
-    bool ok = false;
-    try {
-      cap_.release();
-      ok = cap_.open(path_, backends_[i]) && cap_.isOpened();
-    } catch (const cv::Exception&) {
-      ok = false;
-    }
-    cv::utils::logging::setLogLevel(level);
-    if (!ok) return false;
-    backend_index_ = i;
-    backend_name_ = cap_.getBackendName();
-    return true;
-  }
-
-  // Container frame counts are estimates (duration x fps); a shortfall of a
-  // couple of frames at the end is normal and not worth a retry.
-  bool ended_early() const {
-    if (announced_ <= 0) return false;
-    const int64_t slack = std::max<int64_t>(2, announced_ / 100);
-    return pos_ + slack < announced_;
-  }
-
-  bool next_mat(cv::Mat& m, bool decode) {
-    if (!pending_.empty()) {
-      m = pending_;
-      pending_.release();
-      ++pos_;
-      return true;
-    }
-    for (;;) {
-      bool ok = false;
-      try {
-        ok = decode ? (cap_.read(m) && !m.empty()) : cap_.grab();
-      } catch (const cv::Exception&) {
-        ok = false;
-      }
-      if (ok) {
-        if (decode && (m.cols != w_ || m.rows != h_))
-          throw Error(ErrorKind::BadInput, "video frame " + std::to_string(pos_) + " changes size: " + path_);
-        ++pos_;
-        failed_reads_ = 0;
-        return true;
-      }
-      if (!ended_early()) return false;
-      // OpenCV's FFmpeg reader gives up on a frame after a fixed number of
-      // packets of other streams: camera files (GoPro: audio, timecode, GPMF
-      // telemetry, fdsc; measured on the HERO5 Karma and MAX samples) fail
-      // one read at frame 28-29 and then decode every remaining frame. So
-      // the same reader is asked again before it is declared stopped.
-      if (++failed_reads_ <= kReadRetries) continue;
-      failed_reads_ = 0;
-      if (!reopen_further()) {
-        std::string tried;
-        for (const auto& n : tried_) tried += (tried.empty() ? "" : ", ") + n;
-        throw Error(ErrorKind::BadInput, "decoding stopped early: " + std::to_string(pos_) + " of " +
-                                             std::to_string(announced_) + " announced frames decoded from " + path_ +
-                                             " (backends tried: " + tried + ")");
-      }
-    }
-  }
-
-  // Tries the remaining backends; a backend qualifies when it can skip the
-  // frames already delivered and has at least one more.
-  bool reopen_further() {
-    if (tried_.empty()) tried_.push_back(backend_name_);
-    for (size_t next = backend_index_ + 1; next < backends_.size(); ++next) {
-      if (!open_backend(next)) continue;
-      // CAP_ANY usually resolves to FFMPEG: the same backend again cannot help.
-      if (std::find(tried_.begin(), tried_.end(), backend_name_) != tried_.end()) continue;
-      tried_.push_back(backend_name_);
-      int64_t k = 0;
-      try {
-        while (k < pos_ && cap_.grab()) ++k;
-      } catch (const cv::Exception&) {
-      }
-      if (k == pos_) return true;
-    }
-    return false;
-  }
-
-  std::string path_;
-  cv::VideoCapture cap_;
-  std::vector<int> backends_;
-  size_t backend_index_ = 0;
-  std::string backend_name_;
-  std::vector<std::string> tried_;
-  static constexpr int kReadRetries = 8;  // consecutive failed reads before the reader counts as stopped
-  int failed_reads_ = 0;
-  cv::Mat pending_;  // the probe frame, delivered first
-  int w_ = 0, h_ = 0;
-  int64_t announced_ = -1;
-  std::optional<double> fps_;
 };
 
 }  // namespace
@@ -248,10 +81,7 @@ std::unique_ptr<FrameSource> FrameSource::open(const std::string& path) {
   FILE* f = std::fopen(path.c_str(), "rb");
   if (!f) throw Error(ErrorKind::InputMissing, "cannot open " + path);
   std::fclose(f);
-  // FFmpeg's own log lines ("moov atom not found") would precede our one-line
-  // error; a user who wants them sets OPENCV_FFMPEG_LOGLEVEL, which wins.
-  setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0);
-  return std::make_unique<VideoSource>(path);
+  return media::video_module().open(path);  // OpenCV's videoio, loaded now (media.h)
 }
 
 PairReader::PairReader(FrameSource& src, PairSelection sel) : src_(src), sel_(sel) {

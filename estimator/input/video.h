@@ -1,4 +1,5 @@
-// Frame input for the estimator: a video file (OpenCV VideoCapture) or a folder
+// Frame input for the estimator: a video file (OpenCV VideoCapture, in the
+// video module that estimator/input/media.h loads on first use) or a folder
 // of images, delivered as 8-bit RGB in order.
 //
 // Video files are checked against the frame count the container announces.

@@ -6,14 +6,13 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 #include <optional>
 #include <random>
 
 #include "core/error.h"
 #include "estimator/input/io.h"
+#include "estimator/input/media.h"
 
 namespace ss::est {
 
@@ -565,13 +564,6 @@ std::string lower_ext(const std::string& p) {
   return e;
 }
 
-cv::Mat to_bgr(const ss::RgbImage& f) {
-  cv::Mat rgb(f.height, f.width, CV_8UC3, const_cast<uint8_t*>(f.rgb.data()));
-  cv::Mat bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  return bgr;
-}
-
 }  // namespace
 
 void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
@@ -580,28 +572,9 @@ void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& t
   const std::string ext = lower_ext(out);
   std::error_code ec;
   if (ext == ".avi" || ext == ".mkv" || ext == ".mp4") {
-    // .mp4: H.264 (libx264, what cameras write), else MPEG-4 part 2 where this
-    // OpenCV/FFmpeg build has no H.264 encoder; .avi/.mkv: lossless FFV1.
-    std::vector<int> fourccs;
-    if (ext == ".mp4")
-      fourccs = {cv::VideoWriter::fourcc('a', 'v', 'c', '1'), cv::VideoWriter::fourcc('m', 'p', '4', 'v')};
-    else
-      fourccs = {cv::VideoWriter::fourcc('F', 'F', 'V', '1')};
-    io::write_atomically(out, [&](const std::string& tmp) {
-      cv::VideoWriter w;
-      for (const int fourcc : fourccs) {
-        try {
-          w.open(tmp, cv::CAP_FFMPEG, fourcc, fps, cv::Size(frames[0].width, frames[0].height));
-        } catch (const cv::Exception&) {
-        }
-        if (w.isOpened()) break;
-      }
-      if (!w.isOpened()) throw Error(ErrorKind::OutputFailed, "cannot open a video writer for " + out);
-      for (const auto& f : frames) w.write(to_bgr(f));
-      w.release();
-      if (!fs::exists(tmp, ec) || fs::file_size(tmp, ec) == 0)
-        throw Error(ErrorKind::OutputFailed, "video writer produced nothing for " + out);
-    });
+    // OpenCV's videoio, loaded now (estimator/input/media.h).
+    const auto& video = media::video_module();
+    io::write_atomically(out, [&](const std::string& tmp) { video.write(tmp, ext, frames, fps, out); });
     io::write_json((fs::path(out).parent_path() / fs::path(out).stem()).string() + ".json", truth);
     return;
   }
@@ -621,12 +594,7 @@ void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& t
     char name[32];
     for (size_t i = 0; i < frames.size(); ++i) {
       std::snprintf(name, sizeof name, "frame_%05zu.png", i);
-      bool ok = false;
-      try {
-        ok = cv::imwrite((tmp / name).string(), to_bgr(frames[i]));
-      } catch (const cv::Exception&) {
-      }
-      if (!ok) throw Error(ErrorKind::OutputFailed, "cannot write frame " + std::string(name) + " into " + out);
+      if (!io::write_image_file(frames[i], (tmp / name).string())) throw Error(ErrorKind::OutputFailed, "cannot write frame " + std::string(name) + " into " + out);
     }
     io::write_json((tmp / "ground_truth.json").string(), truth);
     fs::remove_all(target, ec);
