@@ -38,6 +38,11 @@ set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
 
 find_package(OpenMP REQUIRED)
+if(SHUTTERSCOPE_STATIC)
+  # FindOpenMP names libgomp.so by its path; the archive instead.
+  find_library(SS_GOMP_A libgomp.a HINTS ${CMAKE_CXX_IMPLICIT_LINK_DIRECTORIES} REQUIRED)
+  set_property(TARGET OpenMP::OpenMP_CXX PROPERTY INTERFACE_LINK_LIBRARIES ${SS_GOMP_A} pthread ${CMAKE_DL_LIBS})
+endif()
 
 # Kernel ISA copies: every kernels/*_isa.cpp is compiled once per ISA into an
 # object library with that ISA's flags and -DSS_KERNEL_ISA_<ISA>
@@ -238,11 +243,6 @@ target_link_libraries(shutterscope PRIVATE ss_estimator ss_media CLI11::CLI11)
 if(SHUTTERSCOPE_STATIC)
   # glibc stays shared (dlopen, NSS, and Debian has no static libtbb/libGLX).
   target_link_options(shutterscope PRIVATE -static-libstdc++ -static-libgcc)
-  # -fopenmp makes the driver add -lgomp (the .so) at the end; the archive
-  # goes last on the line before it (CMAKE_CXX_STANDARD_LIBRARIES), so it
-  # resolves every GOMP_ symbol and --as-needed drops the .so.
-  find_library(SS_GOMP_A libgomp.a HINTS ${CMAKE_CXX_IMPLICIT_LINK_DIRECTORIES} REQUIRED)
-  set(CMAKE_CXX_STANDARD_LIBRARIES "${CMAKE_CXX_STANDARD_LIBRARIES} ${SS_GOMP_A} -lpthread")
   target_link_options(shutterscope PRIVATE -Wl,--as-needed)
 endif()
 install(TARGETS shutterscope RUNTIME DESTINATION bin)

@@ -9,11 +9,11 @@ cd "$(dirname "$0")/.."
 # torch + torchvision (PyTorch reference), numpy + h5py (converters, fixtures);
 # python3-opencv renders the blur net's synthetic training and evaluation data
 # (weights-tools/blurnet/synth.py, offline tooling, not the product).
-PKGS=(build-essential cmake pkg-config libopencv-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libeigen3-dev
+PKGS=(build-essential cmake pkg-config libopencv-dev libpng-dev libhdf5-dev nlohmann-json3-dev libcli11-dev libeigen3-dev
       libgtest-dev libbenchmark-dev libomp-dev
       python3 python3-numpy python3-h5py python3-torch python3-torchvision python3-protobuf python3-skimage python3-opencv
       opencv-doc ffmpeg
-      g++-aarch64-linux-gnu qemu-user googletest  # the NEON kernels' tests, run under emulation (README)
+      g++-aarch64-linux-gnu qemu-user googletest  # the aarch64 suite, run under emulation (README)
       clang llvm)  # KernelsCompileForAarch64: the NEON copy compiled by clang++ and disassembled by llvm-objdump
 missing=()
 for p in "${PKGS[@]}"; do
@@ -31,5 +31,10 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 BUILD_DIR=${SHUTTERSCOPE_BUILD_DIR:-build}
+# Debian's arm64 HDF5/libaec/zlib packages, unpacked (not installed) for the
+# emulated aarch64 suite (scripts/aarch64_sysroot.sh; adds the arm64 dpkg
+# architecture once). Where that cannot be done the suite runs the kernel
+# tests only and says so.
+bash scripts/aarch64_sysroot.sh "$BUILD_DIR/aarch64-sysroot" || echo "setup: no arm64 sysroot (the emulated suite will run the kernel tests only)" >&2
 cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release >/dev/null
 cmake --build "$BUILD_DIR" -j"$(nproc)"

@@ -1,13 +1,22 @@
 #!/usr/bin/env bash
-# Runs the kernel tests on AArch64, under user-mode emulation: the NEON copy of
-# every optimized kernel (and the scalar copy) against its scalar reference.
+# Runs the unit and golden tests of the layers below the estimator on
+# AArch64, under user-mode emulation: the NEON copy of every optimized kernel
+# (and the scalar copy) against its scalar reference, and nn/ and models/
+# (layers, weight files, RAFT-small/large and the blur nets against their
+# PyTorch golden fixtures in tests/data) on the NEON path.
 # It cross-compiles, with Debian's aarch64-linux-gnu-g++, exactly what CMake
 # builds on an aarch64 host for the kernels (kernels/*_isa.cpp once as the
 # NEON copy and once as the scalar copy, the baseline sources with both
-# declared built), GoogleTest from /usr/src/googletest, and the kernel test
-# files that need nothing but the kernels; links them statically and runs the
-# result with qemu-aarch64. Emulated timings mean nothing: this is for
-# correctness only.
+# declared built), nn/ and models/, GoogleTest from /usr/src/googletest, and
+# the test files that need nothing above models/; links them statically
+# (HDF5 from Debian's arm64 packages, unpacked by scripts/aarch64_sysroot.sh)
+# and runs the result with qemu-aarch64. Emulated timings mean nothing: this
+# is for correctness only.
+# Left out, and why: the estimator and CLI tests need OpenCV for arm64, whose
+# imgcodecs drags GDAL & co. (hundreds of arm64 packages); the kernels, the
+# networks and their golden checks are where the architecture matters.
+# Without the arm64 HDF5 (no root, offline) only the kernel tests run, as
+# before, and the script says so.
 #   usage: scripts/test_aarch64_qemu.sh [OUT_DIR] [-- GTEST_ARGS...]
 #   needs: g++-aarch64-linux-gnu, qemu-user, googletest (Debian packages);
 #   exits 77 (ctest: skipped) when one is missing.
@@ -28,7 +37,7 @@ jobs=()
 compile() {  # compile SRC OBJ EXTRA_FLAGS...: only when the object is older than the source
   local src="$1" obj="$2"
   shift 2
-  if [[ ! -f "$obj" || "$src" -nt "$obj" ]] || find "$root/kernels" "$root/nn" "$root/tests" -name '*.h' -newer "$obj" | grep -q .; then
+  if [[ ! -f "$obj" || "$src" -nt "$obj" ]] || find "$root/core" "$root/kernels" "$root/nn" "$root/models" "$root/tests" -name '*.h' -newer "$obj" | grep -q .; then
     "$cxx" "${flags[@]}" "$@" -c "$src" -o "$obj" &
     jobs+=($!)
   fi
@@ -45,6 +54,22 @@ for src in "$root"/kernels/*.cpp; do
   fi
 done
 tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kernels test_kernels_gemm test_kernels_contracts)
+# nn/ and models/ with their tests, when the arm64 HDF5 can be had.
+sysroot="${SS_AARCH64_SYSROOT:-$out/sysroot}"
+hdf5_inc="$sysroot/usr/include/hdf5/serial"
+links=()
+if bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" && [[ -f "$hdf5_inc/hdf5.h" ]]; then
+  flags+=(-isystem "$hdf5_inc" -DSS_SOURCE_DIR="\"$root\"" -DSS_BUILD_DIR="\"$out\"" -DSS_CLI_PATH="\"/nonexistent\"")
+  for src in "$root"/nn/*.cpp "$root"/models/*.cpp "$root"/tests/test_env.cpp "$root"/tests/golden.cpp; do
+    rel="${src#"$root"/}"
+    compile "$src" "$out/obj/${rel//\//_}.o"
+  done
+  tests+=(test_nn_core test_heap test_raft_layers test_raft_golden test_blur_net test_model_registry test_kernels_isa)
+  lib="$sysroot/usr/lib/aarch64-linux-gnu"
+  links=("$lib/libhdf5_serial.a" "$lib/libsz.a" "$lib/libaec.a" "$lib/libz.a" -ldl)
+else
+  echo "test_aarch64_qemu: no arm64 HDF5: only the kernel tests are built (nn/, models/ and the golden tests left out)" >&2
+fi
 # The Eigen references are headers only, for any target: the NEON copy is checked against them too.
 eigen_inc=/usr/include/eigen3
 if [[ -f "$eigen_inc/Eigen/Core" ]]; then
@@ -56,7 +81,7 @@ for t in "${tests[@]}"; do compile "$root/tests/$t.cpp" "$out/obj/$t.o" -isystem
 compile "$gtest_src/src/gtest-all.cc" "$out/obj/gtest-all.o" -isystem "$gtest_src/include" -I"$gtest_src" -w
 compile "$gtest_src/src/gtest_main.cc" "$out/obj/gtest_main.o" -isystem "$gtest_src/include" -w
 for j in "${jobs[@]}"; do wait "$j"; done
-"$cxx" -static -fopenmp "${objs[@]}" -o "$out/ss_kernel_tests_aarch64" -lpthread
+"$cxx" -static -fopenmp "${objs[@]}" -o "$out/ss_kernel_tests_aarch64" "${links[@]}" -lpthread
 echo "test_aarch64_qemu: built $out/ss_kernel_tests_aarch64 ($(file -b "$out/ss_kernel_tests_aarch64" | cut -d, -f1-2))"
 # The NEON copy must be what runs: the ISA-parameterised tests name it, and a
 # skipped NEON case would mean the emulated CPU lacks Advanced SIMD.

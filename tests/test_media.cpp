@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #if SS_TESTS_HAVE_VIDEO
 #include <opencv2/videoio.hpp>
 #endif

@@ -98,7 +98,7 @@ const VideoModuleApi& video_module() {
   return *api;
 #else
   throw Error(ErrorKind::Unsupported,
-              "built without video support (SHUTTERSCOPE_VIDEO=OFF): give a folder of PNG or PPM frames instead");
+              "built without video support (SHUTTERSCOPE_VIDEO=OFF or SHUTTERSCOPE_STATIC=ON): give a folder of PNG or PPM frames instead");
 #endif
 }
 
