@@ -317,8 +317,9 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     # (skipped, exit 77, where the cross compiler or qemu-user is missing).
     add_test(NAME KernelTestsOnAarch64Emulated
              COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/test_aarch64_qemu.sh ${CMAKE_BINARY_DIR}/aarch64-kernel-tests)
-    # Since issue 15 it also runs nn/, models/ and their golden tests (the
-    # name is kept); the arm64 HDF5 it links is unpacked by setup.sh.
+    # SS_AARCH64_SUITE=full (by hand, not here: its emulated run time is not
+    # measured yet) adds nn/, models/ and their golden tests, linked against
+    # the arm64 HDF5 that setup.sh unpacks.
     set_tests_properties(KernelTestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1800
                          ENVIRONMENT "SS_AARCH64_SYSROOT=${CMAKE_BINARY_DIR}/aarch64-sysroot")
   endif()

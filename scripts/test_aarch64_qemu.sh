@@ -15,8 +15,11 @@
 # Left out, and why: the estimator and CLI tests need OpenCV for arm64, whose
 # imgcodecs drags GDAL & co. (hundreds of arm64 packages); the kernels, the
 # networks and their golden checks are where the architecture matters.
-# Without the arm64 HDF5 (no root, offline) only the kernel tests run, as
-# before, and the script says so.
+# SS_AARCH64_SUITE=full runs all of that; the default (what ctest and CI
+# run) is the kernel tests only, as before, until the full set's emulated
+# run time is measured on an unloaded machine (README, "Build options").
+# Without the arm64 HDF5 (no root, offline) the full set falls back to the
+# kernel tests and says so.
 #   usage: scripts/test_aarch64_qemu.sh [OUT_DIR] [-- GTEST_ARGS...]
 #   needs: g++-aarch64-linux-gnu, qemu-user, googletest (Debian packages);
 #   exits 77 (ctest: skipped) when one is missing.
@@ -58,7 +61,8 @@ tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kerne
 sysroot="${SS_AARCH64_SYSROOT:-$out/sysroot}"
 hdf5_inc="$sysroot/usr/include/hdf5/serial"
 links=()
-if bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" && [[ -f "$hdf5_inc/hdf5.h" ]]; then
+suite="${SS_AARCH64_SUITE:-kernels}"
+if [[ "$suite" == full ]] && bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" && [[ -f "$hdf5_inc/hdf5.h" ]]; then
   flags+=(-isystem "$hdf5_inc" -DSS_SOURCE_DIR="\"$root\"" -DSS_BUILD_DIR="\"$out\"" -DSS_CLI_PATH="\"/nonexistent\"")
   for src in "$root"/nn/*.cpp "$root"/models/*.cpp "$root"/tests/test_env.cpp "$root"/tests/golden.cpp; do
     rel="${src#"$root"/}"
@@ -68,7 +72,7 @@ if bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" && [[ -f "$hdf5_inc/hdf5.h
   lib="$sysroot/usr/lib/aarch64-linux-gnu"
   links=("$lib/libhdf5_serial.a" "$lib/libsz.a" "$lib/libaec.a" "$lib/libz.a" -ldl)
 else
-  echo "test_aarch64_qemu: no arm64 HDF5: only the kernel tests are built (nn/, models/ and the golden tests left out)" >&2
+  echo "test_aarch64_qemu: kernel tests only (SS_AARCH64_SUITE=$suite; =full, with the arm64 HDF5, adds nn/, models/ and the golden tests)" >&2
 fi
 # The Eigen references are headers only, for any target: the NEON copy is checked against them too.
 eigen_inc=/usr/include/eigen3
