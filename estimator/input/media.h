@@ -3,7 +3,7 @@
 // Debian's libopencv_imgcodecs.so and libopencv_videoio.so pull in about 220
 // shared libraries (GDAL, GDCM, OpenEXR, GStreamer, libavcodec, ...); linked
 // into the executable they cost every run, `--version` included, about
-// 0.25 s of dynamic linking (BENCHMARKS.md, "Start-up"). So the executable
+// 0.3 s CPU of dynamic linking (BENCHMARKS.md, "Start-up"). So the executable
 // links only opencv_core and opencv_imgproc, reads and writes PNG and binary
 // PPM/PGM itself (image_codec.h), and reaches the rest of OpenCV through two
 // small shared modules it dlopen()s on first use:
