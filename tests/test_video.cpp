@@ -1,4 +1,6 @@
 // Frame input: generated videos and image folders, pair selection, failures.
+#include "tests/video_support.h"
+#if SS_TESTS_HAVE_VIDEO  // the whole file reads video files
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -385,3 +387,4 @@ TEST(Video, TenBitHevcDecodes) {
   EXPECT_NEAR(*src->fps(), 24, 1e-6);
   EXPECT_EQ(read_all_checking_order(*src), 24);
 }
+#endif  // SS_TESTS_HAVE_VIDEO

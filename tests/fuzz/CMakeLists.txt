@@ -8,9 +8,10 @@
 #     once crashed) is replayed by CI with the normal compiler.
 set(SS_FUZZ_TARGETS weights flo frames cli)
 foreach(t IN LISTS SS_FUZZ_TARGETS)
-  set(libs ss_estimator)
+  # ss_media: the module loader every executable links after ss_estimator.
+  set(libs ss_estimator ss_media)
   if(t STREQUAL "cli")
-    set(libs ss_cli)
+    set(libs ss_cli ss_estimator ss_media)
   endif()
   if(SHUTTERSCOPE_FUZZ)
     add_executable(fuzz_${t} fuzz_${t}.cpp)
