@@ -23,7 +23,10 @@ if [ ! -f "$dir/CMakeCache.txt" ]; then
     -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g" -DCMAKE_C_FLAGS_RELWITHDEBINFO="-O1 -g" \
     -DSHUTTERSCOPE_FUZZ=ON -DSHUTTERSCOPE_BUILD_BENCH=OFF >/dev/null
 fi
-cmake --build "$dir" -j"$(nproc)" --target "${targets[@]/#/fuzz_}"
+# The frames target decodes non-PNG images through the OpenCV module
+# (estimator/input/media.h), which the build writes to its root.
+cmake --build "$dir" -j"$(nproc)" --target "${targets[@]/#/fuzz_}" shutterscope_imgcodecs
+export SHUTTERSCOPE_MODULE_DIR="$PWD/$dir"
 mkdir -p "$dir/artifacts"
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1}

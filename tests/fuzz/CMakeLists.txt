@@ -23,6 +23,8 @@ foreach(t IN LISTS SS_FUZZ_TARGETS)
     target_include_directories(replay_${t} PRIVATE ${CMAKE_SOURCE_DIR})
     target_link_libraries(replay_${t} PRIVATE ${libs})
     add_test(NAME FuzzCorpus.${t} COMMAND replay_${t} ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
-    set_tests_properties(FuzzCorpus.${t} PROPERTIES TIMEOUT 300)
+    # The OpenCV modules (estimator/input/media.h) are written to the build
+    # root, not beside these executables.
+    set_tests_properties(FuzzCorpus.${t} PROPERTIES TIMEOUT 300 ENVIRONMENT SHUTTERSCOPE_MODULE_DIR=${CMAKE_BINARY_DIR})
   endif()
 endforeach()
