@@ -71,6 +71,12 @@ void add_trace_model(io::TraceFile& t, const std::string& role, const std::strin
   t.attr(role + "weights_sha256", io::sha256_of_file(weights));
 }
 
+void add_trace_flow_settings(io::TraceFile& t, const FlowCliOptions& o) {
+  t.attr("iters", int64_t(o.iters));
+  t.attr("corr", o.corr);
+  t.attr("corr_budget_bytes", int64_t(o.to_flow_options().corr_budget_bytes));
+}
+
 models::FlowOptions FlowCliOptions::to_flow_options() const {
   models::FlowOptions f;
   f.iterations = iters;

@@ -61,5 +61,7 @@ void add_trace_options(CLI::App* cmd, TraceCliOptions& o, bool with_pairs);
 // main model, "blur_" for estimate's blur model, which add_trace_model adds).
 std::unique_ptr<io::TraceFile> start_trace(const TraceCliOptions& o, const std::string& command);
 void add_trace_model(io::TraceFile& t, const std::string& role, const std::string& model, const std::string& weights);
+// The RAFT settings a trace records: iters, corr, corr_budget_bytes.
+void add_trace_flow_settings(io::TraceFile& t, const FlowCliOptions& o);
 
 }  // namespace ss::cli

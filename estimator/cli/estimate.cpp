@@ -164,45 +164,41 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   // pair{k}/image1 and image2; the models trace nothing after them.
   std::unique_ptr<io::TraceFile> trace = start_trace(a.trace, what);
   nn::PrefixTrace flow_trace(trace.get()), blur_trace(trace.get());
-  est::BeforePair before_pair;
+  // A variable frame rate ends the measuring at the first pair that shows
+  // it, before its networks run: alpha would be a fraction of a different
+  // interval per pair.
+  est::FrameTimer timer;
   if (trace) {
     add_trace_model(*trace, "", out.flow_model->name(), flow_w);
     if (!blur.weights.empty()) add_trace_model(*trace, "blur_", blur_source->name(), blur.weights);
     trace->attr("input", a.input);
-    trace->attr("iters", int64_t(a.flow.iters));
-    trace->attr("corr", a.flow.corr);
-    trace->attr("corr_budget_bytes", int64_t(a.flow.to_flow_options().corr_budget_bytes));
+    add_trace_flow_settings(*trace, a.flow);
     trace->attr("blur", blur.kind);
     trace->attr("trace_pairs", int64_t(a.trace.pairs));
-    before_pair = [&](int64_t k, int64_t frame, const ss::RgbImage& f1, const ss::RgbImage& f2) {
-      const bool on = k < a.trace.pairs;
-      out.flow_model->set_trace(on ? &flow_trace : nullptr);
-      blur_source->set_trace(on ? &blur_trace : nullptr);
-      if (!on) return;
-      const std::string g = "pair" + std::to_string(k);
-      flow_trace.prefix = g + "/";
-      blur_trace.prefix = g + "/blur/";
-      trace->image(g + "/image1", f1);
-      trace->image(g + "/image2", f2);
-      trace->attr(g + "_frame", frame);
-      trace->attr("pairs_traced", k + 1);
-    };
   }
-  // A variable frame rate ends the measuring at the first pair that shows
-  // it: alpha would be a fraction of a different interval per pair.
-  struct VariableRate {};
-  est::FrameTimer timer;
-  try {
-    est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
-      nn::ScopedStage st("estimator");
-      timer.add(p.frame, p.interval_ms);
-      if (timer.variable()) throw VariableRate{};
-      clip.records.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
-      if (still_pairs) out.still.push_back(still_pair(p.flow));
-    }, before_pair);
-  } catch (const VariableRate&) {
-    progress.finish();
-  }
+  const est::BeforePair before_pair = [&](int64_t k, int64_t frame, std::optional<double> interval_ms,
+                                          const ss::RgbImage& f1, const ss::RgbImage& f2) {
+    timer.add(frame, interval_ms);
+    if (timer.variable()) return false;
+    if (!trace) return true;
+    const bool on = k < a.trace.pairs;
+    out.flow_model->set_trace(on ? &flow_trace : nullptr);
+    blur_source->set_trace(on ? &blur_trace : nullptr);
+    if (!on) return true;
+    const std::string g = "pair" + std::to_string(k);
+    flow_trace.prefix = g + "/";
+    blur_trace.prefix = g + "/blur/";
+    trace->image(g + "/image1", f1);
+    trace->image(g + "/image2", f2);
+    trace->attr(g + "_frame", frame);
+    trace->attr("pairs_traced", k + 1);
+    return true;
+  };
+  est::run_pairs(*src, a.sel, *out.flow_model, *blur_source, progress, [&](est::PairFields&& p) {
+    nn::ScopedStage st("estimator");
+    clip.records.push_back(est::estimate_frame(p.flow, p.blur, a.method, int(p.frame), p.evidence));
+    if (still_pairs) out.still.push_back(still_pair(p.flow));
+  }, before_pair);
   clip.timing = timer.summary();
   if (trace) {
     out.flow_model->set_trace(nullptr);

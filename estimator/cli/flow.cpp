@@ -64,9 +64,7 @@ void run_flow(FlowArgs& a) {
     add_trace_model(*trace, "", model->name(), weights);
     trace->attr("image1_path", a.img1);
     trace->attr("image2_path", a.img2);
-    trace->attr("iters", int64_t(opt.iterations));
-    trace->attr("corr", a.flow.corr);
-    trace->attr("corr_budget_bytes", int64_t(opt.corr_budget_bytes));
+    add_trace_flow_settings(*trace, a.flow);
     trace->image("image1", im1);
     trace->image("image2", im2);
     model->set_trace(trace.get());

@@ -38,20 +38,18 @@ void TraceFile::fail(const std::string& what) {
 }
 
 void TraceFile::record(const std::string& name, const nn::Tensor& t, const nn::TraceMeta& meta) {
-  const std::string& full = name;
   const std::vector<hsize_t> dims{hsize_t(t.c()), hsize_t(t.h()), hsize_t(t.w())};
-  if (!nn::h5::write_dataset(file_, full, dims, t.data())) fail("dataset " + full + " (a name traced twice?)");
-  nn::h5::Id d{H5Dopen2(file_, full.c_str(), H5P_DEFAULT), H5Dclose};
+  if (!nn::h5::write_dataset(file_, name, dims, t.data())) fail("dataset " + name + " (a name traced twice?)");
+  nn::h5::Id d{H5Dopen2(file_, name.c_str(), H5P_DEFAULT), H5Dclose};
   if (d.id < 0 || !nn::h5::write_attr(d.id, "index", index_) || !nn::h5::write_attr(d.id, "kernel", meta.kernel) ||
       !nn::h5::write_attr(d.id, "activation", std::string(meta.activation)))
-    fail("the attributes of " + full);
+    fail("the attributes of " + name);
   ++index_;
 }
 
 void TraceFile::image(const std::string& name, const RgbImage& img) {
-  const std::string& full = name;
-  if (!nn::h5::write_dataset(file_, full, {hsize_t(img.height), hsize_t(img.width), 3}, img.rgb.data()))
-    fail("dataset " + full);
+  if (!nn::h5::write_dataset(file_, name, {hsize_t(img.height), hsize_t(img.width), 3}, img.rgb.data()))
+    fail("dataset " + name);
 }
 
 void TraceFile::attr(const std::string& key, const std::string& value) {

@@ -104,10 +104,9 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
   ss::RgbImage a, b;
   int64_t j = 0;
   for (int64_t n = 0; reader.next(j, a, b); ++n) {
-    if (before_pair) before_pair(n, j, a, b);
+    if (before_pair && !before_pair(n, j, pair_interval_ms(src, j), a, b)) break;
     PairFields p;
     p.frame = j;
-    p.interval_ms = pair_interval_ms(src, j);
     p.flow = flow.flow(a, b);  // (2,H,W)
     BlurFields k = blur.blur(a, p.flow);
     p.blur = std::move(k.blur);  // (2,H,W)

@@ -22,7 +22,6 @@ struct PairFields {
   nn::Tensor flow;    // (2,H,W): RAFT F_i -> F_{i+1}
   nn::Tensor blur;    // (2,H,W): blur vectors of F_i (NaN where the source could not measure)
   BlurEvidence evidence;  // the source's per-frame evidence (probes == 0: none)
-  std::optional<double> interval_ms;  // F_i -> F_{i+1} from the container's timestamps; nullopt: none
 };
 
 struct BlurFields {
@@ -148,10 +147,14 @@ class Progress {
 std::unique_ptr<FrameSource> open_input(const std::string& path, InputInfo* info, const PairSelection& sel);
 
 // Flow and blur for every selected pair, handed to on_pair in input order.
-// before_pair, when given, is called with the pair's index in the selection
-// (0, 1, ...), F_i's frame index and the two frames before the networks run
-// on them (estimate's --trace turns the models' traces on and off there).
-using BeforePair = std::function<void(int64_t k, int64_t frame, const ss::RgbImage& a, const ss::RgbImage& b)>;
+// before_pair, when given, is called before the networks run on a pair, with
+// its index in the selection (0, 1, ...), F_i's frame index, the pair's
+// interval from the container's timestamps (nullopt: none) and the two
+// frames; returning false ends the run there, unmeasured. estimate stops at
+// the first pair that makes the frame rate variable, and turns the models'
+// --trace on and off there.
+using BeforePair = std::function<bool(int64_t k, int64_t frame, std::optional<double> interval_ms,
+                                      const ss::RgbImage& a, const ss::RgbImage& b)>;
 void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowModel& flow, BlurSource& blur,
                Progress& progress, const std::function<void(PairFields&&)>& on_pair,
                const BeforePair& before_pair = nullptr);
