@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "estimator/input/io.h"
 #include "estimator/input/video.h"
 
 namespace ss::est {
@@ -26,8 +27,7 @@ std::string alpha_label(double a) {
 }
 
 bool is_video_ext(const fs::path& p) {
-  std::string e = p.extension().string();
-  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  const std::string e = io::lower_extension(p.string());
   return e == ".avi" || e == ".mkv" || e == ".mp4" || e == ".mov";
 }
 

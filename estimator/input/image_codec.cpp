@@ -4,23 +4,15 @@
 #include <zlib.h>
 
 #include <algorithm>
-#include <cctype>
 #include <cstdio>
 #include <cstring>
 #include <memory>
 
+#include "estimator/input/io.h"
+
 namespace ss::io {
 
 namespace {
-
-std::string lower_ext(const std::string& path) {
-  const size_t dot = path.find_last_of('.');
-  const size_t slash = path.find_last_of('/');
-  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
-  std::string e = path.substr(dot);
-  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-  return e;
-}
 
 struct FileCloser {
   void operator()(FILE* f) const {
@@ -175,7 +167,7 @@ CodecResult encode_ppm(FILE* f, const uint8_t* bgr, int width, int height) {
 }  // namespace
 
 CodecResult decode_builtin(const std::string& path, BgrPixels& out) {
-  const std::string ext = lower_ext(path);
+  const std::string ext = lower_extension(path);
   const bool png = ext == ".png", pnm = ext == ".ppm" || ext == ".pgm" || ext == ".pnm";
   if (!png && !pnm) return CodecResult::NotHandled;
   File f(std::fopen(path.c_str(), "rb"));
@@ -192,7 +184,7 @@ CodecResult decode_builtin(const std::string& path, BgrPixels& out) {
 }
 
 CodecResult encode_builtin(const std::string& path, const uint8_t* bgr, int width, int height) {
-  const std::string ext = lower_ext(path);
+  const std::string ext = lower_extension(path);
   if (ext != ".png" && ext != ".ppm") return CodecResult::NotHandled;
   File f(std::fopen(path.c_str(), "wb"));
   if (!f) return CodecResult::Corrupt;

@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -83,6 +84,12 @@ void check_output_folder(const std::string& path) {
   }
   if (!fs::is_directory(path)) throw Error(ErrorKind::OutputFailed, "output folder path exists and is not a folder: " + path);
   if (access(path.c_str(), W_OK) != 0) throw Error(ErrorKind::OutputFailed, "output folder is not writable: " + path);
+}
+
+std::string lower_extension(const std::string& path) {
+  std::string e = std::filesystem::path(path).extension().string();
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e;
 }
 
 std::string temp_path_for(const std::string& path) {

@@ -38,6 +38,9 @@ ss::RgbImage rgb_from_mat(const cv::Mat& m /* CV_8UC3 */);
 void check_output_file(const std::string& path);
 void check_output_folder(const std::string& path);  // an existing writable folder, or one a writable parent can hold
 
+// A path's extension with its dot, lower-cased (".png"; "" when it has
+// none): what the readers and writers choose a format by.
+std::string lower_extension(const std::string& path);
 // Writes `path` by calling write(tmp_path) and then renaming tmp over path,
 // so a failure never leaves a partial file. Throws Error(OutputFailed).
 void write_atomically(const std::string& path, const std::function<void(const std::string& tmp)>& write);

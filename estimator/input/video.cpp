@@ -15,8 +15,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-bool is_image_ext(std::string e) {
-  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+bool is_image_file(const std::string& path) {
+  const std::string e = io::lower_extension(path);
   static const char* exts[] = {".png", ".jpg", ".jpeg", ".ppm", ".pgm", ".bmp", ".tif", ".tiff", ".webp"};
   for (const char* x : exts)
     if (e == x) return true;
@@ -66,7 +66,7 @@ std::vector<std::string> list_image_files(const std::string& dir) {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     if (!e.is_regular_file(ec)) continue;
-    if (is_image_ext(e.path().extension().string())) files.push_back(e.path().string());
+    if (is_image_file(e.path().string())) files.push_back(e.path().string());
   }
   if (ec) throw Error(ErrorKind::InputMissing, "cannot list folder " + dir + ": " + ec.message());
   std::sort(files.begin(), files.end());

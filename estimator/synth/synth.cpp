@@ -558,18 +558,12 @@ std::vector<ss::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, cons
 
 namespace {
 
-std::string lower_ext(const std::string& p) {
-  std::string e = fs::path(p).extension().string();
-  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
-  return e;
-}
-
 }  // namespace
 
 void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
                 const std::string& out) {
   if (frames.empty()) throw Error(ErrorKind::Internal, "write_clip: no frames");
-  const std::string ext = lower_ext(out);
+  const std::string ext = io::lower_extension(out);
   std::error_code ec;
   if (ext == ".avi" || ext == ".mkv" || ext == ".mp4") {
     // OpenCV's videoio, loaded now (estimator/input/media.h).

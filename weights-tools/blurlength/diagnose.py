@@ -31,7 +31,11 @@ import render  # noqa: E402
 import synth  # noqa: E402
 from make_fixtures import load_net  # noqa: E402
 
-MIN_CONTRAST, MAX_SPREAD = 0.02, 1.5
+MIN_CONTRAST, MAX_SPREAD = 0.02, 1.5  # the C++ FlowGuidedParams defaults
+
+
+def measured(contrast, spread):
+    return (contrast >= MIN_CONTRAST) & (spread <= MAX_SPREAD)
 
 
 def decode_flipped(net, x):
@@ -41,10 +45,7 @@ def decode_flipped(net, x):
     for axes in ([], [2], [3], [2, 3]):
         xf = torch.flip(x, axes) if axes else x
         p = p + torch.softmax(net(xf).float(), 1) / 4
-    b = torch.as_tensor(M.PT.BINS)
-    e = (p * b).sum(1)
-    sd = torch.sqrt(torch.clamp((p * (b[None] - e[:, None]) ** 2).sum(1), min=0))
-    return e, sd
+    return M.decode_probs(p)[:2]
 
 
 def readings(net, imgs, rng, L, n, flips=False, **kw):
@@ -69,11 +70,11 @@ def conditions(net, n, flips):
                                      ("noise + codec", 0, True, True), ("training mix (25% soft)", 0.25, True, True)]:
         rng = np.random.default_rng(5)
         e, sd, c = readings(net, imgs, rng, 0.0, n, flips, soft_prob=soft, noise=noise, compress=codec)
-        m = (c >= MIN_CONTRAST) & (sd <= MAX_SPREAD)
+        m = measured(c, sd)
         signed = []
         for L in (1.0, 2.0, 3.0, 4.0):
             el, sdl, cl = readings(net, imgs, rng, L, n, flips, soft_prob=soft, noise=noise, compress=codec)
-            ml = (cl >= MIN_CONTRAST) & (sdl <= MAX_SPREAD)
+            ml = measured(cl, sdl)
             signed.append("%+.2f" % np.median(el[ml] - L))
         print("| %s | %.0f%% | %.1f%% | %.2f | %s |" % (name, 100 * m.mean(), 100 * (e[m] > 1).mean(), np.median(e[m]),
                                                        " / ".join(signed)), flush=True)
@@ -86,7 +87,7 @@ def curve(net, n, split):
     print("| --- | --- | --- | --- | --- |")
     for L in [0, 0.5, 1, 1.5, 2, 2.5, 3, 3.5, 4, 5, 6, 8, 10, 12, 16]:
         e, sd, c = readings(net, imgs, rng, float(L), n, soft_prob=0.25)
-        m = (c >= MIN_CONTRAST) & (sd <= MAX_SPREAD)
+        m = measured(c, sd)
         v = e[m]
         q = np.percentile(v, [25, 50, 75])
         print("| %g | %.0f%% | %.2f / %.2f / %.2f | %.0f%% | %.2f |" % (L, 100 * m.mean(), *q, 100 * (v > 1).mean(),

@@ -97,8 +97,13 @@ class BlurLengthNet(nn.Module):
 def decode(logits):
     """-> expectation (N,), spread (N,) and confidence (N,): the probability
     mass within 1 px of the expectation."""
-    p = torch.softmax(logits.float(), 1)
-    b = torch.as_tensor(PT.BINS, device=logits.device)
+    return decode_probs(torch.softmax(logits.float(), 1))
+
+
+def decode_probs(p):
+    """decode() of length distributions p (N, bins) already normalised (e.g.
+    an average of several patches' softmax)."""
+    b = torch.as_tensor(PT.BINS, device=p.device)
     e = (p * b).sum(1)
     sd = torch.sqrt(torch.clamp((p * (b[None] - e[:, None]) ** 2).sum(1), min=0))
     conf = (p * ((b[None] - e[:, None]).abs() <= 1.0)).sum(1)
