@@ -79,21 +79,26 @@ def main():
             row["bound"] = res.get("alpha_upper_bound")
             # Selected patches that overlap the frame's outermost `edge` px
             # (the issue "Real footage" asks that none overlaps the border
-            # margin): with the margin, edge = each frame's border_px; the
-            # count against a fixed 8 px band compares runs with and without.
+            # margin): with the margin, each frame's band per side
+            # ("border": left, top, right, bottom); the count against a fixed
+            # 8 px band compares runs with and without.
             w, h = res.get("input", {}).get("width"), res.get("input", {}).get("height")
-            def touching(edge_of):
+            def touching(band_of):
                 n = 0
                 for f in res.get("frames", []):
                     p = f.get("patch")
                     if not p or w is None:
                         continue
-                    e = edge_of(f)
-                    n += p["x"] < e or p["y"] < e or p["x"] + p["size"] > w - e or p["y"] + p["size"] > h - e
+                    b = band_of(f)
+                    n += (p["x"] < b["left"] or p["y"] < b["top"] or p["x"] + p["size"] > w - b["right"]
+                          or p["y"] + p["size"] > h - b["bottom"])
                 return n
+
+            def uniform(e):
+                return {"left": e, "top": e, "right": e, "bottom": e}
             row["patches"] = sum(1 for f in res.get("frames", []) if f.get("patch"))
-            row["patches_in_margin"] = touching(lambda f: f.get("border_px", 0))
-            row["patches_within_8px_of_edge"] = touching(lambda f: 8)
+            row["patches_in_margin"] = touching(lambda f: f.get("border") or uniform(f.get("border_px", 0)))
+            row["patches_within_8px_of_edge"] = touching(lambda f: uniform(8))
             rows.append(row)
             print("%d/%d %s: true %.4f, %s" % (i + 1, len(found), row["clip"], row["alpha"],
                                              ("%.4f" % row["estimate"]) if row["estimate"] is not None else

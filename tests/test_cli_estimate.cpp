@@ -197,16 +197,19 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
   EXPECT_NEAR(double(res["exposure_s"]), alpha / 15, 1e-12);
   EXPECT_EQ(res["frames"].size(), 6u);
   EXPECT_EQ(res["weights"]["flow"]["variant"], "small");
-  // The default border margin: at least the pan (20.6 px per frame), and no
-  // selected patch overlaps it.
+  // The default border margin: on the sides the content leaves by, at least
+  // the pan (20 px right, 5 px down per frame), and no selected patch overlaps it.
   EXPECT_EQ(res["settings"]["border"], "auto");
   for (const auto& fr : res["frames"]) {
-    const int b = fr["border_px"], x = fr["patch"]["x"], y = fr["patch"]["y"], D = fr["patch"]["size"];
-    EXPECT_GE(b, 21) << fr.dump();
-    EXPECT_GE(x, b) << fr.dump();
-    EXPECT_GE(y, b) << fr.dump();
-    EXPECT_LE(x + D, 320 - b) << fr.dump();
-    EXPECT_LE(y + D, 240 - b) << fr.dump();
+    const auto& b = fr["border"];
+    const int x = fr["patch"]["x"], y = fr["patch"]["y"], D = fr["patch"]["size"];
+    EXPECT_GE(int(b["right"]), 20) << fr.dump();
+    EXPECT_GE(int(b["bottom"]), 5) << fr.dump();
+    EXPECT_EQ(int(fr["border_px"]), std::max({int(b["left"]), int(b["top"]), int(b["right"]), int(b["bottom"])}));
+    EXPECT_GE(x, int(b["left"])) << fr.dump();
+    EXPECT_GE(y, int(b["top"])) << fr.dump();
+    EXPECT_LE(x + D, 320 - int(b["right"])) << fr.dump();
+    EXPECT_LE(y + D, 240 - int(b["bottom"])) << fr.dump();
   }
 }
 

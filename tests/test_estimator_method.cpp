@@ -349,12 +349,15 @@ TEST(EstimatorMethod, BorderMarginKeepsPatchesOffTheEdge) {
   ASSERT_TRUE(paper.alpha.has_value());
   EXPECT_EQ(paper.patches[0].x, 0);  // the paper's search lands on the edge strip
   EXPECT_NEAR(*paper.alpha, 0.8, 1e-6);
-  EXPECT_EQ(paper.border_px, 0);
+  EXPECT_EQ(paper.border.widest(), 0);
 
   p.border_px = 12;
   const FrameRecord r = estimate_frame(f, k, p, 0);
   ASSERT_TRUE(r.alpha.has_value()) << r.reason;
-  EXPECT_EQ(r.border_px, 12);
+  EXPECT_EQ(r.border.left, 12);
+  EXPECT_EQ(r.border.right, 12);
+  EXPECT_EQ(r.border.top, 12);
+  EXPECT_EQ(r.border.bottom, 12);
   EXPECT_EQ(r.patches[0].x, 40);
   EXPECT_EQ(r.patches[0].y, 25);
   EXPECT_NEAR(*r.alpha, 0.3, 1e-6);
@@ -380,22 +383,43 @@ TEST(EstimatorMethod, BorderMarginKeepsPatchesOffTheEdge) {
   EXPECT_LE(r2.patches[0].y + D, H - 12);
 }
 
-TEST(EstimatorMethod, BorderFromFlowIsTheLargestDisplacementCappedToFitAPatch) {
-  nn::Tensor f = field(60, 90, 3, 4);  // (2,60,90): |f| = 5
-  set(f, 30, 30, 12.2, 0);             // the largest displacement: 12.2 px
+// Each side's band is the largest displacement towards that side: content
+// that moves d px towards an edge leaves the frame within d px of it, while
+// the opposite side's content stays in view and keeps the base margin.
+TEST(EstimatorMethod, BorderFromFlowIsTheLargestDisplacementTowardsEachSideCappedToFitAPatch) {
+  nn::Tensor f = field(60, 90, 3, 4);  // (2,60,90): 3 px right, 4 px down everywhere
+  set(f, 30, 30, 12.2, 0);             // the largest displacement to the right: 12.2 px
+  set(f, 10, 10, -1.5, -6.3);          // to the left 1.5 px, upwards 6.3 px
   f.at(0, 31, 31) = std::nanf("");     // NaN flow is ignored
+  f.at(1, 31, 31) = 100.f;             // (and so is the finite half of that vector)
   MethodParams p;
   p.patch = 10;
-  EXPECT_EQ(border_margin_px(f, p), 0);  // the paper: no margin
-  p.border_px = 2;
-  EXPECT_EQ(border_margin_px(f, p), 2);
+  auto sides = [&] {
+    const BorderMargin m = border_margin(f, p);
+    return std::vector<int>{m.left, m.top, m.right, m.bottom};
+  };
+  EXPECT_EQ(sides(), (std::vector<int>{0, 0, 0, 0}));  // the paper: no margin
+  p.border_px = 1;
+  EXPECT_EQ(sides(), (std::vector<int>{1, 1, 1, 1}));
   p.border_from_flow = true;
-  EXPECT_EQ(border_margin_px(f, p), 13);  // ceil(12.2)
+  EXPECT_EQ(sides(), (std::vector<int>{2, 7, 13, 4}));  // ceil(1.5), ceil(6.3), ceil(12.2), 4
+  EXPECT_EQ(border_margin(f, p).widest(), 13);
   p.border_px = 20;
-  EXPECT_EQ(border_margin_px(f, p), 20);
-  p.border_px = 40;  // (60 - 10) / 2 = 25: a 10x10 patch still fits
-  EXPECT_EQ(border_margin_px(f, p), 25);
+  EXPECT_EQ(sides(), (std::vector<int>{20, 20, 20, 20}));
+  p.border_px = 40;  // a 10x10 patch still fits: (90 - 10) / 2 = 40 across, (60 - 10) / 2 = 25 down
+  EXPECT_EQ(sides(), (std::vector<int>{40, 25, 40, 25}));
   EXPECT_TRUE(estimate_frame(f, field(60, 90, 0.6f * 3, 0.6f * 4), p, 0).alpha.has_value());
+  // Pixels in the band: exactly those within each side's width of that edge.
+  p.border_px = 0;
+  const BorderMargin m = border_margin(f, p);
+  EXPECT_TRUE(m.contains(1, 30, 90, 60));
+  EXPECT_FALSE(m.contains(2, 30, 90, 60));
+  EXPECT_TRUE(m.contains(90 - 13, 30, 90, 60));
+  EXPECT_FALSE(m.contains(90 - 14, 30, 90, 60));
+  EXPECT_TRUE(m.contains(45, 6, 90, 60));
+  EXPECT_FALSE(m.contains(45, 7, 90, 60));
+  EXPECT_TRUE(m.contains(45, 60 - 4, 90, 60));
+  EXPECT_FALSE(m.contains(45, 60 - 5, 90, 60));
 }
 
 // The anisotropy rule (flow-guided): a frame whose blur along the flow is no

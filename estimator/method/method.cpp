@@ -172,22 +172,34 @@ std::optional<double> patch_alpha(const nn::Tensor& flow, const nn::Tensor& blur
   return length(sk) / nf;
 }
 
-int border_margin_px(const nn::Tensor& flow, const MethodParams& p) {
-  int m = std::max(0, p.border_px);
+BorderMargin border_margin(const nn::Tensor& flow, const MethodParams& p) {
+  const int base = std::max(0, p.border_px);
+  BorderMargin m{base, base, base, base};
   if (p.border_from_flow) {
-    double f2 = 0;
+    double left = 0, right = 0, up = 0, down = 0;  // largest displacement towards each side
     const float* fu = flow.channel(0);
     const float* fv = flow.channel(1);
     for (size_t i = 0; i < flow.plane(); ++i) {
-      const Vec2 f(fu[i], fv[i]);
-      if (f.allFinite()) f2 = std::max(f2, f.squaredNorm());
+      if (!std::isfinite(fu[i]) || !std::isfinite(fv[i])) continue;
+      left = std::max(left, -double(fu[i]));
+      right = std::max(right, double(fu[i]));
+      up = std::max(up, -double(fv[i]));
+      down = std::max(down, double(fv[i]));
     }
-    m = std::max(m, int(std::ceil(std::sqrt(f2))));
+    m.left = std::max(base, int(std::ceil(left)));
+    m.right = std::max(base, int(std::ceil(right)));
+    m.top = std::max(base, int(std::ceil(up)));
+    m.bottom = std::max(base, int(std::ceil(down)));
   }
-  // Leave room for one DxD patch (or the frame's middle pixel).
+  // Leave room for one DxD patch (or the frame's middle pixel) on each axis.
   const int D = std::max(1, std::min({p.patch, flow.h(), flow.w()}));
-  const int cap = std::max(0, (std::min(flow.h(), flow.w()) - (p.whole_frame ? 1 : D)) / 2);
-  return std::min(m, cap);
+  const int need = p.whole_frame ? 1 : D;
+  const int cap_x = std::max(0, (flow.w() - need) / 2), cap_y = std::max(0, (flow.h() - need) / 2);
+  m.left = std::min(m.left, cap_x);
+  m.right = std::min(m.right, cap_x);
+  m.top = std::min(m.top, cap_y);
+  m.bottom = std::min(m.bottom, cap_y);
+  return m;
 }
 
 FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const MethodParams& p, int frame_index,
@@ -198,17 +210,16 @@ FrameRecord estimate_frame(const nn::Tensor& flow, const nn::Tensor& blur, const
   r.frame = frame_index;
   r.evidence = evidence;
   std::vector<PixelTest> tests = classify_pixels(flow, blur, p.max_angle_deg, p.min_blur_px);
-  r.border_px = border_margin_px(flow, p);
+  r.border = border_margin(flow, p);
   // The band is excluded from the patch search as well, so that no selected
   // patch overlaps it (a patch there would be chosen for the few valid
   // pixels next to it and measured on them).
   std::vector<uint8_t> band;
-  if (r.border_px > 0) {
+  if (r.border.widest() > 0) {
     band.assign(tests.size(), 0);
-    const int b = r.border_px;
     for (int y = 0; y < H; ++y)
       for (int x = 0; x < W; ++x)
-        if (in_border(x, y, W, H, b)) {
+        if (r.border.contains(x, y, W, H)) {
           band[size_t(y) * W + x] = 1;
           tests[size_t(y) * W + x] = PixelTest::InBorder;
         }

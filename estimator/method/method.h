@@ -18,6 +18,7 @@
 //
 // Options beyond the paper are off by default (MethodParams{} is the paper).
 #pragma once
+#include <algorithm>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -74,13 +75,16 @@ struct MethodParams {
   double length_bias_px = 0;
   // Not the paper (which uses the whole frame): no pixel within this many px
   // of the frame's edge is valid, and no selected patch overlaps that band.
-  // At the border RAFT extrapolates the flow of content entering or leaving
-  // the frame, the paper's blur net pads by 30 px, and a flow-guided sample
-  // would read outside the image. With border_from_flow the margin of each
-  // pair is max(border_px, ceil(largest finite |f|)): content that moves d px
-  // per frame is unseen in one of the two frames within d px of the edge.
-  // The margin is capped so that a DxD patch still fits (FrameRecord::border_px
-  // says what was used).
+  // At the border RAFT extrapolates the flow of content leaving the frame,
+  // the paper's blur net pads by 30 px, and a flow-guided sample would read
+  // outside the image. With border_from_flow each side's band of a pair is
+  // widened to the largest displacement towards that side, ceil(max(0, -f_x))
+  // on the left, ceil(max(0, f_x)) on the right, and likewise with f_y at the
+  // top and bottom: content of F_i that moves d px towards an edge leaves the
+  // frame within d px of it, so F_i+1 does not show it. Content near the
+  // opposite edge stays in view (what enters F_i+1 there has no pixel in F_i),
+  // so that side keeps border_px. Each band is capped so that a DxD patch
+  // still fits (FrameRecord::border says what was used).
   int border_px = 0;
   bool border_from_flow = false;
   // Not the paper (with short_blur_rule and a source that gives
@@ -115,10 +119,17 @@ struct MethodParams {
 // At least this many across-flow probes before the anisotropy rule speaks.
 inline constexpr int kMinAnisotropyProbes = 16;
 
+// The border band of one pair, per side, in px (MethodParams::border_px).
+struct BorderMargin {
+  int left = 0, top = 0, right = 0, bottom = 0;
+  int widest() const { return std::max(std::max(left, right), std::max(top, bottom)); }
+  // Whether pixel (x, y) of a W x H frame lies in the band.
+  bool contains(int x, int y, int W, int H) const {
+    return x < left || y < top || x >= W - right || y >= H - bottom;
+  }
+};
 // The margin estimate_frame uses for one pair: see MethodParams::border_px.
-int border_margin_px(const nn::Tensor& flow, const MethodParams& p);
-// Whether pixel (x, y) of a W x H frame lies in a border band of b px.
-inline bool in_border(int x, int y, int W, int H, int b) { return x < b || y < b || x >= W - b || y >= H - b; }
+BorderMargin border_margin(const nn::Tensor& flow, const MethodParams& p);
 
 // What a blur source knows about a frame beyond its per-pixel K. The
 // flow-guided source measures some samples across the flow as well as along
@@ -206,7 +217,7 @@ struct FrameRecord {
   // Statistical sd of alpha_patch from the spread of |K|/|f| over the
   // patch's valid pixels, counted per independent blur measurement.
   double alpha_sd = 0;
-  int border_px = 0;               // the border margin of this pair (MethodParams::border_px)
+  BorderMargin border;             // the border margin of this pair (MethodParams::border_px)
   BlurEvidence evidence;           // the blur source's (probes == 0: none)
   bool unresolved = false;         // short_blur because the anisotropy rule fired
   bool motion_disagrees = false;   // no alpha: the disagreement rule fired (MethodParams::disagreement_rule)

@@ -70,7 +70,8 @@ json frame_json(const est::FrameRecord& r) {
   e["mean_blur_px"] = r.mean_blur_px;
   e["measured_pixels"] = r.measured_pixels;
   e["motion_q90_px"] = r.motion_q90_px;
-  e["border_px"] = r.border_px;
+  e["border_px"] = r.border.widest();
+  e["border"] = {{"left", r.border.left}, {"top", r.border.top}, {"right", r.border.right}, {"bottom", r.border.bottom}};
   e["anisotropy"] = r.evidence.probes == 0 ? json()
                                            : json{{"probes", r.evidence.probes},
                                                   {"along_median_px", r.evidence.along_median_px},

@@ -133,10 +133,10 @@ void write_estimate_viz(const std::string& viz_dir, const std::string& input, co
   const nn::Tensor bc = crop(blur, x0, y0, side, side);  // (2,side,side)
   auto tests = est::classify_pixels(fc, bc, method.max_angle_deg, method.min_blur_px);
   // The border margin is the frame's, not the close-up's.
-  const int band = pick->border_px;
+  const est::BorderMargin& band = pick->border;
   for (int y = 0; y < side; ++y)
     for (int x = 0; x < side; ++x)
-      if (est::in_border(x0 + x, y0 + y, f0.width, f0.height, band)) tests[size_t(y) * side + x] = est::PixelTest::InBorder;
+      if (band.contains(x0 + x, y0 + y, f0.width, f0.height)) tests[size_t(y) * side + x] = est::PixelTest::InBorder;
   const float blur_len = blur_auto_max_len(bc);
   ss::RgbImage mask = crop(f0, x0, y0, side, side);
   static const uint8_t colors[est::kPixelTests][3] = {{40, 200, 60}, {60, 60, 60}, {120, 120, 120}, {220, 60, 40},
