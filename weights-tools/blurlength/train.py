@@ -5,8 +5,10 @@ Two phases, both resumable, in one command:
      generator seeded (seed, i), written atomically to <out>/shards/ by
      --workers processes; existing shards are kept, so a rerun renders only
      what is missing.
-  2. train: fp32 (bf16 autocast was measured 6x SLOWER on this AVX2 CPU,
-     which has no avx512_bf16; see the training card), Adam, warm-up then
+  2. train: fp32, or bf16 autocast with --bf16 (the loss stays fp32): bf16
+     measured 6x SLOWER on an AVX2 CPU without avx512_bf16 and 2.4x (v2) /
+     3.5x (v3) faster on one with it (see the training card; measure with
+     --measure-step first), Adam, warm-up then
      cosine decay over --steps, batch --batch, random flips along and across
      (exact symmetries of a blur). Every --ckpt-every seconds and on
      SIGTERM/SIGINT <out>/ckpt.pt is written atomically; the same command
@@ -126,6 +128,28 @@ def evaluate(net, x, L):
     return out
 
 
+def measure_step(args):
+    """Median seconds per training step (batch --batch, random patches) in
+    fp32 and in bf16 autocast: which one to train with on this CPU."""
+    x = torch.randn(args.batch, 1, M.VARIANTS[args.variant][1], PT.ALONG)
+    y = torch.randint(0, len(PT.BINS), (args.batch,))
+    for bf16 in (False, True):
+        net = M.BlurLengthNet(args.variant)
+        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+        ts = []
+        for _ in range(12):
+            t = time.time()
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                logits = net(x)
+            loss = F.cross_entropy(logits.float(), y)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            ts.append(time.time() - t)
+        print("%s %s: %.3f s/step (median of 10 after 2 warm-up)" % (
+            args.variant, "bf16" if bf16 else "fp32", float(np.median(ts[2:]))), flush=True)
+
+
 def lr_at(args, step):
     if step < args.warmup:
         return args.lr * (step + 1) / args.warmup
@@ -159,8 +183,15 @@ def main():
     ap.add_argument("--val-every", type=int, default=500)
     ap.add_argument("--val-per-length", type=int, default=160)
     ap.add_argument("--render-only", action="store_true")
+    ap.add_argument("--bf16", action="store_true", help="bf16 autocast for the network (loss in fp32)")
+    ap.add_argument("--measure-step", action="store_true",
+                    help="time fp32 and bf16 training steps of --variant on random patches, then exit")
     args = ap.parse_args()
 
+    if args.measure_step:
+        torch.set_num_threads(args.threads)
+        measure_step(args)
+        return
     os.makedirs(args.out, exist_ok=True)
     render_shards(args)
     if args.render_only:
@@ -230,7 +261,8 @@ def main():
         target = torch.from_numpy(PT.two_hot(Lb))
         for grp in opt.param_groups:
             grp["lr"] = lr_at(args, step)
-        logits = net(torch.from_numpy(np.ascontiguousarray(xb))[:, None])
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=args.bf16):
+            logits = net(torch.from_numpy(np.ascontiguousarray(xb))[:, None])
         logp = F.log_softmax(logits.float(), 1)
         ce = -(target * logp).sum(1).mean()
         e = (logp.exp() * bins).sum(1)
