@@ -11,7 +11,8 @@ static std::size_t round_up(std::size_t n, std::size_t a) { return (n + a - 1) /
 void Arena::reserve(std::size_t bytes) {
   if (bytes <= capacity_) return;
   if (used_ != 0) throw Error(ErrorKind::Internal, "Arena::reserve while allocations are live");
-  block_ = ss::nn::alloc_floats(bytes / sizeof(float) + 1);
+  block_.reset();  // the old block goes before the new one is mapped: no peak of both
+  block_ = ss::nn::alloc_floats_lazily_zeroed(bytes / sizeof(float) + 1);
   capacity_ = bytes;
 }
 

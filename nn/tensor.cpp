@@ -1,8 +1,12 @@
 #include "nn/tensor.h"
 
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <new>
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "core/error.h"
 
@@ -14,6 +18,27 @@ std::shared_ptr<float> alloc_floats(std::size_t n) {
   if (!p) throw std::bad_alloc();
   std::memset(p, 0, bytes);
   return std::shared_ptr<float>(static_cast<float*>(p), [](float* q) { std::free(q); });
+}
+
+std::shared_ptr<float> alloc_floats_lazily_zeroed(std::size_t n) {
+#if defined(__linux__)
+  constexpr std::size_t kHugePage = std::size_t(2) << 20;
+  const std::size_t bytes = padded_floats(n) * sizeof(float);
+  if (bytes >= 2 * kHugePage) {
+    // Over-map by one huge page so the block can start on a 2 MiB boundary
+    // (a huge page is only used for an aligned 2 MiB range).
+    const std::size_t mapped = bytes + kHugePage;
+    void* base = mmap(nullptr, mapped, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (base == MAP_FAILED) throw std::bad_alloc();
+    const std::uintptr_t b = reinterpret_cast<std::uintptr_t>(base);
+    char* start = reinterpret_cast<char*>((b + kHugePage - 1) / kHugePage * kHugePage);
+#if defined(MADV_HUGEPAGE)
+    madvise(start, bytes, MADV_HUGEPAGE);  // advice only: without THP the pages stay 4 KiB
+#endif
+    return std::shared_ptr<float>(reinterpret_cast<float*>(start), [base, mapped](float*) { munmap(base, mapped); });
+  }
+#endif
+  return alloc_floats(n);
 }
 
 std::string Shape::str() const {

@@ -19,6 +19,14 @@ inline std::size_t padded_floats(std::size_t n) {
 
 // Allocates aligned, zeroed float storage owned by a shared_ptr.
 std::shared_ptr<float> alloc_floats(std::size_t n);
+// The same for one large, long-lived block (an arena): on Linux, from
+// its own anonymous mapping, which the kernel zero-fills page by page on
+// first touch, advised for transparent huge pages. No memset: a page the run
+// never touches costs nothing, and a 2 MiB huge page takes one fault instead
+// of 512 (BENCHMARKS.md, "Start-up": zeroing RAFT's arena up front cost
+// about 0.2 s of every `flow` run on this project's VM). Elsewhere, and for
+// small blocks, it is alloc_floats.
+std::shared_ptr<float> alloc_floats_lazily_zeroed(std::size_t n);
 
 // A caller-owned block of kernel scratch: where it starts and how many floats
 // it holds, so every kernel can check it got enough (kernels/conv2d.h).
