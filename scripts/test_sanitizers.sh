@@ -24,7 +24,11 @@ cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITH
   -DSHUTTERSCOPE_BUILD_BENCH=OFF >/dev/null
 cmake --build "$dir" -j"$(nproc)" --target shutterscope ss_tests replay_weights replay_flo replay_frames replay_cli
 built=$(date +%s)
-export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1:detect_stack_use_after_return=1}
+# fast_unwind_on_malloc=0: full stacks for allocations, so that a leak inside
+# a library OpenCV loads and unloads again still names the library that the
+# suppressions (tests/sanitizers/lsan.supp: third-party leaks only) match.
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0:strict_string_checks=1:detect_stack_use_after_return=1:fast_unwind_on_malloc=0}
+export LSAN_OPTIONS=${LSAN_OPTIONS:-suppressions=$PWD/tests/sanitizers/lsan.supp:print_suppressions=0}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 include='Kernels|KernelIsa|EigenReference|NnArena|NnLayers|Arena|Tensor|WeightStore|WeightsRegistry|HeapPolicy'
@@ -32,8 +36,10 @@ include+='|RaftLayers|BlurLengthKernel|BlurKernels|EstimatorMethod|FlowGuided|Al
 include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus'
 # Whole-network and binary checks (see above), and the CLI cases that run the
 # full networks end to end.
+# HeapPolicy measures glibc malloc's reuse of freed blocks, which ASan's own
+# allocator replaces; OutputPins compares fingerprints of -O3 builds.
 exclude='KernelIsaIsolation|KernelsCompileForAarch64|KernelTestsOnAarch64Emulated|EndToEnd|MatchingTorch'
-exclude+='|ReferenceAlternateAndProfile|CorrBudgetSwitches|OpenCvSampleVideos|StaticScene'
+exclude+='|ReferenceAlternateAndProfile|CorrBudgetSwitches|OpenCvSampleVideos|StaticScene|HeapPolicy|OutputPins'
 ctest --test-dir "$dir" --output-on-failure -j1 -R "$include" -E "$exclude" "$@"
 end=$(date +%s)
 echo "test_sanitizers: build $((built - start)) s, tests $((end - built)) s"

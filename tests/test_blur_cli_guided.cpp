@@ -119,9 +119,13 @@ TEST_F(BlurCliGuided, AlongAFlowFileEqualsTheSameDirection) {
   std::string err;
   ASSERT_EQ(cli(img_ + " --along " + flo + " -o " + oa, &err), 0) << err;
   ASSERT_EQ(cli(img_ + " --direction 0 -o " + od, &err), 0) << err;
-  EXPECT_EQ(ss::test::GoldenFile::load(oa).get("length").f32.size(), ss::test::GoldenFile::load(od).get("length").f32.size());
-  const auto& a = ss::test::GoldenFile::load(oa).get("length").f32;
-  const auto& d = ss::test::GoldenFile::load(od).get("length").f32;
+  // The files stay loaded while their arrays are read (a reference into a
+  // temporary GoldenFile was a use-after-free that ASan found).
+  const ss::test::GoldenFile fa = ss::test::GoldenFile::load(oa), fd = ss::test::GoldenFile::load(od);
+  const auto& a = fa.get("length").f32;
+  const auto& d = fd.get("length").f32;
+  ASSERT_EQ(a.size(), d.size());
+  ASSERT_EQ(a.size(), size_t(200) * 160);
   for (size_t i = 0; i < a.size(); ++i) {
     ASSERT_EQ(std::isnan(a[i]), std::isnan(d[i])) << i;
     if (!std::isnan(a[i])) {
