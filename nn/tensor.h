@@ -23,9 +23,9 @@ std::shared_ptr<float> alloc_floats(std::size_t n);
 // its own anonymous mapping, which the kernel zero-fills page by page on
 // first touch, advised for transparent huge pages. No memset: a page the run
 // never touches costs nothing, and a 2 MiB huge page takes one fault instead
-// of 512 (BENCHMARKS.md, "Start-up": zeroing RAFT's arena up front cost
-// about 0.2 s of every `flow` run on this project's VM). Elsewhere, and for
-// small blocks, it is alloc_floats.
+// of 512 (BENCHMARKS.md, "The arena without an up-front memset": zeroing
+// RAFT's arena up front cost about 0.1 s of every `flow` run on this
+// project's VM). Elsewhere, and for small blocks, it is alloc_floats.
 std::shared_ptr<float> alloc_floats_lazily_zeroed(std::size_t n);
 
 // A caller-owned block of kernel scratch: where it starts and how many floats

@@ -556,10 +556,6 @@ std::vector<ss::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, cons
   return out;
 }
 
-namespace {
-
-}  // namespace
-
 void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
                 const std::string& out) {
   if (frames.empty()) throw Error(ErrorKind::Internal, "write_clip: no frames");
