@@ -79,9 +79,11 @@ def _max_len(D):
     return float(np.sqrt((D ** 2).sum(0)).max())
 
 
-def render_crop(rng, imgs, soft_prob=0.25, L=None, th=None, kind=None, noise=True, compress=True):
+def render_crop(rng, imgs, soft_prob=0.25, L=None, th=None, kind=None, noise=True, compress=True, x264_frame=None):
     """One rendered crop: rgb uint8 (P,P,3), and per sample centre (x, y,
-    true length, true direction)."""
+    true length, true direction). With x264_frame = k the crop is instead an
+    X264Clip whose k-th frame it is (its frames before encoding; encode_x264
+    turns a batch of them into decoded crops)."""
     P = CROP
     if L is None:
         L = sample_length(rng)
@@ -115,25 +117,111 @@ def render_crop(rng, imgs, soft_prob=0.25, L=None, th=None, kind=None, noise=Tru
             al = cv2.remap(mask, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)[:, :, None]
             b = al * fsrc.warp(mx, my, interp=INTERP) + (1 - al) * b
         acc += b
-    rgb = synth.finish(acc / n, rng, noise, compress)
+    x264 = x264_frame is not None
+    if x264:
+        clip = X264Clip(rng, acc / n, L, th, x264_frame)
+    else:
+        rgb = synth.finish(acc / n, rng, noise, compress)
     out = []
     for dx, dy in CENTRE_OFFSETS:
         cx, cy = P / 2 + dx, P / 2 + dy
         iy, ix = int(round(cy)), int(round(cx))
         Dc = Df[:, iy, ix] if (fg and mask[iy, ix] > 0.5) else D[:, iy, ix]
         out.append((cx, cy, float(np.hypot(Dc[0], Dc[1])), float(np.arctan2(Dc[1], Dc[0]))))
+    if x264:
+        clip.centres = out
+        return clip, out
     return rgb, out
 
 
-def samples_from_crop(rng, rgb, centres, jitter_deg=JITTER_DEG, across=PT.ACROSS):
-    """Resampled, normalised patches (n,across,64), lengths (n,), contrasts (n,)."""
+class X264Clip:
+    """A crop as the k-th frame of a 6-frame clip in which the scene moves by
+    f px per frame: frame j is the blurred crop moved by (j - k) f (Lanczos,
+    reflected at the crop's edges, where new content enters), each frame
+    with its own sensor noise. Encoded by H.264 (encode_x264), the k-th
+    decoded frame carries what a real P or B frame does: motion-compensated
+    prediction from earlier frames through the codec's sub-pel filters,
+    which softens texture ALONG the motion, the direction the model reads.
+    The motion f is along the blur (|f| >= L: alpha <= 1); a motionless
+    crop (L = 0, a short shutter) gets a random direction, and its samples
+    are read along it, as the estimator reads them along the flow."""
+    FRAMES = 6
+
+    def __init__(self, rng, lin, L, th, k):
+        self.k = k
+        lo = max(L, 2.0)
+        mag = min(40.0, rng.uniform(lo, lo + 26.0))
+        self.th = th if L >= 0.25 else rng.uniform(0, 2 * np.pi)
+        fx, fy = mag * np.cos(self.th), mag * np.sin(self.th)
+        params = synth.sensor_params(rng)
+        P = lin.shape[0]
+        self.frames = []
+        for j in range(self.FRAMES):
+            s = j - self.k
+            M = np.array([[1, 0, s * fx], [0, 1, s * fy]], np.float64)
+            f = lin if s == 0 else cv2.warpAffine(lin, M, (P, P), flags=INTERP, borderMode=cv2.BORDER_REFLECT101)
+            self.frames.append(synth.expose(f, rng, params))
+
+
+def encode_x264(clips, path, cols=8, bits_per_px=None):
+    """Decoded k-th frames (uint8 RGB crops) of X264Clips, encoded together
+    as one mosaic video; the clips of one call share their frame index k.
+    bits_per_px None: OpenCV's FFmpeg writer (libx264, the product's own
+    `synth --format mp4` path and its default rate control); a number: the
+    ffmpeg tool's libx264 at that average rate (bits per pixel per frame;
+    the BSD-like MP4 clips average about 0.24, a GoPro at 45 Mbit/s 1080p30
+    about 0.7)."""
+    P = clips[0].frames[0].shape[0]
+    rows = (len(clips) + cols - 1) // cols
+    W, H = cols * P, rows * P
+    mosaics = []
+    for j in range(X264Clip.FRAMES):
+        mosaic = np.zeros((H, W, 3), np.uint8)
+        for i, c in enumerate(clips):
+            r, q = divmod(i, cols)
+            mosaic[r * P:(r + 1) * P, q * P:(q + 1) * P] = c.frames[j]
+        mosaics.append(mosaic)
+    if bits_per_px is None:
+        w = cv2.VideoWriter(path, cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"avc1"), 15, (W, H))
+        if not w.isOpened():
+            raise RuntimeError("encode_x264: no H.264 writer in this OpenCV")
+        for m in mosaics:
+            w.write(np.ascontiguousarray(m[:, :, ::-1]))
+        w.release()
+    else:
+        import subprocess
+        rate = int(bits_per_px * W * H * 15)
+        subprocess.run(["ffmpeg", "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", "%dx%d" % (W, H),
+                        "-r", "15", "-i", "-", "-c:v", "libx264", "-b:v", str(rate), "-pix_fmt", "yuv420p", path],
+                       input=b"".join(m.tobytes() for m in mosaics), check=True)
+    cap = cv2.VideoCapture(path, cv2.CAP_FFMPEG)
+    k = clips[0].k
+    assert all(c.k == k for c in clips)
+    frame = None
+    for j in range(k + 1):
+        ok, frame = cap.read()
+        if not ok:
+            raise RuntimeError("encode_x264: decoding stopped at frame %d of %s" % (j, path))
+    cap.release()
+    os.remove(path)
+    out = []
+    for i in range(len(clips)):
+        r, q = divmod(i, cols)
+        out.append(np.ascontiguousarray(frame[r * P:(r + 1) * P, q * P:(q + 1) * P, ::-1]))
+    return out
+
+
+def samples_from_crop(rng, rgb, centres, jitter_deg=JITTER_DEG, across=PT.ACROSS, still_dir=None):
+    """Resampled, normalised patches (n,across,64), lengths (n,), contrasts (n,).
+    Motionless samples are read along still_dir (rad) if given (the clip's
+    motion, which the codec followed), else along a random direction."""
     g = PT.grey(rgb)
     cx = np.array([c[0] for c in centres])
     cy = np.array([c[1] for c in centres])
     L = np.array([c[2] for c in centres], np.float32)
     th = np.array([c[3] for c in centres])
     still = L < 0.25
-    th = np.where(still, rng.uniform(0, 2 * np.pi, len(th)), th)
+    th = np.where(still, rng.uniform(0, 2 * np.pi, len(th)) if still_dir is None else still_dir, th)
     if jitter_deg > 0:
         j = np.clip(rng.normal(0, jitter_deg, len(th)), -3 * jitter_deg, 3 * jitter_deg)
         j *= rng.random(len(th)) < 0.8
@@ -144,19 +232,49 @@ def samples_from_crop(rng, rgb, centres, jitter_deg=JITTER_DEG, across=PT.ACROSS
     return p, L, contrast
 
 
-def render_samples(seed, n, imgs, soft_prob=0.25, across=PT.ACROSS, **kw):
+def render_samples(seed, n, imgs, soft_prob=0.25, across=PT.ACROSS, x264_prob=0.0, x264_batch=64, x264_bpp=None,
+                   **kw):
     """n samples from generator seeded with `seed`: (n,across,64) float16
-    (normalised patches), lengths (n,), contrasts (n,)."""
+    (normalised patches), lengths (n,), contrasts (n,). A share x264_prob of
+    the crops goes through real H.264 (X264Clip), x264_batch crops per
+    encoded mosaic, at OpenCV's default rate (x264_bpp None) or at a rate
+    drawn log-uniformly from the range x264_bpp = (lo, hi) bits per pixel
+    per frame."""
     rng = np.random.default_rng(seed)
     ps, Ls, cs = [], [], []
+    pending = []
     got = 0
-    while got < n:
-        rgb, centres = render_crop(rng, imgs, soft_prob, **kw)
-        p, L, c = samples_from_crop(rng, rgb, centres, across=across)
+
+    def add(rgb, centres, still_dir=None):
+        p, L, c = samples_from_crop(rng, rgb, centres, across=across, still_dir=still_dir)
         ps.append(p)
         Ls.append(L)
         cs.append(c)
-        got += len(L)
+        return len(L)
+
+    def flush():
+        import tempfile
+        fd, path = tempfile.mkstemp(suffix=".mp4")
+        os.close(fd)
+        bpp = None if x264_bpp is None else float(np.exp(rng.uniform(np.log(x264_bpp[0]), np.log(x264_bpp[1]))))
+        for clip, rgb in zip(pending, encode_x264(pending, path, bits_per_px=bpp)):
+            add(rgb, clip.centres, clip.th)
+        pending.clear()
+
+    k = int(rng.integers(0, X264Clip.FRAMES - 1)) if x264_prob > 0 else 0  # the estimator reads F_0 .. F_{n-2}
+    while got < n:
+        x264 = x264_prob > 0 and rng.random() < x264_prob
+        crop, centres = render_crop(rng, imgs, soft_prob, x264_frame=k if x264 else None, **kw)
+        if x264:
+            pending.append(crop)
+            got += len(centres)
+            if len(pending) == x264_batch:
+                flush()
+                k = int(rng.integers(0, X264Clip.FRAMES - 1))
+        else:
+            got += add(crop, centres)
+    if pending:
+        flush()
     return (np.concatenate(ps)[:n].astype(np.float16), np.concatenate(Ls)[:n], np.concatenate(cs)[:n])
 
 

@@ -45,11 +45,12 @@ VAL_LENGTHS = [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0]
 
 
 def _render_shard(job):
-    seed, i, n, path, soft_prob, across = job
+    seed, i, n, path, soft_prob, across, x264_prob, x264_bpp = job
     import cv2
     cv2.setNumThreads(1)
     imgs = _render_shard.imgs
-    p, L, c = render.render_samples([seed, i], n, imgs, soft_prob=soft_prob, across=across)
+    p, L, c = render.render_samples([seed, i], n, imgs, soft_prob=soft_prob, across=across,
+                                    x264_prob=x264_prob, x264_bpp=x264_bpp)
     tmp = path + ".tmp.npz"
     np.savez(tmp, x=p, L=L, contrast=c)
     os.replace(tmp, path)
@@ -64,7 +65,8 @@ def render_shards(args):
     d = os.path.join(args.out, "shards")
     os.makedirs(d, exist_ok=True)
     jobs = [(args.seed, i, args.shard_size, os.path.join(d, "shard_%04d.npz" % i), args.soft_prob,
-             M.VARIANTS[args.variant][1])
+             M.VARIANTS[args.variant][1], args.x264_prob,
+             None if not args.x264_bpp else tuple(float(v) for v in args.x264_bpp.split(",")))
             for i in range(args.shards) if not os.path.exists(os.path.join(d, "shard_%04d.npz" % i))]
     if not jobs:
         return
@@ -171,6 +173,11 @@ def main():
     ap.add_argument("--shard-size", type=int, default=8192)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--soft-prob", type=float, default=0.25)
+    ap.add_argument("--x264-prob", type=float, default=0.0,
+                    help="share of the crops of newly rendered shards that go through real H.264 (render.X264Clip)")
+    ap.add_argument("--x264-bpp", metavar="LO,HI",
+                    help="with --x264-prob: encode at a rate drawn log-uniformly from LO..HI bits per pixel per "
+                         "frame (the ffmpeg tool's libx264), instead of OpenCV's default rate")
     ap.add_argument("--max-images", type=int, default=0, help="use only the first N photos (tests)")
     ap.add_argument("--steps", type=int, default=7000)
     ap.add_argument("--batch", type=int, default=256)

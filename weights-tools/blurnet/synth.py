@@ -226,14 +226,25 @@ def _h264_like(rgb_u8, rng):
     return cv2.cvtColor(np.clip(out, 0, 255).round().astype(np.uint8), cv2.COLOR_YCrCb2RGB)
 
 
+def sensor_params(rng):
+    """Exposure gain, shot-noise gain a and read-noise variance b of one
+    capture (the same for every frame of a clip)."""
+    return rng.uniform(0.6, 1.4), 10 ** rng.uniform(-4.5, -2.3), 10 ** rng.uniform(-7, -3.7)
+
+
+def expose(lin, rng, params=None):
+    """Linear RGB float -> gain and Poisson-Gaussian noise (params from
+    sensor_params; None: noise-free) -> sRGB uint8."""
+    if params is not None:
+        gain, a, b = params
+        lin = lin * gain
+        lin = lin + rng.standard_normal(lin.shape).astype(np.float32) * np.sqrt(np.clip(lin, 0, 1) * a + b)
+    return np.clip(linear_to_srgb(lin) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+
+
 def finish(lin, rng, noise=True, compress=True):
     """Linear RGB float -> sensor noise -> sRGB uint8 -> optional compression."""
-    if noise:
-        lin = lin * rng.uniform(0.6, 1.4)
-        a = 10 ** rng.uniform(-4.5, -2.3)   # shot-noise gain
-        b = 10 ** rng.uniform(-7, -3.7)     # read-noise variance
-        lin = lin + rng.standard_normal(lin.shape).astype(np.float32) * np.sqrt(np.clip(lin, 0, 1) * a + b)
-    u8 = np.clip(linear_to_srgb(lin) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    u8 = expose(lin, rng, sensor_params(rng) if noise else None)
     if compress:
         r = rng.random()
         if r < 0.35:
