@@ -82,21 +82,29 @@ def main():
             # margin): with the margin, each frame's band per side
             # ("border": left, top, right, bottom); the count against a fixed
             # 8 px band compares runs with and without.
+            # A whole-frame pool (`--aggregate frame`, the flow-guided
+            # default) covers the band by definition; its band pixels are
+            # masked out pixel by pixel, so it is counted apart.
             w, h = res.get("input", {}).get("width"), res.get("input", {}).get("height")
+
+            def whole_frame(p):
+                return p["x"] == 0 and p["y"] == 0 and p["size"] == w and p.get("height", p["size"]) == h
+
             def touching(band_of):
                 n = 0
                 for f in res.get("frames", []):
                     p = f.get("patch")
-                    if not p or w is None:
+                    if not p or w is None or whole_frame(p):
                         continue
                     b = band_of(f)
                     n += (p["x"] < b["left"] or p["y"] < b["top"] or p["x"] + p["size"] > w - b["right"]
-                          or p["y"] + p["size"] > h - b["bottom"])
+                          or p["y"] + p.get("height", p["size"]) > h - b["bottom"])
                 return n
 
             def uniform(e):
                 return {"left": e, "top": e, "right": e, "bottom": e}
             row["patches"] = sum(1 for f in res.get("frames", []) if f.get("patch"))
+            row["frame_pools"] = sum(1 for f in res.get("frames", []) if f.get("patch") and w and whole_frame(f["patch"]))
             row["patches_in_margin"] = touching(lambda f: f.get("border") or uniform(f.get("border_px", 0)))
             row["patches_within_8px_of_edge"] = touching(lambda f: uniform(8))
             rows.append(row)
@@ -146,8 +154,9 @@ def main():
     text = "\n".join(lines)
     print(text)
     print("%d clips in %.0f s; estimate args: %s" % (len(rows), secs, " ".join(extra) or "(defaults)"))
-    print("selected patches: %d; overlapping their frame's border margin: %d; within 8 px of the edge: %d" % (
-        sum(r["patches"] for r in rows), sum(r["patches_in_margin"] for r in rows),
+    print("selected patches: %d (%d of them whole-frame pools); overlapping their frame's border margin: %d; "
+          "within 8 px of the edge: %d" % (
+        sum(r["patches"] for r in rows), sum(r["frame_pools"] for r in rows), sum(r["patches_in_margin"] for r in rows),
         sum(r["patches_within_8px_of_edge"] for r in rows)))
     if a.markdown:
         open(a.markdown, "w").write(text + "\n")

@@ -8,14 +8,16 @@
 // with a bound that holds, or an estimate within 0.02).
 //
 // Asserted: a REGRESSION gate at the shipped weights' measured figures on
-// this set plus a margin (measured with the border margin and the
-// anisotropy rule and the resolution limit: MAE 0.016 over the 5 clips with
-// >= 1.5 px of blur, all 5 estimated, worst subset 0.066, 7 of 7 right
-// verdicts, 4 of 5 intervals holding the truth; 6 of 7 before the
-// resolution limit, 5 of 7 before the anisotropy rule), and that no selected patch overlaps
-// its frame's border margin. Printed beside it: the TARGETS (MAE <= 0.015,
-// <= 0.025 per subset, >= 90% right verdicts, >= 90% coverage), which the
-// shipped weights miss (docs/RESULTS.md has the 60-clip figures).
+// this set plus a margin (measured with the v3 weights and the whole-frame
+// pool, estimate's defaults: MAE 0.0120 over the clips with >= 1.5 px of
+// blur, worst subset 0.0241, every low-blur verdict right, every interval
+// holding the truth; with the v2 weights and the best patch before them:
+// MAE 0.016, worst subset 0.066, 7 of 7 verdicts, 4 of 5 intervals), that
+// every frame is a whole-frame pool (the default), and that no selected
+// patch overlaps its frame's border margin. Printed beside it: the issue's
+// TARGETS (MAE <= 0.015, <= 0.025 per subset, >= 90% right verdicts, >= 90%
+// coverage), which this reduced set meets (docs/RESULTS.md has the 60-clip
+// figures, where H.264 misses two of them on fresh clips).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -76,16 +78,18 @@ TEST(AlphaGate, ReducedBsdLikeSetWithTheDefaultBlurSource) {
   std::printf("reduced set: MAE %.4f (target 0.015), worst subset %.4f (0.025), right verdicts %.0f%% (90%%), "
               "coverage %.0f%% (90%%)\n",
               mae, worst, 100 * right, 100 * coverage);
-  EXPECT_LE(mae, 0.03);
-  EXPECT_LE(worst, 0.09);
+  EXPECT_LE(mae, 0.02);
+  EXPECT_LE(worst, 0.04);
   EXPECT_GE(right, 0.85);  // one clip fewer than measured
-  EXPECT_GE(coverage, 0.6);
-  int patches = 0, in_margin = 0;
+  EXPECT_GE(coverage, 0.75);
+  int patches = 0, in_margin = 0, frame_pools = 0;
   for (const auto& r : j["rows"]) {
     patches += r["patches"].get<int>();
+    frame_pools += r["frame_pools"].get<int>();
     in_margin += r["patches_in_margin"].get<int>();
   }
   EXPECT_GT(patches, 0);
+  EXPECT_EQ(frame_pools, patches) << "estimate's default with the flow-guided source is the whole-frame pool";
   EXPECT_EQ(in_margin, 0) << "selected patches overlap the border margin";
   fs::remove_all(dir);
 }

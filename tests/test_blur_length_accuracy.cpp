@@ -9,11 +9,13 @@
 //
 // Two sets of thresholds, both printed, one asserted:
 //  * the TARGETS (median |error| <= 0.3 px, |median signed error| <=
-//    0.15 px at every length, <= 3% false blur): the shipped v2 weights MISS
-//    them (docs/RESULTS.md), and the table says by how much;
+//    0.15 px at every length, <= 3% false blur): the shipped v3 weights
+//    (run 9 of docs/BLURLENGTH_TRAINING_CARD.md) MISS them on 9 of 11 rows,
+//    and the table says by how much;
 //  * the REGRESSION gate, asserted always: the shipped weights' measured
-//    figures plus a margin (measured on this set: median |error| 0.26-1.06 px,
-//    signed -0.47..+0.23 px, 16-56% of the samples measured, 30% false blur),
+//    figures plus a margin (measured on this set: median |error| 0.28-0.72 px,
+//    signed -0.40..+0.30 px, 53-81% of the samples measured, 28% false blur;
+//    the v2 weights before them: 0.26-1.06 px, -0.47..+0.23 px, 16-56%, 30%),
 //    so a worse model or a broken engine fails here.
 #include <gtest/gtest.h>
 
@@ -104,7 +106,7 @@ TEST(BlurLengthAccuracy, HeldOutPhotosMeetTheLengthAndFalseBlurGates) {
   }
   ASSERT_EQ(total.size(), 11u);  // 0 (still) and ten lengths, 1-16 px
   // Regression gate (asserted) and the targets (reported).
-  constexpr double kMinMeasured = 0.10, kMaxMedianAbs = 1.25, kMaxMedianSigned = 0.65, kMaxFalseBlur = 0.40;
+  constexpr double kMinMeasured = 0.35, kMaxMedianAbs = 0.95, kMaxMedianSigned = 0.55, kMaxFalseBlur = 0.36;
   constexpr double kTargetMedianAbs = 0.3, kTargetMedianSigned = 0.15, kTargetFalseBlur = 0.03;
   int target_misses = 0;
   for (const auto& [L, n] : total) {

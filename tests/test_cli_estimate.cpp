@@ -13,6 +13,7 @@
 #include <opencv2/videoio.hpp>
 #endif
 #include <sstream>
+#include <utility>
 
 #include "core/error.h"
 #include "tests/test_env.h"
@@ -184,24 +185,41 @@ TEST(CliEstimate, EndToEndKnownAlphaWithRealNetworks) {
                            " --width 320 --height 240 --frames 7 --alpha 0.24 --pan-x 20 --pan-y 5 --objects 1 --seed 3 "
                            "--quiet");
   ASSERT_EQ(s.rc, 0) << s.err;
-  const fs::path j = scratch() / "clip024.json";
-  fs::remove(j);
-  const CliRun r = run_cli("estimate " + clip.string() + " --weights " + raft + " --blur-weights " + blur +
-                        " --fps 15 --quiet --json " + j.string());
+  // estimate on the clip with `extra` options; its exit status and the JSON it wrote.
+  const auto estimate = [&](const std::string& name, const std::string& extra) {
+    const fs::path j = scratch() / name;
+    fs::remove(j);
+    const CliRun r = run_cli("estimate " + clip.string() + " --weights " + raft + " --blur-weights " + blur +
+                             " --fps 15 --quiet --json " + j.string() + extra);
+    return std::make_pair(r, r.rc == 0 ? nlohmann::json::parse(ss::test::read_file(j.string())) : nlohmann::json());
+  };
   // The default blur source (flow-guided): always asserted.
+  const auto [r, res] = estimate("clip024.json", "");
   ASSERT_EQ(r.rc, 0) << r.err;
-  const auto res = nlohmann::json::parse(ss::test::read_file(j.string()));
   const double alpha = res["alpha"];
   EXPECT_NEAR(alpha, 0.24, 0.03) << r.out;
   EXPECT_NEAR(double(res["shutter_angle_deg"]), 360 * alpha, 1e-9);
   EXPECT_NEAR(double(res["exposure_s"]), alpha / 15, 1e-12);
   EXPECT_EQ(res["frames"].size(), 6u);
   EXPECT_EQ(res["weights"]["flow"]["variant"], "small");
-  // The default border margin: on the sides the content leaves by, at least
-  // the pan (20 px right, 5 px down per frame), and no selected patch overlaps it.
-  EXPECT_EQ(res["settings"]["border"], "auto");
+  // The default pool of the flow-guided source: each frame's valid pixels,
+  // the whole frame.
+  EXPECT_EQ(res["settings"]["aggregate"], "frame");
   for (const auto& fr : res["frames"]) {
+    if (fr["patch"].is_null()) continue;
+    EXPECT_EQ(int(fr["patch"]["size"]), 320);
+    EXPECT_EQ(int(fr["patch"]["height"]), 240);
+  }
+  // The default border margin: on the sides the content leaves by, at least
+  // the pan (20 px right, 5 px down per frame), and no selected patch of the
+  // paper's pool (`--aggregate patch`) overlaps it.
+  const auto [rp, resp] = estimate("clip024_patch.json", " --aggregate patch");
+  ASSERT_EQ(rp.rc, 0) << rp.err;
+  EXPECT_EQ(resp["settings"]["border"], "auto");
+  EXPECT_EQ(resp["settings"]["aggregate"], "patch");
+  for (const auto& fr : resp["frames"]) {
     const auto& b = fr["border"];
+    if (fr["patch"].is_null()) continue;
     const int x = fr["patch"]["x"], y = fr["patch"]["y"], D = fr["patch"]["size"];
     EXPECT_GE(int(b["right"]), 20) << fr.dump();
     EXPECT_GE(int(b["bottom"]), 5) << fr.dump();

@@ -47,11 +47,12 @@ using nlohmann::json;
 // interval: the RMS over lengths of the shipped model's median signed error
 // on the held-out photos is 0.27 px (-0.47 to +0.23 px per length;
 // docs/RESULTS.md, "Blur length"), rounded up.
-constexpr double kFlowGuidedLengthBiasPx = 0.3;
+constexpr double kFlowGuidedLengthBiasPx = 0.4;
 
 struct EstimateArgs {
   std::string input, json_out, csv_out, viz_dir, raft = "small", weights, blur_weights, ratio = "mean";
-  std::string blur_source, aggregate = "patch", border = "auto";
+  std::string blur_source, aggregate = "auto", border = "auto";
+  bool min_anisotropy_given = false;  // --min-anisotropy on the command line: no per-aggregate default
   est::FlowGuidedParams guided;
   double fps = 0;
   bool blur_oracle = false;  // synth clips: the exact blur from the ground truth (est::TruthBlurModel)
@@ -118,7 +119,6 @@ void check_method_options(EstimateArgs& a) {
   if (a.fps < 0) throw Error(ErrorKind::Usage, "--fps must be > 0");
   if (a.raft != "small" && a.raft != "large") throw Error(ErrorKind::Usage, "--raft must be small or large");
   a.method.ratio = a.ratio == "median" ? est::PatchRatio::MedianRatios : est::PatchRatio::MeanVectors;
-  a.method.whole_frame = a.aggregate == "frame";
 
   if (!(a.method.min_blur_px >= 0)) throw Error(ErrorKind::Usage, "--min-blur must be >= 0 px");
   if (!(a.method.min_anisotropy_px >= 0)) throw Error(ErrorKind::Usage, "--min-anisotropy must be >= 0 px");
@@ -152,6 +152,13 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   a.method.disagreement_rule = guided;
   est::apply_border_option(a.border, blur.kind, a.method);
   if (!guided) a.method.min_anisotropy_px = a.method.min_resolved_blur_px = 0;
+  // The flow-guided source pools the whole frame, the paper's its best patch
+  // (docs/RESULTS.md, "Alpha on the 60-clip BSD-like set": the frame pool
+  // halves the MAE of the flow-guided source).
+  if (a.aggregate == "auto") a.aggregate = guided ? "frame" : "patch";
+  a.method.whole_frame = a.aggregate == "frame";
+  if (guided && a.method.whole_frame && !a.min_anisotropy_given)
+    a.method.min_anisotropy_px = est::kFlowGuidedFrameMinAnisotropyPx;
 
   const int sample_stride = est::effective_stride(info.width, info.height, a.guided);
   if (guided) {
@@ -582,11 +589,16 @@ void add_measure_options(CLI::App* c, EstimateArgs* a) {
   c->add_option("--min-blur", a->method.min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
       ->capture_default_str();
   c->add_option("--aggregate", a->aggregate,
-                "Per frame: patch (the paper's best DxD patch) or frame (median |K|/|f| over every valid pixel)")
-      ->check(CLI::IsMember({"patch", "frame"}))
+                "Per frame: patch (the paper's best DxD patch), frame (median |K|/|f| over every valid pixel) or "
+                "auto: frame with the flow-guided blur source, patch with the paper's")
+      ->check(CLI::IsMember({"auto", "patch", "frame"}))
       ->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
-  c->add_option("--min-anisotropy", a->method.min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
+  c->add_option("--min-anisotropy", a->method.min_anisotropy_px,
+                std::string(est::kMinAnisotropyOptionHelp) + "; default " +
+                    fmt("%.1f", est::kFlowGuidedFrameMinAnisotropyPx) + " with --aggregate frame, " +
+                    fmt("%.1f", est::kFlowGuidedMinAnisotropyPx) + " with patch")
+      ->each([a](const std::string&) { a->min_anisotropy_given = true; });
   c->add_option("--min-resolved-blur", a->method.min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)
       ->capture_default_str();
   c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
@@ -620,7 +632,10 @@ SubcommandRegistrar reg(30, [](CLI::App& app) {
 
 SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
   auto t = std::make_shared<TamperArgs>();
+  // The threshold its benchmark was measured with (docs/RESULTS.md,
+  // "Forensics"), whatever estimate's default for the frame pool.
   t->m.method.min_anisotropy_px = est::kFlowGuidedMinAnisotropyPx;
+  t->m.min_anisotropy_given = true;
   // Per pair, the median |K|/|f| over every valid pixel rather than the
   // paper's single best patch: forensics compares pairs with one another, and
   // the best patch is one location among many near-ties whose reading jumps

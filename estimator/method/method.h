@@ -276,6 +276,13 @@ inline constexpr double kShortBlurMarginPx = 0.5;
 // kUnresolvedBlurPx = 3 px of blur: alpha < 3 / N. The rule also needs the
 // median along-reading below kUnresolvedAlongMaxPx.
 inline constexpr double kFlowGuidedMinAnisotropyPx = 0.3;
+// The same rule on the whole-frame pool (estimate's default with the
+// flow-guided source), whose median over every valid pixel follows the
+// length down to about 1.5 px: there the frame's anisotropy separates the
+// clips with less than 1.5 px of true blur (0.33-0.65 px; one oriented
+// texture 1.31) from those with more (0.67 and up) on the 60-clip BSD-like
+// set (docs/RESULTS.md, "Alpha on the 60-clip BSD-like set").
+inline constexpr double kFlowGuidedFrameMinAnisotropyPx = 0.7;
 inline constexpr double kUnresolvedBlurPx = 3.0;
 inline constexpr double kUnresolvedAlongMaxPx = 2.0;
 // The flow-guided resolution limit (MethodParams::min_resolved_blur_px):

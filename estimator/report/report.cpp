@@ -63,7 +63,7 @@ json frame_json(const est::FrameRecord& r) {
   e["alpha_patch"] = or_null(r.alpha);
   e["alpha_sd"] = r.alpha_sd;
   e["reason"] = r.alpha ? json() : json(r.reason);
-  e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}};
+  e["patch"] = r.patches.empty() ? json() : json{{"x", r.patches[0].x}, {"y", r.patches[0].y}, {"size", r.patches[0].size}, {"height", r.patches[0].rows()}};
   e["valid_in_patch"] = r.patch_valid;
   e["valid_in_frame"] = r.valid_pixels;
   e["mean_flow_px"] = r.mean_flow_px;
