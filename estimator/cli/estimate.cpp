@@ -44,9 +44,11 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 // The sd of the flow-guided length model's clip-wide length error, for the
-// interval: the RMS over lengths of the shipped model's median signed error
-// on the held-out photos is 0.27 px (-0.47 to +0.23 px per length;
-// docs/RESULTS.md, "Blur length"), rounded up.
+// interval: the RMS over the BSD-like clips of the clip's length error
+// (alpha error x true blur / alpha) with the shipped v3 weights and the
+// whole-frame pool is 0.36 px as H.264 MP4 and 0.25 px as PNG (docs/RESULTS.md,
+// "The whole-frame pool and the v3 weights"), rounded up; it was 0.3 px
+// from the held-out photos' 0.27 px before H.264 was measured.
 constexpr double kFlowGuidedLengthBiasPx = 0.4;
 
 struct EstimateArgs {

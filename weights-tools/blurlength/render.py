@@ -119,7 +119,7 @@ def render_crop(rng, imgs, soft_prob=0.25, L=None, th=None, kind=None, noise=Tru
         acc += b
     x264 = x264_frame is not None
     if x264:
-        clip = X264Clip(rng, acc / n, L, th, x264_frame)
+        clip = X264Clip(rng, acc / n, L, th, x264_frame, noise)
     else:
         rgb = synth.finish(acc / n, rng, noise, compress)
     out = []
@@ -147,13 +147,13 @@ class X264Clip:
     are read along it, as the estimator reads them along the flow."""
     FRAMES = 6
 
-    def __init__(self, rng, lin, L, th, k):
+    def __init__(self, rng, lin, L, th, k, noise=True):
         self.k = k
         lo = max(L, 2.0)
         mag = min(40.0, rng.uniform(lo, lo + 26.0))
         self.th = th if L >= 0.25 else rng.uniform(0, 2 * np.pi)
         fx, fy = mag * np.cos(self.th), mag * np.sin(self.th)
-        params = synth.sensor_params(rng)
+        params = synth.sensor_params(rng) if noise else None
         P = lin.shape[0]
         self.frames = []
         for j in range(self.FRAMES):
@@ -165,7 +165,8 @@ class X264Clip:
 
 def encode_x264(clips, path, cols=8, bits_per_px=None):
     """Decoded k-th frames (uint8 RGB crops) of X264Clips, encoded together
-    as one mosaic video; the clips of one call share their frame index k.
+    as one mosaic video at `path` (the caller's to remove); the clips of one
+    call share their frame index k.
     bits_per_px None: OpenCV's FFmpeg writer (libx264, the product's own
     `synth --format mp4` path and its default rate control); a number: the
     ffmpeg tool's libx264 at that average rate (bits per pixel per frame;
@@ -203,7 +204,6 @@ def encode_x264(clips, path, cols=8, bits_per_px=None):
         if not ok:
             raise RuntimeError("encode_x264: decoding stopped at frame %d of %s" % (j, path))
     cap.release()
-    os.remove(path)
     out = []
     for i in range(len(clips)):
         r, q = divmod(i, cols)
@@ -257,7 +257,12 @@ def render_samples(seed, n, imgs, soft_prob=0.25, across=PT.ACROSS, x264_prob=0.
         fd, path = tempfile.mkstemp(suffix=".mp4")
         os.close(fd)
         bpp = None if x264_bpp is None else float(np.exp(rng.uniform(np.log(x264_bpp[0]), np.log(x264_bpp[1]))))
-        for clip, rgb in zip(pending, encode_x264(pending, path, bits_per_px=bpp)):
+        try:
+            decoded = encode_x264(pending, path, bits_per_px=bpp)
+        finally:
+            if os.path.exists(path):  # a failed encode or decode leaves it behind
+                os.remove(path)
+        for clip, rgb in zip(pending, decoded):
             add(rgb, clip.centres, clip.th)
         pending.clear()
 
