@@ -1,9 +1,14 @@
 #include "nn/heap.h"
 
+#include <cstdint>
 #include <cstdlib>  // defines __GLIBC__ where it applies
 
 #if defined(__GLIBC__)
 #include <malloc.h>
+#endif
+#if defined(__linux__)
+#include <sys/mman.h>
+#include <unistd.h>
 #endif
 
 namespace ss::nn {
@@ -15,6 +20,35 @@ void retain_freed_heap_memory() {
   constexpr int kThreshold = 1 << 30;
   mallopt(M_MMAP_THRESHOLD, kThreshold);
   mallopt(M_TRIM_THRESHOLD, kThreshold);
+#endif
+}
+
+std::size_t back_heap_with_huge_pages(std::size_t reserve_bytes) {
+#if defined(__GLIBC__) && defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr std::size_t kHugePage = std::size_t(2) << 20;
+  constexpr int kGlibcDefaultTopPad = 128 * 1024;
+  if (reserve_bytes < kHugePage || reserve_bytes > (std::size_t(1) << 30)) return 0;
+  // M_TOP_PAD is what malloc adds to every sbrk: with the reserve there, the
+  // probe's allocation grows the heap by the probe plus the reserve in one
+  // step. The default comes back at once, so later growth is ordinary.
+  mallopt(M_TOP_PAD, int(reserve_bytes));
+  void* probe = std::malloc(kHugePage);
+  mallopt(M_TOP_PAD, kGlibcDefaultTopPad);
+  if (!probe) return 0;
+  const std::uintptr_t page = std::uintptr_t(sysconf(_SC_PAGESIZE));
+  const std::uintptr_t lo = std::uintptr_t(probe) / page * page;
+  const std::uintptr_t hi = reinterpret_cast<std::uintptr_t>(sbrk(0));
+  std::size_t advised = 0;
+  // The probe lies below the heap's end only when it came from the heap;
+  // where sbrk failed malloc mapped it elsewhere, and there is nothing to advise.
+  if (hi > lo && hi - lo <= reserve_bytes + 2 * kHugePage &&
+      madvise(reinterpret_cast<void*>(lo), hi - lo, MADV_HUGEPAGE) == 0)
+    advised = hi - lo;
+  std::free(probe);  // stays in the heap: retain_freed_heap_memory() keeps the top untrimmed
+  return advised;
+#else
+  (void)reserve_bytes;
+  return 0;
 #endif
 }
 

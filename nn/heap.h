@@ -1,6 +1,8 @@
 // Process-wide heap policy for the tool's own executables.
 #pragma once
 
+#include <cstddef>
+
 namespace ss::nn {
 
 // Makes glibc's malloc keep freed memory for reuse instead of returning it to
@@ -13,5 +15,26 @@ namespace ss::nn {
 // to exit. Call it once, before the first allocation that matters, from
 // main(); libraries never call it. A no-op outside glibc.
 void retain_freed_heap_memory();
+
+// Grows glibc's heap by `reserve_bytes` of address space at once and asks
+// for transparent huge pages on it (madvise MADV_HUGEPAGE), so that what is
+// allocated there later is faulted in 2 MiB at a time instead of 4 KiB.
+// Why: the first touch of memory is the same ~11 us fault per 4 KiB page;
+// a 1-iteration `flow` took 7900 faults, 6600 of them after the images were
+// read: RAFT-small's weights (the file's tensors, the OIHW copies the
+// reference mode keeps, the packed and Winograd panels) and the first pass.
+// That was half of the ~100 ms spent before the network. With the reserve:
+// 1600 faults, 46 ms (BENCHMARKS.md, "Start-up").
+// Only address space is reserved: memory is committed when it is touched,
+// in 2 MiB pages inside the reserve (so RSS rounds up to them there), and
+// where THP is "never" or absent the advice is ignored and the pages stay
+// 4 KiB. Growth past the reserve is ordinary. Call it once from main(),
+// after retain_freed_heap_memory() (without that policy large blocks would
+// be mmaps outside the heap). Returns the bytes advised, from a 2 MiB probe
+// block to the heap's end: the reserve and the probe when the heap grew,
+// less when its top already had 2 MiB free (nothing is then reserved), 0
+// outside glibc on Linux or where the heap could not grow (malloc then maps
+// memory elsewhere, as usual).
+std::size_t back_heap_with_huge_pages(std::size_t reserve_bytes = std::size_t(64) << 20);
 
 }  // namespace ss::nn

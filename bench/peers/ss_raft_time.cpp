@@ -50,6 +50,7 @@ bool read_pair(const std::string& path, int w, int h, ss::RgbImage& a, ss::RgbIm
 
 int main(int argc, char** argv) {
   ss::nn::retain_freed_heap_memory();  // as the shutterscope executable does
+  ss::nn::back_heap_with_huge_pages();
   if (argc < 7) {
     std::fprintf(stderr, "usage: %s WEIGHTS.h5 HEIGHT WIDTH ITERS THREADS REPS [auto|allpairs|alternate [PAIR.u8]]\n",
                  argv[0]);

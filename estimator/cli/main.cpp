@@ -10,6 +10,7 @@
 
 int main(int argc, char** argv) {
   ss::nn::retain_freed_heap_memory();
+  ss::nn::back_heap_with_huge_pages();
   CLI::App app;
   ss::cli::build_app(app);
   try {
