@@ -291,6 +291,19 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   enable_testing()
   include(GoogleTest)
   file(GLOB SS_TEST_SRC CONFIGURE_DEPENDS tests/*.cpp)
+  # A part of the suite, for the sanitizer run that CI can afford
+  # (scripts/test_sanitizers.sh --ci): the test files named here, by base
+  # name, plus the helpers every test file may use. Empty: every file.
+  set(SHUTTERSCOPE_TEST_FILES "" CACHE STRING "Build ss_tests from these tests/*.cpp only (base names, ;-separated)")
+  if(SHUTTERSCOPE_TEST_FILES)
+    set(SS_TEST_SRC tests/test_env.cpp tests/golden.cpp)
+    foreach(t ${SHUTTERSCOPE_TEST_FILES})
+      if(NOT EXISTS ${CMAKE_SOURCE_DIR}/tests/${t}.cpp)
+        message(FATAL_ERROR "SHUTTERSCOPE_TEST_FILES: tests/${t}.cpp does not exist")
+      endif()
+      list(APPEND SS_TEST_SRC tests/${t}.cpp)
+    endforeach()
+  endif()
   add_executable(ss_tests ${SS_TEST_SRC})
   target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR})  # tests/ and bench/ see every layer
   # The tests make their own test videos and images with OpenCV (an
@@ -347,14 +360,15 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     endif()
     add_test(NAME KernelsCompileForAarch64 COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_aarch64_kernels.sh ${SS_CLANGXX})
     set_tests_properties(KernelsCompileForAarch64 PROPERTIES SKIP_RETURN_CODE 77)
-    # ...and pass the kernel tests: cross-compiled and run under qemu-aarch64
-    # (skipped, exit 77, where the cross compiler or qemu-user is missing).
-    add_test(NAME KernelTestsOnAarch64Emulated
-             COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/test_aarch64_qemu.sh ${CMAKE_BINARY_DIR}/aarch64-kernel-tests)
-    # SS_AARCH64_SUITE=full (by hand, not here: its emulated run time is not
-    # measured yet) adds nn/, models/ and their golden tests, linked against
+    # ...and pass the unit and golden tests of kernels/, nn/ and models/:
+    # cross-compiled and run under qemu-aarch64 (skipped, exit 77, where the
+    # cross compiler or qemu-user is missing).
+    add_test(NAME TestsOnAarch64Emulated
+             COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/test_aarch64_qemu.sh ${CMAKE_BINARY_DIR}/aarch64-tests)
+    # The script's default set, "ci": every case but the long repeats it
+    # lists (SS_AARCH64_SUITE=full runs those too, by hand), linked against
     # the arm64 HDF5 that setup.sh unpacks.
-    set_tests_properties(KernelTestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1800
+    set_tests_properties(TestsOnAarch64Emulated PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 1800
                          ENVIRONMENT "SS_AARCH64_SYSROOT=${CMAKE_BINARY_DIR}/aarch64-sysroot")
   endif()
 endif()

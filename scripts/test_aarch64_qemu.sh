@@ -15,11 +15,19 @@
 # Left out, and why: the estimator and CLI tests need OpenCV for arm64, whose
 # imgcodecs drags GDAL & co. (hundreds of arm64 packages); the kernels, the
 # networks and their golden checks are where the architecture matters.
-# SS_AARCH64_SUITE=full runs all of that; the default (what ctest and CI
-# run) is the kernel tests only, as before, until the full set's emulated
-# run time is measured on an unloaded machine (README, "Build options").
-# Without the arm64 HDF5 (no root, offline) the full set falls back to the
-# kernel tests and says so.
+# SS_AARCH64_SUITE picks the set:
+#   ci (the default: what ctest and CI run): all of the above except the
+#     cases listed in ci_skip below, which repeat on more data what the kept
+#     cases already check on the NEON path (RAFT-large's golden runs on top
+#     of RAFT-small's, thread and pair-order properties of the whole model
+#     on top of the kernels' own 1/2/3-thread sweeps): 194 cases in 367 s
+#     against the full set's 206 in 1192 s, emulated on the 2-core VM at a
+#     load of 4-5 (README, "Build options").
+#   full: every case.
+#   kernels: the kernel tests only (no arm64 HDF5 needed).
+# Without the arm64 HDF5 (no root, offline) ci and full fall back to the
+# kernel tests and say so. The one case that runs the CLI, which is not
+# cross-built, is left out of every set.
 #   usage: scripts/test_aarch64_qemu.sh [OUT_DIR] [-- GTEST_ARGS...]
 #   needs: g++-aarch64-linux-gnu, qemu-user, googletest (Debian packages);
 #   exits 77 (ctest: skipped) when one is missing.
@@ -35,14 +43,17 @@ done
 gtest_src=/usr/src/googletest/googletest
 [[ -f "$gtest_src/src/gtest-all.cc" ]] || { echo "test_aarch64_qemu: $gtest_src missing (apt-get install googletest)" >&2; exit 77; }
 mkdir -p "$out/obj"
+rm -f "$out/compile_failed"
 flags=(-std=gnu++17 -O2 -fopenmp -fno-math-errno -Wall -Wextra -Wno-unused-parameter -I"$root")
-jobs=()
 compile() {  # compile SRC OBJ EXTRA_FLAGS...: only when the object is older than the source
   local src="$1" obj="$2"
   shift 2
   if [[ ! -f "$obj" || "$src" -nt "$obj" ]] || find "$root/core" "$root/kernels" "$root/nn" "$root/models" "$root/tests" -name '*.h' -newer "$obj" | grep -q .; then
-    "$cxx" "${flags[@]}" "$@" -c "$src" -o "$obj" &
-    jobs+=($!)
+    # At most one compiler per core: the nn/ and models/ sets start ~40.
+    # A failure is recorded in a file: `wait -n` reaps jobs without keeping
+    # their status for the final check.
+    while (( $(jobs -rp | wc -l) >= $(nproc) )); do wait -n || true; done
+    { "$cxx" "${flags[@]}" "$@" -c "$src" -o "$obj" || { rm -f "$obj"; echo "$src" >>"$out/compile_failed"; }; } &
   fi
   objs+=("$obj")
 }
@@ -61,8 +72,13 @@ tests=(test_kernels_conv test_kernels_corr test_kernels_sampling test_blur_kerne
 sysroot="${SS_AARCH64_SYSROOT:-$out/sysroot}"
 hdf5_inc="$sysroot/usr/include/hdf5/serial"
 links=()
-suite="${SS_AARCH64_SUITE:-kernels}"
-if [[ "$suite" == full ]] && bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" && [[ -f "$hdf5_inc/hdf5.h" ]]; then
+suite="${SS_AARCH64_SUITE:-ci}"
+case "$suite" in ci|full|kernels) ;; *) echo "test_aarch64_qemu: SS_AARCH64_SUITE=$suite: expected ci, full or kernels" >&2; exit 2 ;; esac
+skip='KernelsIsa.EnvironmentChoosesLowersAndRejects'
+ci_skip='RaftGolden.Large*:RaftGolden.AlternateEqualsAllPairsOnFixture:RaftGolden.SmallReference*'
+ci_skip+=':RaftModel.FlowDoesNotDependOnThePreviousPair:RaftModel.ConsecutivePairsReuseTheSecondImagesFeaturesExactly'
+ci_skip+=':RaftModel.OneAndTwoThreadsAgree:BlurNet.TiledEqualsWholeFrame:BlurNetTraining.*'
+if [[ "$suite" != kernels ]] && bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" && [[ -f "$hdf5_inc/hdf5.h" ]]; then
   flags+=(-isystem "$hdf5_inc" -DSS_SOURCE_DIR="\"$root\"" -DSS_BUILD_DIR="\"$out\"" -DSS_CLI_PATH="\"/nonexistent\"")
   for src in "$root"/nn/*.cpp "$root"/models/*.cpp "$root"/tests/test_env.cpp "$root"/tests/golden.cpp; do
     rel="${src#"$root"/}"
@@ -72,7 +88,8 @@ if [[ "$suite" == full ]] && bash "$root/scripts/aarch64_sysroot.sh" "$sysroot" 
   lib="$sysroot/usr/lib/aarch64-linux-gnu"
   links=("$lib/libhdf5_serial.a" "$lib/libsz.a" "$lib/libaec.a" "$lib/libz.a" -ldl)
 else
-  echo "test_aarch64_qemu: kernel tests only (SS_AARCH64_SUITE=$suite; =full, with the arm64 HDF5, adds nn/, models/ and the golden tests)" >&2
+  [[ "$suite" == kernels ]] || echo "test_aarch64_qemu: no arm64 HDF5 in $sysroot: the kernel tests only (SS_AARCH64_SUITE=$suite asks for nn/, models/ and the golden tests too)" >&2
+  suite=kernels
 fi
 # The Eigen references are headers only, for any target: the NEON copy is checked against them too.
 eigen_inc=/usr/include/eigen3
@@ -84,12 +101,21 @@ fi
 for t in "${tests[@]}"; do compile "$root/tests/$t.cpp" "$out/obj/$t.o" -isystem "$gtest_src/include" -isystem "$eigen_inc"; done
 compile "$gtest_src/src/gtest-all.cc" "$out/obj/gtest-all.o" -isystem "$gtest_src/include" -I"$gtest_src" -w
 compile "$gtest_src/src/gtest_main.cc" "$out/obj/gtest_main.o" -isystem "$gtest_src/include" -w
-for j in "${jobs[@]}"; do wait "$j"; done
+wait
+if [[ -s "$out/compile_failed" ]]; then
+  echo "test_aarch64_qemu: cross-compiling failed: $(tr '\n' ' ' <"$out/compile_failed")" >&2
+  exit 1
+fi
 "$cxx" -static -fopenmp "${objs[@]}" -o "$out/ss_kernel_tests_aarch64" "${links[@]}" -lpthread
 echo "test_aarch64_qemu: built $out/ss_kernel_tests_aarch64 ($(file -b "$out/ss_kernel_tests_aarch64" | cut -d, -f1-2))"
 # The NEON copy must be what runs: the ISA-parameterised tests name it, and a
 # skipped NEON case would mean the emulated CPU lacks Advanced SIMD.
-OMP_NUM_THREADS=2 qemu-aarch64 "$out/ss_kernel_tests_aarch64" "$@" | tee "$out/log.txt"
+# The set's exclusions go in GTEST_FILTER, which a --gtest_filter among the
+# arguments overrides.
+filter="-$skip"
+[[ "$suite" == ci ]] && filter+=":$ci_skip"
+echo "test_aarch64_qemu: set $suite (GTEST_FILTER=$filter)"
+GTEST_FILTER="$filter" OMP_NUM_THREADS=2 qemu-aarch64 "$out/ss_kernel_tests_aarch64" "$@" | tee "$out/log.txt"
 if grep -q "_neon" "$out/log.txt" && ! grep -q "SKIPPED.*_neon" "$out/log.txt"; then
   echo "test_aarch64_qemu: NEON kernel cases ran: $(grep -c '^\[       OK \].*_neon' "$out/log.txt")"
 else

@@ -38,7 +38,7 @@ include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus'
 # full networks end to end.
 # HeapPolicy measures glibc malloc's reuse of freed blocks, which ASan's own
 # allocator replaces; OutputPins compares fingerprints of -O3 builds.
-exclude='KernelIsaIsolation|KernelsCompileForAarch64|KernelTestsOnAarch64Emulated|EndToEnd|MatchingTorch'
+exclude='KernelIsaIsolation|KernelsCompileForAarch64|TestsOnAarch64Emulated|EndToEnd|MatchingTorch'
 exclude+='|ReferenceAlternateAndProfile|CorrBudgetSwitches|OpenCvSampleVideos|StaticScene|HeapPolicy|OutputPins'
 ctest --test-dir "$dir" --output-on-failure -j1 -R "$include" -E "$exclude" "$@"
 end=$(date +%s)

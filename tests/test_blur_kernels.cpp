@@ -93,26 +93,28 @@ TEST(BlurKernels, DeconvReferenceMatchesGather) {
 // are covered; 13x11 k4 s2 at 9x13 is one band of the 4/2 phase form.
 TEST(BlurKernels, DeconvOptimizedMatchesReference) {
   const int saved = omp_get_max_threads();
-  for (const ss::kernels::Isa isa : ss::test::test_isas()) {
-    if (!ss::kernels::isa_supported(isa)) continue;
-    ss::kernels::ScopedIsa scoped(isa);
-    for (int threads : {1, 2, 3}) {
-      omp_set_num_threads(threads);
-      for (Case c : {Case{13, 11, 4, 2, 9, 13}, Case{12, 12, 8, 4, 17, 23}, Case{7, 5, 3, 1, 11, 6},
-                     Case{5, 9, 5, 3, 7, 10}, Case{80, 80, 8, 4, 33, 41}, Case{80, 80, 8, 4, 60, 61},
-                     Case{3, 4, 4, 2, 1, 1}, Case{6, 5, 6, 3, 4, 5}}) {
-        Deconv2dShape s{c.in_c, c.out_c, c.k, c.stride};
-        const auto in = randv(std::size_t(c.in_c) * c.H * c.W, 3 + c.k),
-                   w = randv(std::size_t(c.in_c) * c.out_c * c.k * c.k, 4 + c.k);
-        const auto p = ss::kernels::deconv2d_pack(s, w.data());
-        const std::size_t n = std::size_t(c.out_c) * s.out_h(c.H) * s.out_w(c.W);
-        std::vector<float> ref(n), opt(n, 12345.f);
-        ss::kernels::deconv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), ref.data());
-        const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, c.H, c.W);
-        std::vector<float> scratch(sf);
+  // The reference once per case, outside the ISA and thread loops: it is
+  // the costly part (minutes under qemu-aarch64), and it does not change.
+  for (Case c : {Case{13, 11, 4, 2, 9, 13}, Case{12, 12, 8, 4, 17, 23}, Case{7, 5, 3, 1, 11, 6},
+                 Case{5, 9, 5, 3, 7, 10}, Case{80, 80, 8, 4, 33, 41}, Case{80, 80, 8, 4, 60, 61},
+                 Case{3, 4, 4, 2, 1, 1}, Case{6, 5, 6, 3, 4, 5}}) {
+    Deconv2dShape s{c.in_c, c.out_c, c.k, c.stride};
+    const auto in = randv(std::size_t(c.in_c) * c.H * c.W, 3 + c.k),
+               w = randv(std::size_t(c.in_c) * c.out_c * c.k * c.k, 4 + c.k);
+    const std::size_t n = std::size_t(c.out_c) * s.out_h(c.H) * s.out_w(c.W);
+    std::vector<float> ref(n);
+    ss::kernels::deconv2d_f32_ref(s, in.data(), c.H, c.W, w.data(), ref.data());
+    double max_ref = 0;
+    for (float v : ref) max_ref = std::max(max_ref, double(std::fabs(v)));
+    for (const ss::kernels::Isa isa : ss::test::test_isas()) {
+      if (!ss::kernels::isa_supported(isa)) continue;
+      ss::kernels::ScopedIsa scoped(isa);
+      const auto p = ss::kernels::deconv2d_pack(s, w.data());
+      const std::size_t sf = ss::kernels::deconv2d_scratch_floats(p, c.H, c.W);
+      for (int threads : {1, 2, 3}) {
+        omp_set_num_threads(threads);
+        std::vector<float> opt(n, 12345.f), scratch(sf);
         ss::kernels::deconv2d_f32(p, in.data(), c.H, c.W, opt.data(), scratch.data(), sf);
-        double max_ref = 0;
-        for (float v : ref) max_ref = std::max(max_ref, double(std::fabs(v)));
         for (std::size_t i = 0; i < n; ++i)
           ASSERT_NEAR(opt[i], ref[i], 1e-5 * (1 + max_ref))
               << ss::kernels::isa_name(isa) << " threads " << threads << " shape " << c.in_c << "->" << c.out_c
