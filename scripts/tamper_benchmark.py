@@ -95,7 +95,7 @@ def run(cmd):
 def main():
     ap = argparse.ArgumentParser(usage=__doc__)
     ap.add_argument("--shutterscope", default="build/shutterscope")
-    ap.add_argument("--weights", default="build/cache/raft-small.h5")
+    ap.add_argument("--weights", default="weights/raft-small.h5")
     ap.add_argument("--photos", default="../shared/data/images/bsds500-test")
     ap.add_argument("--out", default="build/tamper_bench")
     ap.add_argument("--seeds", type=int, default=8, help="clips per tampered kind")

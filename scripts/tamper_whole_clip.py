@@ -32,7 +32,7 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--markdown")
     ap.add_argument("--pan", type=float, nargs=2, default=[20.0, 6.0])
-    ap.add_argument("--weights", default="build/cache/raft-small.h5", help="RAFT weights (synth's warping)")
+    ap.add_argument("--weights", default="weights/raft-small.h5", help="RAFT weights (synth's warping)")
     a = ap.parse_args()
     tmp = a.out or tempfile.mkdtemp(prefix="tamper_tables_")
     os.makedirs(tmp, exist_ok=True)

@@ -11,17 +11,33 @@
 # binaries' instructions and of the aarch64 build. Any report fails the run:
 # undefined behaviour aborts (-fno-sanitize-recover), ASan aborts on its
 # first error, and LeakSanitizer fails a test that leaks at exit.
-# `SHUTTERSCOPE_SANITIZERS=1 scripts/test.sh` runs it after the main suite
-# (not by default in CI: docs/ROBUSTNESS.md, "Cost").
+# Two sets (docs/ROBUSTNESS.md, "Cost"):
+#   unit (the default by hand): the whole list above, ss_tests built from
+#     every test file: 339 tests, 18 min of tests on the 2-core VM;
+#   ci (what scripts/test.sh, hence .ci/run, runs): ss_tests built from the
+#     files in ci_files only, the code that reads untrusted input or writes
+#     through raw pointers: tensors, arena, weight store and layers, the
+#     kernels' scratch and bounds contracts, the estimator's method, the
+#     flow-guided source and its blur-length chain, tamper's segmentation,
+#     the flow CLI's error paths, the robustness regressions, SHA-256, and
+#     every fuzz corpus: 80 tests in about 3 min, after a build of about 5.
 #   usage: scripts/test_sanitizers.sh [CTEST_ARGS...]
-#   env:   SHUTTERSCOPE_ASAN_DIR (default build-asan)
+#   env:   SHUTTERSCOPE_ASAN_DIR (default build-asan), SS_SANITIZER_SET (unit|ci)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 dir=${SHUTTERSCOPE_ASAN_DIR:-build-asan}
+set_name=${SS_SANITIZER_SET:-unit}
+ci_files='test_nn_core;test_robustness;test_kernels_contracts;test_estimator_method;test_tamper;test_cli_flow'
+ci_files+=';test_blur_length;test_sha256'
+case "$set_name" in
+  unit) test_files='' ;;
+  ci) test_files=$ci_files ;;
+  *) echo "test_sanitizers: SS_SANITIZER_SET=$set_name: expected unit or ci" >&2; exit 2 ;;
+esac
 start=$(date +%s)
 cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g" \
   -DCMAKE_C_FLAGS_RELWITHDEBINFO="-O1 -g" -DSHUTTERSCOPE_SANITIZE=address,undefined \
-  -DSHUTTERSCOPE_BUILD_BENCH=OFF >/dev/null
+  -DSHUTTERSCOPE_BUILD_BENCH=OFF -DSHUTTERSCOPE_TEST_FILES="$test_files" >/dev/null
 cmake --build "$dir" -j"$(nproc)" --target shutterscope ss_tests replay_weights replay_flo replay_frames replay_cli
 built=$(date +%s)
 # fast_unwind_on_malloc=0: full stacks for allocations, so that a leak inside
@@ -40,6 +56,13 @@ include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus'
 # allocator replaces; OutputPins compares fingerprints of -O3 builds.
 exclude='KernelIsaIsolation|KernelsCompileForAarch64|TestsOnAarch64Emulated|EndToEnd|MatchingTorch'
 exclude+='|ReferenceAlternateAndProfile|CorrBudgetSwitches|OpenCvSampleVideos|StaticScene|HeapPolicy|OutputPins'
+# ci: tamper's two end-to-end clips run the whole pipeline for minutes
+# under ASan; the segmentation's own tests and TamperCli's error paths stay.
+# BlurLengthGolden runs the blur-length chain from pixels on random weights.
+if [[ "$set_name" == ci ]]; then
+  exclude+='|TamperCli.Middle'
+  include+='|BlurLengthGolden|Sha256'
+fi
 ctest --test-dir "$dir" --output-on-failure -j1 -R "$include" -E "$exclude" "$@"
 end=$(date +%s)
-echo "test_sanitizers: build $((built - start)) s, tests $((end - built)) s"
+echo "test_sanitizers: set $set_name, build $((built - start)) s, tests $((end - built)) s"
