@@ -3,6 +3,7 @@
 #include <cstring>
 
 #include "core/error.h"
+#include "nn/heap.h"
 
 namespace ss::nn {
 
@@ -12,6 +13,16 @@ void Arena::reserve(std::size_t bytes) {
   if (bytes <= capacity_) return;
   if (used_ != 0) throw Error(ErrorKind::Internal, "Arena::reserve while allocations are live");
   block_.reset();  // the old block goes before the new one is mapped: no peak of both
+  capacity_ = 0;
+  // The block is mapped lazily, so the kernel would not refuse it here: a
+  // frame too large for the machine would run until it swapped or was
+  // killed. Refused now, in one line, with what it needs.
+  const std::size_t avail = available_memory_bytes();
+  if (bytes > avail)
+    throw Error(ErrorKind::BadInput, "this input size needs " + std::to_string(bytes >> 20) +
+                                         " MiB of working memory for the network, and " +
+                                         std::to_string(avail >> 20) +
+                                         " MiB are available (free memory, ulimit -v, cgroup); use smaller frames");
   block_ = ss::nn::alloc_floats_lazily_zeroed(bytes / sizeof(float) + 1);
   capacity_ = bytes;
 }

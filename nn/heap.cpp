@@ -2,12 +2,16 @@
 
 #include <cstdint>
 #include <cstdlib>  // defines __GLIBC__ where it applies
+#include <fstream>
+#include <limits>
+#include <string>
 
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
 #if defined(__linux__)
 #include <sys/mman.h>
+#include <sys/resource.h>
 #include <unistd.h>
 #endif
 
@@ -50,6 +54,50 @@ std::size_t back_heap_with_huge_pages(std::size_t reserve_bytes) {
   (void)reserve_bytes;
   return 0;
 #endif
+}
+
+namespace {
+
+// The first number in a file (cgroup files hold "max" when unlimited).
+bool read_number(const char* path, std::size_t& v) {
+  std::ifstream f(path);
+  std::string word;
+  if (!(f >> word) || word.empty() || word[0] < '0' || word[0] > '9') return false;
+  v = std::stoull(word);
+  return true;
+}
+
+}  // namespace
+
+std::size_t available_memory_bytes() {
+  std::size_t avail = std::numeric_limits<std::size_t>::max();
+#if defined(__linux__)
+  {
+    std::ifstream f("/proc/meminfo");
+    std::string key;
+    std::size_t kib = 0;
+    while (f >> key >> kib) {
+      if (key == "MemAvailable:") {
+        avail = std::min(avail, kib * 1024);
+        break;
+      }
+      f.ignore(std::numeric_limits<std::streamsize>::max(), '\n');
+    }
+  }
+  rlimit as{};
+  if (getrlimit(RLIMIT_AS, &as) == 0 && as.rlim_cur != RLIM_INFINITY) {
+    std::ifstream statm("/proc/self/statm");  // first field: the address space in pages
+    std::size_t pages = 0;
+    if (statm >> pages) {
+      const std::size_t used = pages * std::size_t(sysconf(_SC_PAGESIZE));
+      avail = std::min(avail, std::size_t(as.rlim_cur) > used ? std::size_t(as.rlim_cur) - used : 0);
+    }
+  }
+  std::size_t max = 0, current = 0;
+  if (read_number("/sys/fs/cgroup/memory.max", max) && read_number("/sys/fs/cgroup/memory.current", current))
+    avail = std::min(avail, max > current ? max - current : 0);
+#endif
+  return avail;
 }
 
 }  // namespace ss::nn

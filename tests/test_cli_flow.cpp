@@ -178,6 +178,13 @@ TEST_F(CliFlow, ImagesBelowSixteenPixels) {
   expect_failure(s1 + " " + s2 + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput, "at least 16 px");
   const std::string t1 = write_image("t1.png", 64, 8), t2 = write_image("t2.png", 64, 8);
   expect_failure(t1 + " " + t2 + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput, "at least 16 px");
+  // The catalogue's 1x1 and 7x7 frames (issue 15).
+  for (int side : {1, 7}) {
+    const std::string n = std::to_string(side);
+    const std::string u1 = write_image("u1_" + n + ".png", side, side), u2 = write_image("u2_" + n + ".png", side, side);
+    expect_failure(u1 + " " + u2 + " -o " + out_ + " --weights " + weights_, ErrorKind::BadInput,
+                   "images are " + n + "x" + n + ", RAFT needs at least 16 px");
+  }
 }
 
 TEST_F(CliFlow, UnwritableOutputAndBadOptions) {

@@ -4,14 +4,24 @@
 #include <gtest/gtest.h>
 #include <hdf5.h>
 
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <csignal>
 #include <cstdint>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
+#include <limits>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "core/error.h"
 #include "estimator/input/io.h"
+#include "nn/arena.h"
+#include "nn/heap.h"
 #include "nn/weights.h"
 #include "tests/test_env.h"
 
@@ -135,4 +145,257 @@ TEST(Robustness, WeightDatasetLargerThanFileIsBadWeights) {
   const nn::WeightStore ws = nn::WeightStore::load(p);
   ASSERT_EQ(ws.get("w").data.size(), 6u);
   EXPECT_EQ(ws.get("w").data[5], 0.0f);
+}
+
+// A disk that fills up mid-write, made with a file-size limit (RLIMIT_FSIZE,
+// with SIGXFSZ ignored, so a write past it fails with EFBIG as a write to a
+// full disk fails with ENOSPC). The stream writers checked their stream
+// before closing it, and a short file (libstdc++ buffers writes under 1 KB)
+// is written only by that close: a 600-byte JSON under a 256-byte limit was
+// renamed into place cut to 256 bytes and reported as written. Now every
+// writer is an error with no file under the final name and no temporary
+// left beside it.
+namespace {
+
+class FileSizeLimit {
+ public:
+  explicit FileSizeLimit(rlim_t bytes) {
+    getrlimit(RLIMIT_FSIZE, &saved_);
+    old_handler_ = std::signal(SIGXFSZ, SIG_IGN);
+    rlimit r = saved_;
+    r.rlim_cur = bytes;
+    ok_ = setrlimit(RLIMIT_FSIZE, &r) == 0;
+  }
+  ~FileSizeLimit() {
+    setrlimit(RLIMIT_FSIZE, &saved_);
+    std::signal(SIGXFSZ, old_handler_);
+  }
+  bool ok() const { return ok_; }
+
+ private:
+  rlimit saved_{};
+  void (*old_handler_)(int) = nullptr;
+  bool ok_ = false;
+};
+
+// The names in dir, sorted: nothing but what the test put there may remain.
+std::vector<std::string> names_in(const std::string& dir) {
+  std::vector<std::string> v;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) v.push_back(e.path().filename().string());
+  std::sort(v.begin(), v.end());
+  return v;
+}
+
+template <class Write>
+void expect_write_fails_cleanly(const std::string& dir, const std::string& path, Write write) {
+  const auto before = names_in(dir);
+  try {
+    write();
+    ADD_FAILURE() << path << " was reported written under a 256-byte file-size limit (" << std::filesystem::file_size(path)
+                  << " bytes on disk)";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), ErrorKind::OutputFailed) << e.what();
+    EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << "names the file: " << e.what();
+  }
+  EXPECT_EQ(names_in(dir), before) << "a partial or temporary file was left beside " << path;
+}
+
+}  // namespace
+
+TEST(Robustness, DiskFullMidWriteIsAnErrorAndLeavesNoFile) {
+  const std::string dir = test::scratch_dir("robustness");
+  nlohmann::json doc;
+  for (int i = 0; i < 30; ++i) doc["key_" + std::to_string(i)] = "value";  // ~600 bytes: written at close
+  nn::Tensor flow = nn::Tensor::zeros({2, 64, 64});                          // 32,780 bytes of .flo
+  ss::RgbImage img;
+  img.width = img.height = 256;
+  img.rgb.resize(std::size_t(256) * 256 * 3);
+  for (std::size_t i = 0; i < img.rgb.size(); ++i) img.rgb[i] = uint8_t((i * 2654435761u) >> 24);  // incompressible
+  {
+    FileSizeLimit limit(256);
+    ASSERT_TRUE(limit.ok()) << "cannot set RLIMIT_FSIZE";
+    expect_write_fails_cleanly(dir, dir + "/report.json", [&] { io::write_json(dir + "/report.json", doc); });
+    expect_write_fails_cleanly(dir, dir + "/flow.flo", [&] { io::write_flo(dir + "/flow.flo", flow); });
+    expect_write_fails_cleanly(dir, dir + "/picture.png", [&] { io::save_rgb(img, dir + "/picture.png"); });
+  }
+  // Without the limit the same writes succeed: the limit was the only cause.
+  io::write_json(dir + "/report.json", doc);
+  io::write_flo(dir + "/flow.flo", flow);
+  io::save_rgb(img, dir + "/picture.png");
+  EXPECT_GT(std::filesystem::file_size(dir + "/report.json"), 256u);
+  EXPECT_EQ(std::filesystem::file_size(dir + "/flow.flo"), 12u + 64 * 64 * 8);
+}
+
+// The same through the command line: `flow` under `ulimit -f` is one line
+// and exit 7, and writes nothing.
+TEST(Robustness, DiskFullMidWriteThroughTheCliIsExit7AndOneLine) {
+  const std::string dir = test::scratch_dir("robustness");
+  ss::RgbImage img;
+  img.width = img.height = 64;
+  img.rgb.resize(std::size_t(64) * 64 * 3);
+  for (std::size_t i = 0; i < img.rgb.size(); ++i) img.rgb[i] = uint8_t((i * 2654435761u) >> 24);
+  io::save_rgb(img, dir + "/a.png");
+  io::save_rgb(img, dir + "/b.png");
+  const std::string weights = test::fixture_dir() + "/raft_small_random_weights.h5";
+  const auto before = names_in(dir);
+  // `ulimit -f 4`: 2 or 4 KB (the shell's blocks are 512 or 1024 bytes), far
+  // below the 32 KB .flo; `trap '' XFSZ` is inherited by the CLI, so the
+  // write fails instead of the signal killing the process.
+  const test::CliRun r = test::run_cli("flow " + dir + "/a.png " + dir + "/b.png -o " + dir + "/out.flo --weights " +
+                                           weights + " --iters 1 --threads 1",
+                                       dir, "trap '' XFSZ; ulimit -f 4;");
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::OutputFailed)) << r.out << r.err;
+  EXPECT_NE(r.err.find("cannot write " + dir + "/out.flo"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_EQ(names_in(dir), before) << "the CLI left a partial or temporary .flo";
+}
+
+// Frames too large for the machine (issue 15: 8000x8000). The arena is
+// mapped lazily, so nothing refused it: the run went on until the kernel
+// swapped or killed it. Arena::reserve now compares its plan with the
+// memory available (MemAvailable, the address-space limit, the cgroup's
+// limit) and refuses in one line.
+#if defined(__SANITIZE_ADDRESS__)
+#define SS_UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define SS_UNDER_ASAN 1
+#endif
+#endif
+
+namespace {
+
+std::size_t address_space_bytes() {
+  std::ifstream statm("/proc/self/statm");
+  std::size_t pages = 0;
+  statm >> pages;
+  return pages * std::size_t(sysconf(_SC_PAGESIZE));
+}
+
+}  // namespace
+
+TEST(Robustness, ArenaLargerThanTheAvailableMemoryIsRefused) {
+#if defined(SS_UNDER_ASAN)
+  GTEST_SKIP() << "AddressSanitizer maps terabytes of shadow memory: an address-space limit cannot be tried under it";
+#else
+  rlimit saved{};
+  ASSERT_EQ(getrlimit(RLIMIT_AS, &saved), 0);
+  const std::size_t headroom = std::size_t(256) << 20;
+  rlimit r = saved;
+  r.rlim_cur = address_space_bytes() + headroom;
+  ASSERT_EQ(setrlimit(RLIMIT_AS, &r), 0);
+  const std::size_t avail = nn::available_memory_bytes();
+  nn::Arena small, large;
+  std::string msg;
+  ErrorKind kind = ErrorKind::Internal;
+  try {
+    small.reserve(std::size_t(16) << 20);  // fits
+    large.reserve(std::size_t(4) << 30);   // 4 GiB under 256 MiB of room
+    msg = "a 4 GiB arena was reserved under a 256 MiB address-space headroom";
+  } catch (const Error& e) {
+    kind = e.kind();
+    msg = e.what();
+  }
+  setrlimit(RLIMIT_AS, &saved);
+  EXPECT_LE(avail, headroom) << "the address-space limit is not counted";
+  EXPECT_GT(avail, headroom / 2);
+  EXPECT_EQ(small.capacity(), std::size_t(16) << 20);
+  EXPECT_EQ(kind, ErrorKind::BadInput) << msg;
+  EXPECT_NE(msg.find("needs 4096 MiB of working memory"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("use smaller frames"), std::string::npos) << msg;
+  EXPECT_EQ(large.capacity(), 0u);
+#endif
+}
+
+// End to end: two 8000x8000 frames under `ulimit -v` (3 GB) are exit 5 in
+// one line, before any network runs, and write nothing.
+TEST(Robustness, EightThousandPixelFramesBeyondTheMemoryAreExit5) {
+#if defined(SS_UNDER_ASAN)
+  GTEST_SKIP() << "AddressSanitizer maps terabytes of shadow memory: `ulimit -v` cannot be used under it";
+#else
+  const std::string dir = test::scratch_dir("robustness");
+  ss::RgbImage img;
+  img.width = img.height = 8000;
+  img.rgb.assign(std::size_t(8000) * 8000 * 3, 120);
+  io::save_rgb(img, dir + "/a.png");
+  io::save_rgb(img, dir + "/b.png");
+  img.rgb.clear();
+  img.rgb.shrink_to_fit();
+  const auto before = names_in(dir);
+  const test::CliRun r = test::run_cli("flow " + dir + "/a.png " + dir + "/b.png -o " + dir + "/out.flo --weights " +
+                                           test::fixture_dir() + "/raft_small_random_weights.h5 --threads 2",
+                                       dir, "ulimit -v 3000000;");
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::BadInput)) << r.out << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_NE(r.err.find("MiB of working memory for the network"), std::string::npos) << r.err;
+  EXPECT_EQ(names_in(dir), before) << "the refused run left files";
+#endif
+}
+
+// Zero-byte files where a video, an image and a weight file are expected
+// (issue 15's catalogue): each one line, its own exit code, nothing written.
+TEST(Robustness, ZeroByteInputsAreOneLineErrorsAndWriteNothing) {
+  const std::string dir = test::scratch_dir("robustness");
+  for (const char* name : {"empty.mp4", "empty.png", "empty.h5"}) write(dir + "/" + name, "");
+  ss::RgbImage img;
+  img.width = img.height = 32;
+  img.rgb.assign(std::size_t(32) * 32 * 3, 77);
+  io::save_rgb(img, dir + "/good.png");
+  const std::string weights = test::fixture_dir() + "/raft_small_random_weights.h5";
+  struct Case {
+    std::string args;
+    ErrorKind kind;
+    std::string needle;
+  };
+  const std::vector<Case> cases = {
+      {"estimate " + dir + "/empty.mp4 --json " + dir + "/out.json --weights " + weights, ErrorKind::BadInput,
+       "not a readable video"},
+      {"tamper " + dir + "/empty.mp4 --json " + dir + "/out.json", ErrorKind::BadInput, "not a readable video"},
+      {"flow " + dir + "/empty.png " + dir + "/good.png -o " + dir + "/out.flo --weights " + weights,
+       ErrorKind::BadInput, "cannot decode image"},
+      {"flow " + dir + "/good.png " + dir + "/good.png -o " + dir + "/out.flo --weights " + dir + "/empty.h5",
+       ErrorKind::BadWeights, "not HDF5"},
+  };
+  const auto before = names_in(dir);
+  for (const Case& c : cases) {
+    const test::CliRun r = test::run_cli(c.args, dir);
+    EXPECT_EQ(r.rc, exit_code(c.kind)) << c.args << "\n" << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_NE(r.err.find(c.needle), std::string::npos) << r.err;
+    EXPECT_EQ(names_in(dir), before) << c.args << " left a file";
+  }
+}
+
+// A weight file with one NaN, or one Inf, in a tensor (issue 15's catalogue):
+// the CLI refuses it before any compute (exit 4, one line naming the tensor).
+TEST(Robustness, NanOrInfInTheWeightsIsExit4NamingTheTensor) {
+  const std::string dir = test::scratch_dir("robustness");
+  ss::RgbImage img;
+  img.width = img.height = 32;
+  img.rgb.assign(std::size_t(32) * 32 * 3, 77);
+  io::save_rgb(img, dir + "/a.png");
+  for (const float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
+    const std::string w = dir + "/poisoned.h5";
+    std::filesystem::copy_file(test::fixture_dir() + "/raft_small_random_weights.h5", w,
+                               std::filesystem::copy_options::overwrite_existing);
+    {
+      const hid_t f = H5Fopen(w.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+      ASSERT_GE(f, 0);
+      const hid_t d = H5Dopen2(f, "cnet.conv1.weight", H5P_DEFAULT);
+      ASSERT_GE(d, 0);
+      std::vector<float> v(32 * 3 * 7 * 7);
+      ASSERT_GE(H5Dread(d, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), 0);
+      v[100] = bad;
+      ASSERT_GE(H5Dwrite(d, H5T_NATIVE_FLOAT, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), 0);
+      H5Dclose(d);
+      H5Fclose(f);
+    }
+    const auto before = names_in(dir);
+    const test::CliRun r =
+        test::run_cli("flow " + dir + "/a.png " + dir + "/a.png -o " + dir + "/out.flo --weights " + w, dir);
+    EXPECT_EQ(r.rc, exit_code(ErrorKind::BadWeights)) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_NE(r.err.find("tensor cnet.conv1.weight has 1 NaN/Inf values"), std::string::npos) << r.err;
+    EXPECT_EQ(names_in(dir), before) << "a refused run left files";
+  }
 }

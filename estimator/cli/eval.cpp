@@ -188,10 +188,8 @@ est::ClipAccumulator measure_clip(const EvalArgs& a, EvalNets& nets, const est::
 }
 
 void write_cache(const std::string& cpath, const est::ClipSpec& clip, const est::ClipAccumulator& acc) {
-  io::write_atomically(cpath, [&](const std::string& tmp) {
-    std::ofstream f(tmp);
+  io::write_stream_atomically(cpath, [&](std::ostream& f) {
     f << json{{"clip", clip.path}, {"per_cell", acc.per_cell}}.dump() << "\n";
-    if (!f) throw Error(ErrorKind::OutputFailed, "cannot write cache " + cpath);
   });
 }
 

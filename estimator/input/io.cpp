@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -114,12 +115,25 @@ void write_atomically(const std::string& path, const std::function<void(const st
   }
 }
 
-void write_json(const std::string& path, const nlohmann::json& j) {
+void write_stream_atomically(const std::string& path, const std::function<void(std::ostream&)>& body) {
   write_atomically(path, [&](const std::string& tmp) {
-    std::ofstream f(tmp);
-    f << j.dump(2) << "\n";
-    if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + path);
+    std::ofstream f(tmp, std::ios::binary);
+    if (!f) throw Error(ErrorKind::OutputFailed, "cannot create " + path + ": " + std::strerror(errno));
+    body(f);
+    // The stream buffers: what is left is written by close(), and a full
+    // disk shows there (a small JSON file is nothing but that last write).
+    if (f) {
+      errno = 0;
+      f.close();
+    }
+    if (f.fail())
+      throw Error(ErrorKind::OutputFailed, "cannot write " + path + ": " +
+                                               (errno ? std::strerror(errno) : "write error") + " (disk full?)");
   });
+}
+
+void write_json(const std::string& path, const nlohmann::json& j) {
+  write_stream_atomically(path, [&](std::ostream& f) { f << j.dump(2) << "\n"; });
 }
 
 void save_rgb(const ss::RgbImage& img, const std::string& path) {
@@ -130,9 +144,7 @@ void save_rgb(const ss::RgbImage& img, const std::string& path) {
 
 void write_flo(const std::string& path, const nn::Tensor& flow) {
   if (flow.c() != 2) throw Error(ErrorKind::Internal, "write_flo expects (2,H,W), got " + flow.shape().str());
-  write_atomically(path, [&](const std::string& tmp) {
-    std::ofstream f(tmp, std::ios::binary);
-    if (!f) throw Error(ErrorKind::OutputFailed, "cannot create " + path);
+  write_stream_atomically(path, [&](std::ostream& f) {
     const float tag = 202021.25f;
     const int32_t w = flow.w(), h = flow.h();
     f.write(reinterpret_cast<const char*>(&tag), 4);
@@ -145,8 +157,8 @@ void write_flo(const std::string& path, const nn::Tensor& flow) {
         row[2 * x + 1] = flow.at(1, y, x);
       }
       f.write(reinterpret_cast<const char*>(row.data()), std::streamsize(row.size() * 4));
+      if (!f) return;  // the failure is reported once the stream is closed
     }
-    if (!f) throw Error(ErrorKind::OutputFailed, "write failed: " + path);
   });
 }
 

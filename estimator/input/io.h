@@ -1,6 +1,7 @@
 // File I/O shared by the commands: images in, atomic file writes out.
 #pragma once
 #include <functional>
+#include <iosfwd>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 
@@ -49,6 +50,11 @@ void write_atomically(const std::string& path, const std::function<void(const st
 // their file open across a computation (the audit trace). Checks the
 // directory as check_output_file does.
 std::string temp_path_for(const std::string& path);
+// write_atomically for stream writers: body(stream) writes into the
+// temporary file, which is then closed and checked before the rename, so
+// a write that fails at the last flush (a disk that fills up, a file-size
+// limit) is an error too, never a short file under the final name.
+void write_stream_atomically(const std::string& path, const std::function<void(std::ostream&)>& body);
 // A JSON document (indent 2, trailing newline) through write_atomically.
 void write_json(const std::string& path, const nlohmann::json& j);
 

@@ -31,11 +31,7 @@ std::string csv_text(const CsvTable& t) {
 void write_report(const Report& r, const std::string& json_path, const std::string& csv_path) {
   if (!json_path.empty() && !r.doc.is_null()) io::write_json(json_path, r.doc);
   if (!csv_path.empty() && !r.table.header.empty())
-    io::write_atomically(csv_path, [&](const std::string& tmp) {
-      std::ofstream f(tmp);
-      f << csv_text(r.table);
-      if (!f) throw Error(ErrorKind::OutputFailed, "cannot write " + csv_path);
-    });
+    io::write_stream_atomically(csv_path, [&](std::ostream& f) { f << csv_text(r.table); });
 }
 
 // The file was loaded and validated before any compute, so reading its
