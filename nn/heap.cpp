@@ -93,9 +93,23 @@ std::size_t available_memory_bytes() {
       avail = std::min(avail, std::size_t(as.rlim_cur) > used ? std::size_t(as.rlim_cur) - used : 0);
     }
   }
-  std::size_t max = 0, current = 0;
-  if (read_number("/sys/fs/cgroup/memory.max", max) && read_number("/sys/fs/cgroup/memory.current", current))
-    avail = std::min(avail, max > current ? max - current : 0);
+  // The cgroup's charge includes its page cache, which the kernel reclaims
+  // before it refuses memory: what counts is the anonymous part
+  // (memory.stat's "anon"), else the whole charge.
+  std::size_t max = 0, used = 0;
+  if (read_number("/sys/fs/cgroup/memory.max", max)) {
+    std::ifstream stat("/sys/fs/cgroup/memory.stat");
+    std::string key;
+    std::size_t value = 0;
+    bool anon = false;
+    while (stat >> key >> value)
+      if (key == "anon") {
+        used = value;
+        anon = true;
+        break;
+      }
+    if (anon || read_number("/sys/fs/cgroup/memory.current", used)) avail = std::min(avail, max > used ? max - used : 0);
+  }
 #endif
   return avail;
 }

@@ -40,7 +40,8 @@ std::size_t back_heap_with_huge_pages(std::size_t reserve_bytes = std::size_t(64
 // The memory this process can still take without swapping or being refused,
 // in bytes: the least of the kernel's MemAvailable (/proc/meminfo), the
 // room left under the address-space limit (RLIMIT_AS, `ulimit -v`) and
-// under the cgroup's memory.max (cgroup v2). The largest size_t where none
+// under the cgroup's memory.max (cgroup v2; less its anonymous memory, since
+// its page cache is reclaimed first). The largest size_t where none
 // of them can be read (not Linux). Why: an arena is mapped lazily, so a
 // frame too large for the machine was not refused up front; it ran until
 // the kernel swapped or killed it (issue 15: 8000x8000 frames).
