@@ -6,13 +6,15 @@
 // so without the policy every round is a fresh mmap. (Smaller blocks fault
 // again only under the estimator's mix of sizes, which a unit test does not
 // reproduce; BENCHMARKS.md has that measurement.)
-// back_heap_with_huge_pages(): the first touch of a block allocated in the
-// reserve is faulted in 2 MiB pages, not 4 KiB ones.
+// back_heap_with_huge_pages(): a block allocated in the reserve lies in a
+// mapping advised for transparent huge pages.
 #include <gtest/gtest.h>
 #include <sys/resource.h>
 
 #include <cstring>
+#include <cstdint>
 #include <fstream>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -63,7 +65,31 @@ std::string thp_mode() {
   return a == std::string::npos || b == std::string::npos ? "" : line.substr(a + 1, b - a - 1);
 }
 
-TEST(HeapPolicy, BlocksInTheHugePageReserveFaultIn2MiBPages) {
+// The VmFlags of the mapping that holds `p` (/proc/self/smaps), "" if none.
+std::string vm_flags_of(const void* p) {
+  std::ifstream f("/proc/self/smaps");
+  std::string line;
+  const auto a = reinterpret_cast<std::uintptr_t>(p);
+  bool inside = false;
+  while (std::getline(f, line)) {
+    unsigned long lo = 0, hi = 0;
+    char dash = 0;
+    std::istringstream head(line);
+    if (line.find(':') == std::string::npos || line.find('-') < line.find(':')) {
+      if (head >> std::hex >> lo >> dash >> hi && dash == '-') inside = a >= lo && a < hi;
+      continue;
+    }
+    if (inside && line.rfind("VmFlags:", 0) == 0) return line.substr(8);
+  }
+  return "";
+}
+
+// What the function controls is the advice: the mapping that holds a block
+// allocated after it is marked for huge pages ("hg" in VmFlags). Whether
+// the kernel then hands out 2 MiB pages depends on its free, unfragmented
+// memory (a first version counted the faults and failed in one CI run that
+// got 1028 for 16 MiB instead of ~10), so the count is only recorded.
+TEST(HeapPolicy, BlocksAllocatedInTheReserveAreAdvisedForHugePages) {
 #if !defined(__GLIBC__) || !defined(__linux__)
   GTEST_SKIP() << "the reserve is glibc's heap on Linux; a no-op elsewhere";
 #else
@@ -72,19 +98,22 @@ TEST(HeapPolicy, BlocksInTheHugePageReserveFaultIn2MiBPages) {
     GTEST_SKIP() << "this kernel's transparent huge pages are '" << (mode.empty() ? "absent" : mode)
                  << "': the advice is ignored there by design";
   ss::nn::retain_freed_heap_memory();
-  const std::size_t advised = ss::nn::back_heap_with_huge_pages(std::size_t(64) << 20);
   constexpr std::size_t kBytes = std::size_t(16) << 20;  // RAFT-small's weights and their packed forms
+  std::vector<char> before_reserve(kBytes / 4);
+  const std::string flags_before = vm_flags_of(before_reserve.data());
+  const std::size_t advised = ss::nn::back_heap_with_huge_pages(std::size_t(64) << 20);
   // Less than the reserve only where the heap already had that much free at
   // its top (an earlier test in this process freed a large block there).
   ASSERT_GE(advised, kBytes) << "the heap did not grow by the reserve, or madvise failed";
-  const long before = minor_faults();
+  const long faults_before = minor_faults();
   std::vector<char> block(kBytes);  // value-initialised: every page is written
-  volatile char sink = block[kBytes / 2];
-  (void)sink;
-  const long faults = minor_faults() - before;
-  // 4 KiB pages: 4096 faults; 2 MiB pages: 8 or 9, plus a few for the
-  // 4 KiB ends of the reserve that are not whole aligned huge pages.
-  EXPECT_LT(faults, 1024) << "a 16 MiB block in the reserve took " << faults << " page faults";
+  const long faults = minor_faults() - faults_before;
+  const std::string flags = vm_flags_of(block.data() + kBytes / 2);
+  ASSERT_FALSE(flags.empty()) << "no mapping holds the block";
+  EXPECT_NE((" " + flags + " ").find(" hg "), std::string::npos) << "VmFlags:" << flags;
+  EXPECT_EQ((" " + flags_before + " ").find(" hg "), std::string::npos)
+      << "the heap was advised before the call: the test shows nothing (VmFlags:" << flags_before << ")";
+  RecordProperty("faults_for_16_MiB", std::to_string(faults));  // 4096 with 4 KiB pages
 #endif
 }
 
