@@ -9,6 +9,7 @@
 // back_heap_with_huge_pages(): a block allocated in the reserve lies in a
 // mapping advised for transparent huge pages.
 #include <gtest/gtest.h>
+#include <sys/mman.h>
 #include <sys/resource.h>
 
 #include <cstring>
@@ -97,6 +98,17 @@ TEST(HeapPolicy, BlocksAllocatedInTheReserveAreAdvisedForHugePages) {
   if (mode != "always" && mode != "madvise")
     GTEST_SKIP() << "this kernel's transparent huge pages are '" << (mode.empty() ? "absent" : mode)
                  << "': the advice is ignored there by design";
+  {
+    // Where a plain madvise does not show in smaps either (qemu-user accepts
+    // the call and drops it), the advice cannot be observed: skip.
+    const std::size_t n = std::size_t(4) << 20;
+    void* m = mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    ASSERT_NE(m, MAP_FAILED);
+    const bool shown = madvise(m, n, MADV_HUGEPAGE) == 0 &&
+                       (" " + vm_flags_of(static_cast<char*>(m) + n / 2) + " ").find(" hg ") != std::string::npos;
+    munmap(m, n);
+    if (!shown) GTEST_SKIP() << "madvise(MADV_HUGEPAGE) does not show in /proc/self/smaps here (an emulator?)";
+  }
   ss::nn::retain_freed_heap_memory();
   constexpr std::size_t kBytes = std::size_t(16) << 20;  // RAFT-small's weights and their packed forms
   std::vector<char> before_reserve(kBytes / 4);
