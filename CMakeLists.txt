@@ -292,7 +292,7 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   include(GoogleTest)
   file(GLOB SS_TEST_SRC CONFIGURE_DEPENDS tests/*.cpp)
   # A part of the suite, for the sanitizer run that CI can afford
-  # (scripts/test_sanitizers.sh --ci): the test files named here, by base
+  # (scripts/test_sanitizers.sh, SS_SANITIZER_SET=ci): the test files named here, by base
   # name, plus the helpers every test file may use. Empty: every file.
   set(SHUTTERSCOPE_TEST_FILES "" CACHE STRING "Build ss_tests from these tests/*.cpp only (base names, ;-separated)")
   if(SHUTTERSCOPE_TEST_FILES)

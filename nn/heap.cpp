@@ -86,12 +86,8 @@ std::size_t available_memory_bytes() {
   }
   rlimit as{};
   if (getrlimit(RLIMIT_AS, &as) == 0 && as.rlim_cur != RLIM_INFINITY) {
-    std::ifstream statm("/proc/self/statm");  // first field: the address space in pages
-    std::size_t pages = 0;
-    if (statm >> pages) {
-      const std::size_t used = pages * std::size_t(sysconf(_SC_PAGESIZE));
-      avail = std::min(avail, std::size_t(as.rlim_cur) > used ? std::size_t(as.rlim_cur) - used : 0);
-    }
+    const std::size_t used = address_space_bytes();
+    avail = std::min(avail, std::size_t(as.rlim_cur) > used ? std::size_t(as.rlim_cur) - used : 0);
   }
   // The cgroup's charge includes its page cache, which the kernel reclaims
   // before it refuses memory: what counts is the anonymous part
@@ -112,6 +108,15 @@ std::size_t available_memory_bytes() {
   }
 #endif
   return avail;
+}
+
+std::size_t address_space_bytes() {
+#if defined(__linux__)
+  std::ifstream statm("/proc/self/statm");  // first field: the address space in pages
+  std::size_t pages = 0;
+  if (statm >> pages) return pages * std::size_t(sysconf(_SC_PAGESIZE));
+#endif
+  return 0;
 }
 
 }  // namespace ss::nn

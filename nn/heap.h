@@ -46,5 +46,8 @@ std::size_t back_heap_with_huge_pages(std::size_t reserve_bytes = std::size_t(64
 // frame too large for the machine was not refused up front; it ran until
 // the kernel swapped or killed it (issue 15: 8000x8000 frames).
 std::size_t available_memory_bytes();
+// This process's address space (VmSize, /proc/self/statm) in bytes: what
+// RLIMIT_AS counts. 0 where it cannot be read.
+std::size_t address_space_bytes();
 
 }  // namespace ss::nn

@@ -55,11 +55,7 @@ class CliFlow : public ::testing::Test {
     EXPECT_EQ(listing(), before) << "a failed run left files behind";
   }
 
-  std::set<std::string> listing() const {
-    std::set<std::string> s;
-    for (const auto& e : fs::directory_iterator(dir_)) s.insert(e.path().filename().string());
-    return s;
-  }
+  std::set<std::string> listing() const { return test::file_names_in(dir_.string()); }
 
   std::string write_image(const std::string& name, int w, int h) {
     ss::RgbImage im;

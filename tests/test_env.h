@@ -3,6 +3,7 @@
 // derived from it (converted weights, PyTorch reference outputs). Tests that
 // need them call GTEST_SKIP with the reason when they are absent.
 #pragma once
+#include <set>
 #include <string>
 
 namespace ss::test {
@@ -42,6 +43,9 @@ CliRun run_cli(const std::string& args, const std::string& dir, const std::strin
 // caller's GTEST_SKIP cannot hide it.
 std::string official_raft_small_h5(std::string* why);
 bool file_exists(const std::string& path);
+// The names of the entries of dir (not recursive), sorted: what a failed
+// run must leave unchanged.
+std::set<std::string> file_names_in(const std::string& dir);
 // sha256 of a file as 64 lowercase hex digits (sha256sum); "" when unreadable.
 std::string sha256_file(const std::string& path);
 // The whole file as bytes ("" when it cannot be read).

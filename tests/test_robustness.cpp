@@ -5,7 +5,6 @@
 #include <hdf5.h>
 
 #include <sys/resource.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <csignal>
@@ -178,17 +177,20 @@ class FileSizeLimit {
   bool ok_ = false;
 };
 
-// The names in dir, sorted: nothing but what the test put there may remain.
-std::vector<std::string> names_in(const std::string& dir) {
-  std::vector<std::string> v;
-  for (const auto& e : std::filesystem::directory_iterator(dir)) v.push_back(e.path().filename().string());
-  std::sort(v.begin(), v.end());
-  return v;
+// A side x side image: incompressible noise (so its PNG outgrows a small
+// file-size limit), or one grey level.
+ss::RgbImage test_image(int side, bool noise, uint8_t grey = 77) {
+  ss::RgbImage img;
+  img.width = img.height = side;
+  img.rgb.assign(std::size_t(side) * side * 3, grey);
+  if (noise)
+    for (std::size_t i = 0; i < img.rgb.size(); ++i) img.rgb[i] = uint8_t((i * 2654435761u) >> 24);
+  return img;
 }
 
 template <class Write>
 void expect_write_fails_cleanly(const std::string& dir, const std::string& path, Write write) {
-  const auto before = names_in(dir);
+  const auto before = test::file_names_in(dir);
   try {
     write();
     ADD_FAILURE() << path << " was reported written under a 256-byte file-size limit (" << std::filesystem::file_size(path)
@@ -197,7 +199,7 @@ void expect_write_fails_cleanly(const std::string& dir, const std::string& path,
     EXPECT_EQ(e.kind(), ErrorKind::OutputFailed) << e.what();
     EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << "names the file: " << e.what();
   }
-  EXPECT_EQ(names_in(dir), before) << "a partial or temporary file was left beside " << path;
+  EXPECT_EQ(test::file_names_in(dir), before) << "a partial or temporary file was left beside " << path;
 }
 
 }  // namespace
@@ -207,10 +209,7 @@ TEST(Robustness, DiskFullMidWriteIsAnErrorAndLeavesNoFile) {
   nlohmann::json doc;
   for (int i = 0; i < 30; ++i) doc["key_" + std::to_string(i)] = "value";  // ~600 bytes: written at close
   nn::Tensor flow = nn::Tensor::zeros({2, 64, 64});                          // 32,780 bytes of .flo
-  ss::RgbImage img;
-  img.width = img.height = 256;
-  img.rgb.resize(std::size_t(256) * 256 * 3);
-  for (std::size_t i = 0; i < img.rgb.size(); ++i) img.rgb[i] = uint8_t((i * 2654435761u) >> 24);  // incompressible
+  const ss::RgbImage img = test_image(256, /*noise=*/true);
   {
     FileSizeLimit limit(256);
     ASSERT_TRUE(limit.ok()) << "cannot set RLIMIT_FSIZE";
@@ -230,14 +229,11 @@ TEST(Robustness, DiskFullMidWriteIsAnErrorAndLeavesNoFile) {
 // and exit 7, and writes nothing.
 TEST(Robustness, DiskFullMidWriteThroughTheCliIsExit7AndOneLine) {
   const std::string dir = test::scratch_dir("robustness");
-  ss::RgbImage img;
-  img.width = img.height = 64;
-  img.rgb.resize(std::size_t(64) * 64 * 3);
-  for (std::size_t i = 0; i < img.rgb.size(); ++i) img.rgb[i] = uint8_t((i * 2654435761u) >> 24);
+  const ss::RgbImage img = test_image(64, /*noise=*/true);
   io::save_rgb(img, dir + "/a.png");
   io::save_rgb(img, dir + "/b.png");
   const std::string weights = test::fixture_dir() + "/raft_small_random_weights.h5";
-  const auto before = names_in(dir);
+  const auto before = test::file_names_in(dir);
   // `ulimit -f 4`: 2 or 4 KB (the shell's blocks are 512 or 1024 bytes), far
   // below the 32 KB .flo; `trap '' XFSZ` is inherited by the CLI, so the
   // write fails instead of the signal killing the process.
@@ -247,7 +243,7 @@ TEST(Robustness, DiskFullMidWriteThroughTheCliIsExit7AndOneLine) {
   EXPECT_EQ(r.rc, exit_code(ErrorKind::OutputFailed)) << r.out << r.err;
   EXPECT_NE(r.err.find("cannot write " + dir + "/out.flo"), std::string::npos) << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
-  EXPECT_EQ(names_in(dir), before) << "the CLI left a partial or temporary .flo";
+  EXPECT_EQ(test::file_names_in(dir), before) << "the CLI left a partial or temporary .flo";
 }
 
 // Frames too large for the machine (issue 15: 8000x8000). The arena is
@@ -263,17 +259,6 @@ TEST(Robustness, DiskFullMidWriteThroughTheCliIsExit7AndOneLine) {
 #endif
 #endif
 
-namespace {
-
-std::size_t address_space_bytes() {
-  std::ifstream statm("/proc/self/statm");
-  std::size_t pages = 0;
-  statm >> pages;
-  return pages * std::size_t(sysconf(_SC_PAGESIZE));
-}
-
-}  // namespace
-
 TEST(Robustness, ArenaLargerThanTheAvailableMemoryIsRefused) {
 #if defined(SS_UNDER_ASAN)
   GTEST_SKIP() << "AddressSanitizer maps terabytes of shadow memory: an address-space limit cannot be tried under it";
@@ -282,7 +267,7 @@ TEST(Robustness, ArenaLargerThanTheAvailableMemoryIsRefused) {
   ASSERT_EQ(getrlimit(RLIMIT_AS, &saved), 0);
   const std::size_t headroom = std::size_t(256) << 20;
   rlimit r = saved;
-  r.rlim_cur = address_space_bytes() + headroom;
+  r.rlim_cur = nn::address_space_bytes() + headroom;
   ASSERT_EQ(setrlimit(RLIMIT_AS, &r), 0);
   const std::size_t avail = nn::available_memory_bytes();
   nn::Arena small, large;
@@ -314,21 +299,19 @@ TEST(Robustness, EightThousandPixelFramesBeyondTheMemoryAreExit5) {
   GTEST_SKIP() << "AddressSanitizer maps terabytes of shadow memory: `ulimit -v` cannot be used under it";
 #else
   const std::string dir = test::scratch_dir("robustness");
-  ss::RgbImage img;
-  img.width = img.height = 8000;
-  img.rgb.assign(std::size_t(8000) * 8000 * 3, 120);
-  io::save_rgb(img, dir + "/a.png");
-  io::save_rgb(img, dir + "/b.png");
-  img.rgb.clear();
-  img.rgb.shrink_to_fit();
-  const auto before = names_in(dir);
+  {
+    const ss::RgbImage img = test_image(8000, /*noise=*/false, 120);  // 192 MB, freed before the CLI runs
+    io::save_rgb(img, dir + "/a.png");
+    io::save_rgb(img, dir + "/b.png");
+  }
+  const auto before = test::file_names_in(dir);
   const test::CliRun r = test::run_cli("flow " + dir + "/a.png " + dir + "/b.png -o " + dir + "/out.flo --weights " +
                                            test::fixture_dir() + "/raft_small_random_weights.h5 --threads 2",
                                        dir, "ulimit -v 3000000;");
   EXPECT_EQ(r.rc, exit_code(ErrorKind::BadInput)) << r.out << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_NE(r.err.find("MiB of working memory for the network"), std::string::npos) << r.err;
-  EXPECT_EQ(names_in(dir), before) << "the refused run left files";
+  EXPECT_EQ(test::file_names_in(dir), before) << "the refused run left files";
 #endif
 }
 
@@ -337,10 +320,7 @@ TEST(Robustness, EightThousandPixelFramesBeyondTheMemoryAreExit5) {
 TEST(Robustness, ZeroByteInputsAreOneLineErrorsAndWriteNothing) {
   const std::string dir = test::scratch_dir("robustness");
   for (const char* name : {"empty.mp4", "empty.png", "empty.h5"}) write(dir + "/" + name, "");
-  ss::RgbImage img;
-  img.width = img.height = 32;
-  img.rgb.assign(std::size_t(32) * 32 * 3, 77);
-  io::save_rgb(img, dir + "/good.png");
+  io::save_rgb(test_image(32, /*noise=*/false), dir + "/good.png");
   const std::string weights = test::fixture_dir() + "/raft_small_random_weights.h5";
   struct Case {
     std::string args;
@@ -356,13 +336,13 @@ TEST(Robustness, ZeroByteInputsAreOneLineErrorsAndWriteNothing) {
       {"flow " + dir + "/good.png " + dir + "/good.png -o " + dir + "/out.flo --weights " + dir + "/empty.h5",
        ErrorKind::BadWeights, "not HDF5"},
   };
-  const auto before = names_in(dir);
+  const auto before = test::file_names_in(dir);
   for (const Case& c : cases) {
     const test::CliRun r = test::run_cli(c.args, dir);
     EXPECT_EQ(r.rc, exit_code(c.kind)) << c.args << "\n" << r.err;
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
     EXPECT_NE(r.err.find(c.needle), std::string::npos) << r.err;
-    EXPECT_EQ(names_in(dir), before) << c.args << " left a file";
+    EXPECT_EQ(test::file_names_in(dir), before) << c.args << " left a file";
   }
 }
 
@@ -370,10 +350,7 @@ TEST(Robustness, ZeroByteInputsAreOneLineErrorsAndWriteNothing) {
 // the CLI refuses it before any compute (exit 4, one line naming the tensor).
 TEST(Robustness, NanOrInfInTheWeightsIsExit4NamingTheTensor) {
   const std::string dir = test::scratch_dir("robustness");
-  ss::RgbImage img;
-  img.width = img.height = 32;
-  img.rgb.assign(std::size_t(32) * 32 * 3, 77);
-  io::save_rgb(img, dir + "/a.png");
+  io::save_rgb(test_image(32, /*noise=*/false), dir + "/a.png");
   for (const float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
     const std::string w = dir + "/poisoned.h5";
     std::filesystem::copy_file(test::fixture_dir() + "/raft_small_random_weights.h5", w,
@@ -390,12 +367,12 @@ TEST(Robustness, NanOrInfInTheWeightsIsExit4NamingTheTensor) {
       H5Dclose(d);
       H5Fclose(f);
     }
-    const auto before = names_in(dir);
+    const auto before = test::file_names_in(dir);
     const test::CliRun r =
         test::run_cli("flow " + dir + "/a.png " + dir + "/a.png -o " + dir + "/out.flo --weights " + w, dir);
     EXPECT_EQ(r.rc, exit_code(ErrorKind::BadWeights)) << r.err;
     EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
     EXPECT_NE(r.err.find("tensor cnet.conv1.weight has 1 NaN/Inf values"), std::string::npos) << r.err;
-    EXPECT_EQ(names_in(dir), before) << "a refused run left files";
+    EXPECT_EQ(test::file_names_in(dir), before) << "a refused run left files";
   }
 }
