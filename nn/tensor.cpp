@@ -35,6 +35,12 @@ std::shared_ptr<float> alloc_floats_lazily_zeroed(std::size_t n) {
 #if defined(MADV_HUGEPAGE)
     madvise(start, bytes, MADV_HUGEPAGE);  // advice only: without THP the pages stay 4 KiB
 #endif
+#if defined(MADV_DONTFORK)
+    // The weight reader's child (nn/child_process.h) never touches tensors:
+    // left out of it, fork copies none of their page tables and the
+    // parent takes no copy-on-write faults on them afterwards.
+    madvise(base, mapped, MADV_DONTFORK);
+#endif
     return std::shared_ptr<float>(reinterpret_cast<float*>(start), [base, mapped](float*) { munmap(base, mapped); });
   }
 #endif

@@ -39,6 +39,13 @@ class WeightStore {
   // Only the root attributes (no tensor data): cheap identity of a weight file
   // for reports. Throws like load().
   static std::map<std::string, std::string> read_attrs(const std::string& path);
+  // Every read of a file runs libhdf5 in a forked child (nn/child_process.h):
+  // a corrupt file on which libhdf5 itself crashes or hangs is
+  // Error(BadWeights), not the end of the tool. prefetch starts that child
+  // now, so that it reads while the caller does other work (decoding
+  // frames); the next load() of the same file, unchanged, uses it.
+  // Errors are reported by that load(), not here.
+  static void prefetch(const std::string& path);
   // Builds a store in memory (tests, converters in C++).
   static WeightStore from_tensors(std::map<std::string, WeightTensor> tensors,
                                   std::map<std::string, std::string> attrs);

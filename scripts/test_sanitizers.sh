@@ -29,7 +29,7 @@ cd "$(dirname "$0")/.."
 dir=${SHUTTERSCOPE_ASAN_DIR:-build-asan}
 set_name=${SS_SANITIZER_SET:-unit}
 ci_files='test_nn_core;test_robustness;test_kernels_contracts;test_estimator_method;test_tamper;test_cli_flow'
-ci_files+=';test_blur_length;test_sha256'
+ci_files+=';test_blur_length;test_sha256;test_child_process'
 case "$set_name" in
   unit) test_files='' ;;
   ci) test_files=$ci_files ;;
@@ -50,7 +50,7 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 include='Kernels|KernelIsa|EigenReference|NnArena|NnLayers|Arena|Tensor|WeightStore|WeightsRegistry|HeapPolicy'
 include+='|RaftLayers|BlurLengthKernel|BlurKernels|EstimatorMethod|FlowGuided|AlphaGate|Synth|Tamper|Video|FlowViz'
-include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus'
+include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus|ChildProcess|Hdf5LibraryFaults'
 # Whole-network and binary checks (see above), and the CLI cases that run the
 # full networks end to end.
 # HeapPolicy measures glibc malloc's reuse of freed blocks, which ASan's own

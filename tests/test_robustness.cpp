@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <csignal>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -375,4 +376,138 @@ TEST(Robustness, NanOrInfInTheWeightsIsExit4NamingTheTensor) {
     EXPECT_NE(r.err.find("tensor cnet.conv1.weight has 1 NaN/Inf values"), std::string::npos) << r.err;
     EXPECT_EQ(test::file_names_in(dir), before) << "a refused run left files";
   }
+}
+
+// Weight files on which Debian's libhdf5 1.10.8 itself crashes (SIGSEGV in
+// H5HG_read: a memcpy of size -1 or 2^62, reading a variable-length string
+// attribute), hangs (H5HG/H5C_protect on a collection it cannot load), or
+// misbehaves (tests/fuzz/known_hdf5_crashes/README.md). Loaded in this
+// process, two of them killed the tool and one hung it for minutes. The
+// weight store now reads every file in a forked child (nn/child_process.h):
+// each is BadWeights naming the file, and the caller goes on.
+namespace {
+
+class ScopedEnv {
+ public:
+  ScopedEnv(const char* name, const char* value) : name_(name) {
+    if (const char* old = std::getenv(name)) old_ = old, had_ = true;
+    if (value)
+      setenv(name, value, 1);
+    else
+      unsetenv(name);
+  }
+  ~ScopedEnv() {
+    if (had_)
+      setenv(name_, old_.c_str(), 1);
+    else
+      unsetenv(name_);
+  }
+
+ private:
+  const char* name_;
+  std::string old_;
+  bool had_ = false;
+};
+
+std::vector<std::string> known_hdf5_faults() {
+  std::vector<std::string> files;
+  for (const auto& e : std::filesystem::directory_iterator(test::source_dir() + "/tests/fuzz/known_hdf5_crashes"))
+    if (e.path().extension() == ".h5") files.push_back(e.path().string());
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+}  // namespace
+
+TEST(Hdf5LibraryFaults, EachIsBadWeightsAndTheCallerGoesOn) {
+  const ScopedEnv timeout("SHUTTERSCOPE_HDF5_TIMEOUT_S", "2");
+  const ScopedEnv isolated("SHUTTERSCOPE_HDF5_IN_PROCESS", nullptr);
+  const std::vector<std::string> files = known_hdf5_faults();
+  ASSERT_EQ(files.size(), 5u) << "tests/fuzz/known_hdf5_crashes/ changed: update this test and its README";
+  for (const std::string& f : files) {
+    try {
+      nn::WeightStore::load(f);
+      ADD_FAILURE() << f << " loaded";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::BadWeights) << f << ": " << e.what();
+      EXPECT_NE(std::string(e.what()).find(f), std::string::npos) << e.what();
+    }
+    // The root attributes alone: some of these files have readable ones
+    // (their fault is in a dataset's header), so either outcome is right
+    // but a crash or another kind of error.
+    try {
+      nn::WeightStore::read_attrs(f);
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), ErrorKind::BadWeights) << f << ": " << e.what();
+    }
+  }
+  // And the process still reads a good file.
+  EXPECT_EQ(nn::WeightStore::load(test::fixture_dir() + "/raft_small_random_weights.h5").attr("model"), "raft");
+}
+
+// The same through the command line: one line (under AddressSanitizer the
+// child's own report of libhdf5's fault comes first), exit 4, no output.
+TEST(Hdf5LibraryFaults, ACrashInsideLibhdf5IsExit4ThroughTheCli) {
+  const std::string dir = test::scratch_dir("robustness");
+  const ss::RgbImage img = test_image(64, /*noise=*/true);
+  io::save_rgb(img, dir + "/a.png");
+  const auto before = test::file_names_in(dir);
+  const std::string w = test::source_dir() + "/tests/fuzz/known_hdf5_crashes/h5hg_read_negative_size.h5";
+  const test::CliRun r = test::run_cli("flow " + dir + "/a.png " + dir + "/a.png -o " + dir + "/out.flo --weights " + w,
+                                       dir, "SHUTTERSCOPE_HDF5_TIMEOUT_S=5");
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::BadWeights)) << r.err;
+  EXPECT_NE(r.err.find("weight file " + w + " is corrupt: reading it, the HDF5 library "), std::string::npos) << r.err;
+#ifndef SS_UNDER_ASAN
+  EXPECT_NE(r.err.find("crashed (signal 11"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+#endif
+  EXPECT_EQ(test::file_names_in(dir), before) << "a refused run left files";
+}
+
+// The child's copy of a file equals this process's own read, tensor by
+// tensor and bit for bit, for a stored and a deflate-compressed file.
+TEST(WeightStore, ReadInAChildEqualsReadInThisProcess) {
+  for (const std::string& f : {test::source_dir() + "/weights/blurlength.h5",
+                               test::fixture_dir() + "/raft_small_random_weights.h5"}) {
+    const nn::WeightStore child = [&] {
+      const ScopedEnv isolated("SHUTTERSCOPE_HDF5_IN_PROCESS", nullptr);
+      return nn::WeightStore::load(f);
+    }();
+    const nn::WeightStore here = [&] {
+      const ScopedEnv in_process("SHUTTERSCOPE_HDF5_IN_PROCESS", "1");
+      return nn::WeightStore::load(f);
+    }();
+    EXPECT_EQ(child.attrs(), here.attrs()) << f;
+    ASSERT_EQ(child.tensors().size(), here.tensors().size()) << f;
+    ASSERT_GT(here.tensors().size(), 5u) << f;
+    for (const auto& kv : here.tensors()) {
+      ASSERT_TRUE(child.has(kv.first)) << f << ": " << kv.first;
+      const nn::WeightTensor& c = child.get(kv.first);
+      EXPECT_EQ(c.dtype, kv.second.dtype) << kv.first;
+      EXPECT_EQ(c.shape, kv.second.shape) << kv.first;
+      ASSERT_EQ(c.data.size(), kv.second.data.size()) << kv.first;
+      EXPECT_EQ(std::memcmp(c.data.data(), kv.second.data.data(), c.data.size() * sizeof(float)), 0) << kv.first;
+    }
+  }
+}
+
+// prefetch's read is used by the next load of the same file, and not for a
+// file that has replaced it since: that one is read anew.
+TEST(WeightStore, APrefetchedReadServesOnlyTheFileItRead) {
+  const ScopedEnv isolated("SHUTTERSCOPE_HDF5_IN_PROCESS", nullptr);
+  const std::string dir = test::scratch_dir("robustness");
+  const std::string p = dir + "/w.h5";
+  const std::string raft = test::fixture_dir() + "/raft_small_random_weights.h5";
+  const std::string blur = test::source_dir() + "/weights/blurlength.h5";
+  std::filesystem::copy_file(raft, p);
+  nn::WeightStore::prefetch(p);
+  EXPECT_EQ(nn::WeightStore::read_attrs(p).at("model"), "raft");  // finishes the prefetched read
+  EXPECT_EQ(nn::WeightStore::load(p).tensors().size(), nn::WeightStore::load(raft).tensors().size());
+  nn::WeightStore::prefetch(p);
+  std::filesystem::remove(p);
+  std::filesystem::copy_file(blur, p);  // another inode, size and time
+  const nn::WeightStore now = nn::WeightStore::load(p);
+  EXPECT_EQ(now.attr("model"), "blurlength");
+  EXPECT_EQ(nn::WeightStore::read_attrs(p).at("model"), "blurlength");
+  EXPECT_EQ(now.tensors().size(), nn::WeightStore::load(blur).tensors().size());
 }

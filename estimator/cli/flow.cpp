@@ -16,6 +16,7 @@
 #include "estimator/input/io.h"
 #include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
+#include "nn/weights.h"
 
 namespace ss::cli {
 namespace {
@@ -32,6 +33,9 @@ void run_flow(FlowArgs& a) {
   io::check_output_file(a.out);
   if (!a.png.empty()) io::check_output_file(a.png);
   if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
+  const std::string weights =
+      a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
+  nn::WeightStore::prefetch(weights);  // read in a child while the images decode
   const ss::RgbImage im1 = io::load_rgb(a.img1);
   const ss::RgbImage im2 = io::load_rgb(a.img2);
   if (im1.width != im2.width || im1.height != im2.height)
@@ -43,19 +47,25 @@ void run_flow(FlowArgs& a) {
                                          ", RAFT needs at least " + std::to_string(models::kFlowMinSide) +
                                          " px in each dimension");
   const models::FlowOptions opt = a.flow.to_flow_options();
-  const std::string weights =
-      a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
   auto model = models::load_flow_model(weights, opt);
   if (a.common.profile) {
     // What the process spent before the network (dynamic linking, option
     // parsing, image decoding, weight loading), as CPU time since exec: wall
     // time on a shared machine says more about its neighbours (BENCHMARKS.md,
-    // "Start-up").
+    // "Start-up"). The weight reader's child (nn/weights.h) is counted too:
+    // it has been reaped by now.
+    const auto cpu_ms = [](int who) {
+      rusage ru{};
+      getrusage(who, &ru);
+      return (ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) * 1e3 + (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e3;
+    };
+    const double self_ms = cpu_ms(RUSAGE_SELF), child_ms = cpu_ms(RUSAGE_CHILDREN);
     rusage ru{};
     getrusage(RUSAGE_SELF, &ru);
-    const double ms = (ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) * 1e3 + (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e3;
-    std::fprintf(stderr, "start-up: %.1f ms CPU before the network (since exec; peak RSS %ld MiB)\n", ms,
-                 ru.ru_maxrss / 1024);
+    std::fprintf(stderr,
+                 "start-up: %.1f ms CPU before the network (%.1f in this process, %.1f in the weight reader; since "
+                 "exec; peak RSS %ld MiB)\n",
+                 self_ms + child_ms, self_ms, child_ms, ru.ru_maxrss / 1024);
   }
   // The trace is written under a temporary name while the model runs and
   // renamed last, after the other outputs.

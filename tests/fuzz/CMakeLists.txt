@@ -28,3 +28,11 @@ foreach(t IN LISTS SS_FUZZ_TARGETS)
     set_tests_properties(FuzzCorpus.${t} PROPERTIES TIMEOUT 300 ENVIRONMENT SHUTTERSCOPE_MODULE_DIR=${CMAKE_BINARY_DIR})
   endif()
 endforeach()
+# The weight files on which libhdf5 itself crashes or hangs, replayed as
+# the tool meets them (the loader reads in a forked child: each must be
+# BadWeights); the hang is stopped after 2 s instead of the default 30.
+if(SHUTTERSCOPE_BUILD_TESTS AND NOT SHUTTERSCOPE_FUZZ)
+  add_test(NAME FuzzCorpus.weights_hdf5_faults COMMAND replay_weights ${CMAKE_CURRENT_SOURCE_DIR}/known_hdf5_crashes)
+  set_tests_properties(FuzzCorpus.weights_hdf5_faults PROPERTIES TIMEOUT 300
+                       ENVIRONMENT "SHUTTERSCOPE_MODULE_DIR=${CMAKE_BINARY_DIR};SHUTTERSCOPE_HDF5_TIMEOUT_S=2")
+endif()

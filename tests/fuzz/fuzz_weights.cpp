@@ -8,6 +8,7 @@
 // typed attribute reads that either parse or throw BadWeights, and a
 // validation that names every problem or none.
 #include <cmath>
+#include <cstdlib>
 
 #include "models/interfaces.h"
 #include "nn/weights.h"
@@ -61,6 +62,17 @@ void check_store(const ss::nn::WeightStore& ws, const std::string& path) {
 }
 
 }  // namespace
+
+// libFuzzer (not the corpus replay, whose main does not call this): read
+// in this process, so that the coverage of our reader guides the mutations
+// (in a child it would be lost; libhdf5 is not instrumented either way).
+// SHUTTERSCOPE_HDF5_IN_PROCESS=0 in the environment fuzzes the product's
+// child instead. The replay keeps the child, so CI replays the libhdf5
+// faults (FuzzCorpus.weights_hdf5_faults) as the tool meets them.
+extern "C" int LLVMFuzzerInitialize(int*, char***) {
+  setenv("SHUTTERSCOPE_HDF5_IN_PROCESS", "1", 0);
+  return 0;
+}
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string path = ss::fuzz::scratch() + "/weights.h5";
