@@ -256,7 +256,13 @@ function(ss_add_module name src)
   target_include_directories(${name} PRIVATE ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(${name} PRIVATE ${ARGN})
   set_target_properties(${name} PROPERTIES CXX_VISIBILITY_PRESET hidden LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
-  target_link_options(${name} PRIVATE -Wl,--no-undefined)
+  # Every symbol resolved at link time, except in a clang sanitizer or fuzz
+  # tree: clang links the sanitizer runtimes and libFuzzer's coverage hooks
+  # into the executable only, so a module's references to them stay open
+  # until it is loaded (scripts/fuzz.sh's build failed on exactly that).
+  if(NOT (SHUTTERSCOPE_SANITIZE AND CMAKE_CXX_COMPILER_ID MATCHES "Clang"))
+    target_link_options(${name} PRIVATE -Wl,--no-undefined)
+  endif()
   install(TARGETS ${name} LIBRARY DESTINATION lib/shutterscope)
 endfunction()
 if(SS_IMGCODECS)
