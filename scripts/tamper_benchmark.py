@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """tamper_benchmark.py [--shutterscope BIN] [--weights RAFT.h5] [--photos DIR] [--out DIR]
-                       [--seeds N] [--controls N] [--json OUT] [--markdown OUT] [--oracle]
+                       [--seeds N] [--controls N] [--json OUT] [--markdown OUT] [--oracle] [--alpha-only]
 
 Localisation and false alarms of `shutterscope tamper` (the issue "Forensics")
 on generated clips with ground truth. Each clip is a 320x240 pan over a photo
@@ -104,6 +104,8 @@ def main():
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="added to every seed: a fresh set of clips (the thresholds were set on offset 0)")
     ap.add_argument("--oracle", action="store_true", help="also measure with the exact blur (--blur-oracle)")
+    ap.add_argument("--alpha-only", action="store_true",
+                    help="score tamper --alpha-only (segments by alpha alone, without the motion as a witness)")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
     a = ap.parse_args()
@@ -139,7 +141,8 @@ def main():
                 # records (tamper --track: seconds), so a change to the
                 # segmentation is scored without measuring again.
                 tj = js[:-len(".json")] + ".track.json"
-                run([a.shutterscope, "tamper", "--track", js, "--quiet", "--json", tj])
+                run([a.shutterscope, "tamper", "--track", js, "--quiet", "--json", tj] +
+                    (["--alpha-only"] if a.alpha_only else []))
                 if not os.path.exists(tj):
                     sys.exit("tamper --track wrote no JSON for %s" % js)
                 rep = json.load(open(tj))

@@ -259,6 +259,148 @@ TEST(Tamper, FalseAlarmsOnUntamperedTracksStayUnderFivePercent) {
   EXPECT_LE(alarms, runs / 20) << alarms << " of " << runs;
 }
 
+// Tracks with the motion per frame (the second witness, tamper.h step 2
+// and 4): per pair a motion f(i) and a blur reading b(i) px with seeded
+// noise, alpha = b / f, as `tamper` measures them.
+template <class Flow, class Blur>
+std::vector<TrackPoint> with_motion(int n, Flow flow, Blur blur, unsigned seed, double noise = 0.03) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0, noise);
+  std::vector<TrackPoint> t(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) {
+    TrackPoint& q = t[size_t(i)];
+    q.frame = i;
+    q.flow_px = flow(i) * std::exp(g(rng) / 3);  // RAFT's mean flow: a third of the blur reading's noise
+    q.blur_px = blur(i) * std::exp(g(rng));
+    q.alpha = q.blur_px / q.flow_px;
+    q.sd = noise * *q.alpha;
+  }
+  return t;
+}
+
+std::vector<const Segment*> all_flagged(const TamperReport& r) {
+  std::vector<const Segment*> v;
+  for (const auto& s : r.segments)
+    if (s.kind != SegmentKind::Consistent && s.kind != SegmentKind::Undecided) v.push_back(&s);
+  return v;
+}
+
+// The forensic benchmark's warp2_05 (docs/RESULTS.md, "Forensics"): 2x
+// interpolation over pairs 20-39 (the motion halves), at alpha 0.24, where
+// the blur model's reading of the untampered end drifts from 2.6 px to
+// 7 px and back with the texture. By alpha alone the drift hides the
+// interpolation's end and the majority is the tampered segment, so the
+// untampered start reads as a deletion; the motion places both ends and
+// keeps the drifting end consistent.
+TEST(Tamper, TheMotionPlacesAnInterpolationThatTheDriftingBlurHides) {
+  const auto flow = [](int i) { return i >= 20 && i < 40 ? 5.4 : 10.8; };
+  const auto blur = [](int i) {  // as read there: 2.5-3.1 px, 7 px over pairs 52-59, 3.8 px after
+    return i < 52 ? 2.5 + 0.6 * i / 51.0 : i < 60 ? 7.0 : 3.8;
+  };
+  const std::vector<TrackPoint> t = with_motion(69, flow, blur, 11);
+  const TamperReport r = analyse_track(t);
+  const std::vector<const Segment*> f = all_flagged(r);
+  ASSERT_EQ(f.size(), 1u) << r.why;
+  EXPECT_EQ(f[0]->kind, SegmentKind::Interpolation) << f[0]->why;
+  EXPECT_EQ(f[0]->factor, 2) << f[0]->why;
+  EXPECT_EQ(f[0]->first, 20);
+  EXPECT_EQ(f[0]->last, 39);
+  EXPECT_NEAR(*r.reference_alpha, 0.24, 0.04);
+  // By alpha alone (the earlier method) the same track is misread.
+  TamperParams alpha_only;
+  alpha_only.use_motion = false;
+  const TamperReport a = analyse_track(t, alpha_only);
+  const std::vector<const Segment*> fa = all_flagged(a);
+  EXPECT_FALSE(fa.size() == 1 && fa[0]->first == 20 && fa[0]->last == 39) << a.why;
+}
+
+// A lower alpha at the reference's own motion per frame is the blur
+// reading, not a deletion (which multiplies the motion): warp2_03 of the
+// benchmark read its untampered first 20 pairs 0.69x the rest.
+TEST(Tamper, LowerAlphaAtTheReferencesMotionIsTheBlurReading) {
+  const auto flow = [](int i) { return i >= 20 && i < 40 ? 6.25 : 12.5; };
+  const auto blur = [](int i) { return i < 20 ? 1.6 : 2.3; };
+  const std::vector<TrackPoint> t = with_motion(69, flow, blur, 12);
+  const TamperReport r = analyse_track(t);
+  const std::vector<const Segment*> f = all_flagged(r);
+  ASSERT_EQ(f.size(), 1u) << r.why;
+  EXPECT_EQ(f[0]->first, 20);
+  EXPECT_EQ(f[0]->last, 39);
+  EXPECT_EQ(f[0]->kind, SegmentKind::Interpolation) << f[0]->why;
+  bool explained = false;
+  for (const auto& s : r.segments)
+    explained = explained || s.why.find("the blur reading differs here, not the frame rate") != std::string::npos;
+  EXPECT_TRUE(explained) << "the first pairs' lower alpha is not put down to the blur reading";
+  // And a real deletion, whose motion doubles, is still a deletion.
+  const auto deleted = [](int i) { return i >= 20 && i < 40 ? 25.0 : 12.5; };
+  const TamperReport d = analyse_track(with_motion(69, deleted, [](int) { return 2.3; }, 13));
+  const std::vector<const Segment*> fd = all_flagged(d);
+  ASSERT_EQ(fd.size(), 1u) << d.why;
+  EXPECT_EQ(fd[0]->kind, SegmentKind::Deletion) << fd[0]->why;
+  EXPECT_EQ(fd[0]->factor, 2);
+  EXPECT_EQ(fd[0]->first, 20);
+  EXPECT_EQ(fd[0]->last, 39);
+}
+
+// A camera that changes speed moves its blur with it: a sharp step of the
+// motion that the blur follows is no change point, and the clip is clean.
+TEST(Tamper, ACameraThatChangesSpeedIsNotTampering) {
+  const auto flow = [](int i) { return i < 30 ? 8.0 : 20.0; };
+  const auto blur = [](int i) { return i < 30 ? 2.4 : 6.0; };
+  const TamperReport r = analyse_track(with_motion(60, flow, blur, 14));
+  EXPECT_FALSE(r.suspicious) << r.why;
+  EXPECT_TRUE(all_flagged(r).empty()) << r.why;
+}
+
+// 4x interpolation by blending leaves a few estimates among pairs without
+// one (blend4_03: 5 estimates in 20 pairs, alpha 4x, motion 1/7). Too few
+// for alpha alone; with the motion confirming, each run is interpolation.
+TEST(Tamper, FewEstimatesAreEnoughWhereTheMotionConfirms) {
+  const auto flow = [](int i) { return i >= 20 && i < 40 ? 1.6 : 11.3; };
+  const auto blur = [](int i) { return i >= 20 && i < 40 ? 1.5 : 2.4; };
+  std::vector<TrackPoint> t = with_motion(59, flow, blur, 15);
+  for (int i = 20; i < 40; ++i)
+    if (i != 21 && i != 22 && i != 25 && i != 29 && i != 30) {
+      t[size_t(i)].alpha.reset();
+      t[size_t(i)].flow_px = t[size_t(i)].blur_px = 0;
+    }
+  const TamperReport r = analyse_track(t);
+  int pairs = 0;
+  for (const Segment* s : all_flagged(r)) {
+    EXPECT_EQ(s->kind, SegmentKind::Interpolation) << s->why;
+    EXPECT_GE(s->first, 20);
+    EXPECT_LE(s->last, 39);
+    pairs += s->points;
+  }
+  EXPECT_GE(pairs, 16) << r.why;
+  TamperParams alpha_only;
+  alpha_only.use_motion = false;
+  int pairs_alpha_only = 0;
+  for (const Segment* s : all_flagged(analyse_track(t, alpha_only))) pairs_alpha_only += s->points;
+  EXPECT_LT(pairs_alpha_only, pairs);
+}
+
+// False alarms with the motion: untampered tracks whose blur reading swings
+// by up to 2x with the texture (+-0.35 in log) and whose camera changes
+// speed, the blur following: at most 5% flagged.
+TEST(Tamper, FalseAlarmsWithTheMotionStayUnderFivePercent) {
+  int alarms = 0;
+  const int runs = 200;
+  for (int i = 0; i < runs; ++i) {
+    const int n = 30 + (i * 37) % 91;
+    const double alpha = 0.1 + 0.4 * (i % 9) / 8.0, speed = 6 + (i % 7) * 2.0, drift = 0.35 * (i % 4) / 3.0;
+    const int change = n / 3 + i % 11;
+    const double speed_step = i % 3 == 0 ? 1.8 : 1.0;  // a third of the clips change speed
+    const auto flow = [&](int j) { return speed * (j >= change ? speed_step : 1.0); };
+    const auto blur = [&](int j) {
+      return alpha * flow(j) * std::exp(drift * std::sin(6.2832 * j / (25.0 + i % 13)));
+    };
+    alarms += analyse_track(with_motion(n, flow, blur, 2000 + unsigned(i), 0.05 + 0.05 * (i % 3))).suspicious;
+  }
+  std::printf("false alarms with the motion: %d of %d untampered tracks\n", alarms, runs);
+  EXPECT_LE(alarms, runs / 20) << alarms << " of " << runs;
+}
+
 // The whole chain on generated clips: `synth --delete-factor 2` over output
 // pairs 10-19 of 30 (a textured painting, 8.5 px/frame pan, alpha 0.5), and
 // the same clip untampered. The first is suspicious (exit 9) with a deletion

@@ -441,6 +441,8 @@ TrackInput measured_track(EstimateArgs& a) {
     q.still = m.still[i];
     q.disagrees = r.motion_disagrees;
     q.blur_exceeds_motion = est::blur_exceeds_motion(r);
+    q.flow_px = r.mean_flow_px;
+    q.blur_px = r.mean_blur_px;
     in.track.push_back(q);
     json e = report::frame_json(r);
     e["blur_exceeds_motion"] = q.blur_exceeds_motion;
@@ -474,6 +476,8 @@ TrackInput loaded_track(const std::string& path, double fps_option) {
       q.blur_exceeds_motion = e.value("blur_exceeds_motion", false);
       const json& mc = e.contains("motion_check") ? e.at("motion_check") : json();
       q.disagrees = mc.is_object() && mc.value("disagrees", false);
+      q.flow_px = e.value("mean_flow_px", 0.0);
+      q.blur_px = e.value("mean_blur_px", 0.0);
       in.track.push_back(q);
     }
     if (j.contains("fps") && j.at("fps").is_number())
@@ -662,6 +666,9 @@ SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
       ->capture_default_str();
   c->add_option("--min-points", t->params.min_points, "Estimated pairs a segment needs on each side of a change")
       ->capture_default_str();
+  c->add_flag("--alpha-only{false}", t->params.use_motion,
+              "Segment and compare by alpha alone, without the motion per frame as a second witness (the earlier "
+              "method, for comparison)");
   add_measure_options(c, &t->m);
   c->callback([t]() { run_tamper(*t); });
 });

@@ -48,6 +48,10 @@ Step step_at(const std::vector<double>& y, size_t t, size_t w, double sigma) {
   return s;
 }
 
+// Floor of the per-point noise of log |f|: RAFT's mean flow over a frame's
+// measured pixels varies by about 1% between the pairs of a steady pan.
+constexpr double kMinMotionNoise = 0.01;
+
 // Labels of pairs that belong to no estimate segment.
 constexpr int kStillLabel = -1, kMismatchLabel = -2, kExceedLabel = -3;
 
@@ -85,6 +89,51 @@ std::vector<double> alphas_in(const std::vector<TrackPoint>& t, int first, int l
   for (const auto& q : t)
     if (q.frame >= first && q.frame <= last && q.alpha && *q.alpha > 0) v.push_back(*q.alpha);
   return v;
+}
+
+// The motion per frame (flow_px) of the same pairs.
+std::vector<double> flows_in(const std::vector<TrackPoint>& t, int first, int last) {
+  std::vector<double> v;
+  for (const auto& q : t)
+    if (q.frame >= first && q.frame <= last && q.alpha && *q.alpha > 0 && q.flow_px > 0) v.push_back(q.flow_px);
+  return v;
+}
+
+// The robust noise of a track per point: the MAD of its first differences
+// (a step between segments is one difference among many), over sqrt(2),
+// at least `floor`.
+double noise_of(const std::vector<double>& y, double floor) {
+  std::vector<double> d;
+  for (size_t i = 1; i < y.size(); ++i) d.push_back(y[i] - y[i - 1]);
+  if (d.size() < 2) return floor;
+  const double m = median_of(d);
+  std::vector<double> dev;
+  for (double v : d) dev.push_back(std::abs(v - m));
+  return std::max(floor, 1.4826 * median_of(dev) / std::sqrt(2.0));
+}
+
+// Change points of the motion (log flow yf) that the blur does not follow:
+// at each, the step of log alpha (ya) is opposite to the motion's and at
+// least half its size. Indices into the estimate points, as segment_points.
+// Windows of half the alpha track's: the motion is several times less
+// noisy, and a 4x interpolation by blending leaves only a handful of
+// estimates between its two ends (blend4_03 of the benchmark: 5), which
+// windows of min_points could not both find.
+std::vector<size_t> motion_points(const std::vector<double>& yf, const std::vector<double>& ya, const TamperParams& p) {
+  const double sigma_f = noise_of(yf, kMinMotionNoise);
+  const int min_points = std::max(2, p.min_points / 2);
+  const size_t mp = size_t(min_points);
+  std::vector<size_t> out;
+  for (size_t t : segment_points(yf, sigma_f, p.threshold, min_points, p.consistent_tol)) {
+    const size_t w = std::min({2 * mp, t, yf.size() - t});
+    const auto step = [&](const std::vector<double>& y) {
+      return median_of(std::vector<double>(y.begin() + long(t), y.begin() + long(t + w))) -
+             median_of(std::vector<double>(y.begin() + long(t - w), y.begin() + long(t)));
+    };
+    const double df = step(yf), da = step(ya);
+    if (da * df < 0 && std::abs(da) >= 0.5 * std::abs(df)) out.push_back(t);
+  }
+  return out;
 }
 
 std::string mismatch_why(int pairs) {
@@ -198,19 +247,25 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     }
     return rep;
   }
-  // Noise of log alpha per point: the MAD of first differences (a step
-  // between segments is one difference among many), over sqrt(2).
-  std::vector<double> d;
-  for (size_t i = 1; i < y.size(); ++i) d.push_back(y[i] - y[i - 1]);
-  double sigma = p.min_noise;
-  if (d.size() >= 2) {
-    const double m = median_of(d);
-    std::vector<double> dev;
-    for (double v : d) dev.push_back(std::abs(v - m));
-    sigma = std::max(p.min_noise, 1.4826 * median_of(dev) / std::sqrt(2.0));
-  }
+  const double sigma = noise_of(y, p.min_noise);
   rep.noise_log = sigma;
-  const std::vector<size_t> cuts = segment_points(y, sigma, p.threshold, p.min_points, p.consistent_tol);
+  std::vector<size_t> cuts = segment_points(y, sigma, p.threshold, p.min_points, p.consistent_tol);
+  // The motion per frame of the same points, where the track has it (a
+  // track file of an earlier version does not).
+  std::vector<double> yf;
+  for (size_t i : pos)
+    if (track[i].flow_px > 0) yf.push_back(std::log(track[i].flow_px));
+  const bool with_motion = p.use_motion && yf.size() == y.size();
+  if (with_motion) {
+    // A motion step replaces the alpha steps near it: the flow places it.
+    const size_t mp = size_t(std::max(2, p.min_points / 2));
+    for (size_t m : motion_points(yf, y, p)) {
+      cuts.erase(std::remove_if(cuts.begin(), cuts.end(), [&](size_t c) { return (c > m ? c - m : m - c) < mp; }),
+                 cuts.end());
+      cuts.push_back(m);
+    }
+    std::sort(cuts.begin(), cuts.end());
+  }
   // Label every track point: the estimate segment it belongs to (points
   // without an estimate go with the preceding estimate; leading ones with
   // the first), or -1 for a still pair (a duplicated frame).
@@ -254,8 +309,9 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     s.first = track[i].frame;
     s.last = track[j - 1].frame;
     s.points = int(j - i);
-    const std::vector<double> v = alphas_in(track, s.first, s.last);
+    const std::vector<double> v = alphas_in(track, s.first, s.last), f = flows_in(track, s.first, s.last);
     s.estimates = int(v.size());
+    if (!f.empty()) s.flow_px = median_of(f);
     if (label[i] == kStillLabel) {
       s.kind = SegmentKind::Duplication;
       s.why = std::to_string(s.points) + " frame pair(s) without any motion between moving ones: a repeated frame";
@@ -275,6 +331,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     i = j;
   }
   // The reference: the user's, else the segment with the most estimates.
+  double reference_flow = 0;  // its motion per frame (0: unknown, as for the user's)
   if (expected_alpha && *expected_alpha > 0) {
     rep.reference_alpha = expected_alpha;
     rep.reference_source = "expected";
@@ -282,20 +339,30 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
     // The majority: the segments that agree with one another (within
     // consistent_tol) and hold the most estimates together; a tampered
     // middle can be longer than either untampered side.
+    // With the motion, agreeing means in motion per frame too: a tampered
+    // segment's alpha can drift to the untampered one's (the blur reading
+    // moves with the texture), its motion cannot.
+    const auto agree = [&](const Segment& a, const Segment& b) {
+      if (!a.alpha || !b.alpha || std::abs(std::log(*b.alpha / *a.alpha)) > p.consistent_tol) return false;
+      return !with_motion || a.flow_px <= 0 || b.flow_px <= 0 ||
+             std::abs(std::log(b.flow_px / a.flow_px)) <= p.consistent_tol;
+    };
     size_t best_n = 0;
-    std::vector<double> pooled;
+    std::vector<double> pooled, pooled_flow;
     for (const auto& s : rep.segments) {
       if (!s.alpha) continue;
       size_t n = 0;
       for (const auto& o : rep.segments)
-        if (o.alpha && std::abs(std::log(*o.alpha / *s.alpha)) <= p.consistent_tol) n += size_t(o.estimates);
+        if (agree(s, o)) n += size_t(o.estimates);
       if (n > best_n) {
         best_n = n;
         pooled.clear();
+        pooled_flow.clear();
         for (const auto& o : rep.segments)
-          if (o.alpha && std::abs(std::log(*o.alpha / *s.alpha)) <= p.consistent_tol) {
-            const std::vector<double> v = alphas_in(track, o.first, o.last);
+          if (agree(s, o)) {
+            const std::vector<double> v = alphas_in(track, o.first, o.last), f = flows_in(track, o.first, o.last);
             pooled.insert(pooled.end(), v.begin(), v.end());
+            pooled_flow.insert(pooled_flow.end(), f.begin(), f.end());
           }
       }
     }
@@ -304,6 +371,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       return rep;
     }
     rep.reference_alpha = median_of(pooled);
+    if (with_motion && !pooled_flow.empty()) reference_flow = median_of(pooled_flow);
     rep.reference_source = "majority segment";
   }
   const double ref = *rep.reference_alpha;
@@ -320,21 +388,51 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       s.score = double(s.points);
       continue;
     }
-    if (!s.alpha || s.estimates < p.min_points) {
+    if (!s.alpha) {
       s.kind = SegmentKind::Undecided;
-      s.why = std::to_string(s.estimates) + " estimate(s): too few to compare with the reference";
+      s.why = "no estimate: nothing to compare with the reference";
       continue;
     }
     s.ratio = *s.alpha / ref;
     const double lr = std::log(s.ratio);
+    // The motion per frame against the reference's: the second witness.
+    // Deleting frames multiplies it by k and interpolating divides it,
+    // while the blur stays; the blur model's reading drifts with the
+    // texture by up to 2x (docs/RESULTS.md, "Forensics"), the motion does
+    // not. It confirms alpha where both moved, in opposite directions,
+    // beyond the tolerance, and alpha by at least half as much (the blur did
+    // not follow the motion, as it does where a camera changes speed).
+    const bool motion_known = reference_flow > 0 && s.flow_px > 0;
+    const double lf = motion_known ? std::log(s.flow_px / reference_flow) : 0.0;
+    const bool motion_confirms = motion_known && lr * lf < 0 && std::abs(lf) > p.consistent_tol &&
+                                 std::abs(lr) >= 0.5 * std::abs(lf);
+    if (s.estimates < p.min_points && !motion_confirms) {
+      s.kind = SegmentKind::Undecided;
+      s.why = std::to_string(s.estimates) + " estimate(s): too few to compare with the reference";
+      continue;
+    }
     const double se = std::hypot(median_se(sigma, size_t(s.estimates)), ref_se);
     s.score = std::abs(lr) / se;
     const double tol = std::max(p.consistent_tol, 2 * se);
     const std::string cmp = "alpha " + num("%.3f", *s.alpha) + " is " + num("%.2f", s.ratio) + " x the reference " +
-                            num("%.3f", ref) + " (" + num("%.1f", s.score) + " standard errors)";
+                            num("%.3f", ref) + " (" + num("%.1f", s.score) + " standard errors" +
+                            (motion_known ? "; motion " + num("%.1f", s.flow_px) + " px per frame, the reference's " +
+                                                num("%.1f", reference_flow) + " px"
+                                          : std::string()) +
+                            ")";
     if (std::abs(lr) <= tol) {
       s.kind = SegmentKind::Consistent;
       s.why = cmp + ": consistent";
+      continue;
+    }
+    // Alpha moved, at the reference's own motion per frame (and not above
+    // 1, which no reading of the blur explains): the blur reading differs,
+    // not the frame rate.
+    if (motion_known && std::abs(lf) <= p.consistent_tol && *s.alpha <= 1) {
+      s.kind = SegmentKind::Consistent;
+      s.why = cmp + (lr > 0 ? ": higher, but interpolating or inserting frames divides the motion per frame"
+                            : ": lower, but deleting frames multiplies the motion per frame") +
+              ", and it is the reference's: the blur reading differs here, not the frame rate";
       continue;
     }
     if (lr > 0) {
@@ -342,6 +440,8 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       s.factor = s.ratio >= 1.5 ? int(std::lround(s.ratio)) : 1;
       s.why = cmp + ": less motion per frame for the same blur, as frame interpolation or insertion gives" +
               (s.factor >= 2 ? " (about " + std::to_string(s.factor) + "x)" : std::string()) +
+              (s.estimates < p.min_points ? " (" + std::to_string(s.estimates) + " estimates, with the motion)"
+                                          : std::string()) +
               (*s.alpha > 1 ? "; alpha above 1 is impossible for a camera"
                : *s.alpha > 0.85
                    ? "; near 1, alpha' is a floor: only pixels whose blur is shorter than their motion count, so the "

@@ -26,8 +26,18 @@
 //      runs of pairs without alpha whose blur is longer than their motion
 //      (alpha' > 1: 4x interpolation of alpha 0.36 reads so; the method
 //      keeps |K| <= |f| only, so it has no alpha there to compare);
+//      Steps of the motion are change points too: a sharp step of log |f|
+//      that the blur does not follow (the alpha step is at least half the
+//      motion step). The flow is far less noisy than the blur reading, so
+//      it places a deletion's or an interpolation's ends where the drifting
+//      alpha hides one; a camera that really changes speed moves its blur
+//      with it, and is not one;
 //   4. each segment is compared with the reference alpha (the user's, or the
-//      majority segment's: the one with the most estimates) and classified.
+//      majority's: the segments that agree with one another in alpha and in
+//      motion per frame, with the most estimates) and classified. A segment
+//      below the reference whose motion per frame is the reference's is
+//      consistent: deleting frames multiplies the motion, so there the
+//      lower alpha is the blur model's reading of the texture.
 #pragma once
 #include <optional>
 #include <string>
@@ -44,6 +54,8 @@ struct TrackPoint {
   bool still = false;            // the pair does not move at all (a repeated frame)
   bool disagrees = false;        // blur and motion disagree (FrameRecord::motion_disagrees)
   bool blur_exceeds_motion = false;  // no alpha: the blur is longer than the motion (blur_exceeds_motion())
+  double flow_px = 0;            // ||mean f|| of the pixels alpha was measured on (0 without alpha)
+  double blur_px = 0;            // ||mean K|| of the same pixels
 };
 
 // A pair without alpha whose blur is longer than its motion: of its pixels
@@ -71,6 +83,7 @@ struct Segment {
   SegmentKind kind = SegmentKind::Undecided;
   int factor = 1;                // Deletion: k; Interpolation: round(alpha'/alpha) when it is >= 2, else 1
   double ratio = 0;              // alpha' / reference alpha (0: no estimate)
+  double flow_px = 0;            // median motion per frame of its estimates (0: none)
   double score = 0;              // |log ratio| in robust standard errors of the segment's median
   std::string why;               // how it was decided, in words
 };
@@ -91,6 +104,7 @@ struct TamperParams {
   int max_factor = 8;
   int min_still_run = 1;         // still pairs in a row that make a duplication segment
   int min_mismatch_run = 2;      // disagreeing pairs in a row that make a motion-mismatch segment
+  bool use_motion = true;        // motion steps as change points, and the motion as a witness (step 2, 4)
 };
 
 struct TamperReport {

@@ -210,6 +210,7 @@ Report tamper_report(const TamperRun& run, const est::TamperReport& rep, const e
                     {"alpha", or_null(s.alpha)},
                     {"interval", s.alpha ? json{s.interval.lo, s.interval.hi} : json()},
                     {"ratio", s.alpha ? json(s.ratio) : json()},
+                    {"motion_px", s.flow_px > 0 ? json(s.flow_px) : json()},
                     {"score", s.score},
                     {"why", s.why}});
   j["segments"] = segs;
@@ -218,6 +219,7 @@ Report tamper_report(const TamperRun& run, const est::TamperReport& rep, const e
   j["settings"] = run.settings;
   j["tamper_settings"] = {{"threshold", params.threshold},
                           {"min_points", params.min_points},
+                          {"motion_witness", params.use_motion},
                           {"track", run.track_json.empty() ? json() : json(run.track_json)}};
   j["input"] = run.input;
   return r;
