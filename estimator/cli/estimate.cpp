@@ -561,10 +561,25 @@ void run_tamper(TamperArgs& t) {
                  (s.kind == est::SegmentKind::Deletion ? " k=" + std::to_string(s.factor) : std::string());
       spans.push_back(sp);
     }
-    const ss::RgbImage img =
+    const ss::RgbImage alpha_chart =
         viz::timeline_chart(frames, values, std::string("tamper: ") + verdict, "alpha per frame pair",
                             rep.reference_alpha, std::nullopt, spans, "reference");
-    io::save_rgb(img, t.plot);
+    // Below it, the second witness: the motion per frame of the same pairs
+    // (deletion multiplies it, interpolation divides it; the blur stays).
+    std::vector<std::optional<double>> motion;
+    bool any_motion = false;
+    for (const auto& q : track) {
+      motion.push_back(q.alpha && q.flow_px > 0 ? std::optional<double>(q.flow_px) : std::nullopt);
+      any_motion = any_motion || motion.back();
+    }
+    for (auto& sp : spans) sp.level.reset();
+    io::save_rgb(any_motion && t.params.use_motion
+                     ? viz::stacked(alpha_chart, viz::timeline_chart(frames, motion, "motion per frame (px)",
+                                                                     "|f| of the measured pixels",
+                                                                     rep.reference_motion_px, std::nullopt, spans,
+                                                                     "reference motion"))
+                     : alpha_chart,
+                 t.plot);
   }
   finish_common_options(a.common);
   if (!rep.decided) throw Error(ErrorKind::NoEstimate, rep.why);

@@ -371,7 +371,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       return rep;
     }
     rep.reference_alpha = median_of(pooled);
-    if (with_motion && !pooled_flow.empty()) reference_flow = median_of(pooled_flow);
+    if (with_motion && !pooled_flow.empty()) rep.reference_motion_px = reference_flow = median_of(pooled_flow);
     rep.reference_source = "majority segment";
   }
   const double ref = *rep.reference_alpha;
@@ -478,8 +478,15 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       m.ratio = *m.alpha / ref;
       const double se = std::hypot(median_se(sigma, v.size()), ref_se);
       m.score = std::abs(std::log(m.ratio)) / se;
+      const std::vector<double> f = flows_in(track, m.first, m.last);
+      m.flow_px = f.empty() ? 0.0 : median_of(f);
+      const bool by_motion = std::abs(std::log(m.ratio)) > std::max(p.consistent_tol, 2 * se) && reference_flow > 0;
       m.why = "alpha " + num("%.3f", *m.alpha) + " is " + num("%.2f", m.ratio) + " x the reference " +
-              num("%.3f", ref) + ": consistent (" + std::to_string(m.estimates) + " estimates)";
+              num("%.3f", ref) + ": consistent (" + std::to_string(m.estimates) + " estimates" +
+              (by_motion ? "; alpha is off, but the motion per frame (" + num("%.1f", m.flow_px) +
+                               " px) is the reference's: the blur reading differs, not the frame rate"
+                         : std::string()) +
+              ")";
       continue;
     }
     merged.push_back(s);

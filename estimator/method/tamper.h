@@ -111,6 +111,7 @@ struct TamperReport {
   std::vector<Segment> segments;  // in frame order
   std::optional<double> reference_alpha;
   std::string reference_source;   // "expected" (the user's), "majority segment", or "" (none)
+  std::optional<double> reference_motion_px;  // the majority's median motion per frame (the witness's reference)
   double noise_log = 0;           // the robust noise scale of log alpha per point
   bool decided = false;           // false: too few estimates to say anything
   bool suspicious = false;        // some segment is not consistent

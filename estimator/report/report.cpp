@@ -199,6 +199,7 @@ Report tamper_report(const TamperRun& run, const est::TamperReport& rep, const e
   j["reference_alpha"] = or_null(rep.reference_alpha);
   j["reference_source"] = reference_source;
   j["noise_log_alpha"] = rep.noise_log;
+  j["reference_motion_px"] = or_null(rep.reference_motion_px);
   json segs = json::array();
   for (const auto& s : rep.segments)
     segs.push_back({{"first_frame", s.first},

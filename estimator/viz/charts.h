@@ -39,4 +39,7 @@ ss::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vecto
                                 std::optional<std::pair<double, double>> band = std::nullopt,
                                 const std::vector<TimelineSpan>& spans = {}, const std::string& median_label = "median");
 
+// a above b (the narrower one padded with white on the right).
+ss::RgbImage stacked(const ss::RgbImage& a, const ss::RgbImage& b);
+
 }  // namespace ss::viz
