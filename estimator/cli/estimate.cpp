@@ -36,7 +36,6 @@
 #include "estimator/method/tamper.h"
 #include "estimator/input/weights_locator.h"
 #include "nn/profiler.h"
-#include "nn/weights.h"
 
 namespace ss::cli {
 namespace {
@@ -138,10 +137,10 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   report::ClipRun& clip = out.clip;
   clip.input = a.input;
   est::InputInfo& info = clip.info;
+  io::prefetch_weights(a.weights, models::ModelKind::OpticalFlow, a.raft);  // read in a child while the video opens
+  auto src = est::open_input(a.input, &info, a.sel);
   const std::string flow_w =
       a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow, a.raft) : a.weights;
-  nn::WeightStore::prefetch(flow_w);  // read in a child while the video opens
-  auto src = est::open_input(a.input, &info, a.sel);
   out.flow_model = models::load_flow_model(flow_w, a.flow.to_flow_options());
   if (a.blur_oracle) {
     out.blur = est::oracle_blur_source(a.blur_source, a.input, a.sel);  // no file is read

@@ -16,7 +16,6 @@
 #include "estimator/input/io.h"
 #include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
-#include "nn/weights.h"
 
 namespace ss::cli {
 namespace {
@@ -33,9 +32,7 @@ void run_flow(FlowArgs& a) {
   io::check_output_file(a.out);
   if (!a.png.empty()) io::check_output_file(a.png);
   if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
-  const std::string weights =
-      a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
-  nn::WeightStore::prefetch(weights);  // read in a child while the images decode
+  io::prefetch_weights(a.weights, models::ModelKind::OpticalFlow);  // read in a child while the images decode
   const ss::RgbImage im1 = io::load_rgb(a.img1);
   const ss::RgbImage im2 = io::load_rgb(a.img2);
   if (im1.width != im2.width || im1.height != im2.height)
@@ -47,6 +44,8 @@ void run_flow(FlowArgs& a) {
                                          ", RAFT needs at least " + std::to_string(models::kFlowMinSide) +
                                          " px in each dimension");
   const models::FlowOptions opt = a.flow.to_flow_options();
+  const std::string weights =
+      a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow) : a.weights;
   auto model = models::load_flow_model(weights, opt);
   if (a.common.profile) {
     // What the process spent before the network (dynamic linking, option

@@ -7,6 +7,7 @@
 #include <filesystem>
 
 #include "core/error.h"
+#include "nn/weights.h"
 
 namespace ss::io {
 
@@ -40,6 +41,18 @@ std::string find_default_weights(models::ModelKind kind, const std::string& vari
   }
   throw Error(ErrorKind::InputMissing, "no default " + file_name + " found (looked in " + looked +
                                            "); run scripts/get-weights.sh or pass --weights FILE.h5");
+}
+
+void prefetch_weights(const std::string& given, models::ModelKind kind, const std::string& variant) {
+  std::string path = given;
+  if (path.empty()) {
+    try {
+      path = find_default_weights(kind, variant);
+    } catch (const Error&) {
+      return;
+    }
+  }
+  nn::WeightStore::prefetch(path);
 }
 
 }  // namespace ss::io

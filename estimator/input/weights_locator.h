@@ -21,4 +21,11 @@ std::vector<std::string> weight_search_dirs();
 // Error(InputMissing) listing every place it looked.
 std::string find_default_weights(models::ModelKind kind, const std::string& variant = "");
 
+// Starts reading `given` (or, when it is empty, the default file, if there
+// is one) in a child process now (nn::WeightStore::prefetch), so that it
+// reads while the caller decodes its input. Never throws: a missing file,
+// like every other problem, is reported by the load that follows, after the
+// input's own errors, as before.
+void prefetch_weights(const std::string& given, models::ModelKind kind, const std::string& variant = "");
+
 }  // namespace ss::io
