@@ -3,16 +3,11 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstring>
-#include <string>
-#include <vector>
-
-extern char** environ;
 
 namespace ss::nn {
 
@@ -59,46 +54,10 @@ int reap(pid_t pid) {
 
 }  // namespace
 
-ChildWrite write_all_to(int fd) {
-  return [fd](const void* bytes, size_t n) { write_all_or_exit(fd, bytes, n); };
-}
-
-Child Child::spawn(const std::vector<std::string>& argv) {
-  Child c;
-  int fds[2];
-  if (argv.empty() || ::pipe2(fds, O_CLOEXEC) != 0) {
-    c.error_ = std::string("pipe: ") + std::strerror(errno);
-    return c;
-  }
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_adddup2(&actions, fds[1], STDOUT_FILENO);  // dup2 clears O_CLOEXEC on fd 1
-  std::vector<char*> args;
-  for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
-  pid_t pid = -1;
-  const int rc = posix_spawn(&pid, argv[0].c_str(), &actions, nullptr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  ::close(fds[1]);
-  if (rc != 0) {
-    c.error_ = "posix_spawn " + argv[0] + ": " + std::strerror(rc);
-    ::close(fds[0]);
-    return c;
-  }
-  c.pid_ = pid;
-  c.read_fd_ = fds[0];
-#ifdef F_SETPIPE_SZ
-  ::fcntl(c.read_fd_, F_SETPIPE_SZ, 1 << 20);
-#endif
-  return c;
-}
-
 Child Child::start(const std::function<void(const ChildWrite&)>& work) {
   Child c;
   int fds[2];
-  // O_CLOEXEC: a program this process runs later (a spawned reader, a
-  // shell) must not hold the write end, or the read would not see the end.
-  if (::pipe2(fds, O_CLOEXEC) != 0) {
+  if (::pipe(fds) != 0) {
     c.error_ = std::string("pipe: ") + std::strerror(errno);
     return c;
   }

@@ -7,7 +7,6 @@
 #include <cstddef>
 #include <functional>
 #include <string>
-#include <vector>
 
 namespace ss::nn {
 
@@ -31,10 +30,6 @@ struct ChildResult {
 
 using ChildWrite = std::function<void(const void* bytes, size_t n)>;
 
-// A ChildWrite onto fd (a spawned child's standard output): writes all the
-// bytes, or _exits(1) when the parent has stopped reading.
-ChildWrite write_all_to(int fd);
-
 // A forked child that runs `work(write)`, where write(bytes, n) sends bytes
 // to the parent through a pipe, then _exits (0 when work returns, 1 when it
 // throws: work should report its own errors through write). start()
@@ -48,11 +43,6 @@ ChildWrite write_all_to(int fd);
 class Child {
  public:
   static Child start(const std::function<void(const ChildWrite&)>& work);
-  // The same for another program: argv[0] (a path) run with argv, its
-  // standard output the pipe, by posix_spawn, which does not copy this
-  // process (vfork): no page tables copied, no copy-on-write faults in this
-  // process afterwards, which a fork costs a large process.
-  static Child spawn(const std::vector<std::string>& argv);
   bool started() const { return pid_ > 0; }
   // Reads exactly n bytes. False when the child closed its end first, or
   // wrote nothing for timeout_s seconds (then finish() says Stalled).

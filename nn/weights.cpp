@@ -288,42 +288,26 @@ std::optional<FileIdentity> identify(const std::string& path) {
                       int64_t(st.st_ctim.tv_sec) * 1000000000 + st.st_ctim.tv_nsec};
 }
 
-// The whole message of a read of `path`, written with `write`: what the
-// reading child (forked or spawned) does.
-void write_file_message(const std::string& path, bool with_tensors, const ChildWrite& write) {
-  WireWriter wire(with_tensors, write);
-  try {
-    read_file(path, wire);
-    wire.tag('D');
-  } catch (const Error& e) {
-    wire.tag('E');
-    wire.u64(uint64_t(e.kind()));
-    wire.str(e.what());
-  } catch (const std::bad_alloc&) {
-    wire.tag('M');
-  } catch (const std::exception& e) {
-    wire.tag('X');
-    wire.str(e.what());
-  }
-  wire.flush();
-}
-
-constexpr const char* kReaderCommand = "__read-weights";
-std::string& reader_executable() {
-  static std::string exe;
-  return exe;
-}
-
-// read_file in a child process (nn/child_process.h), so that a corrupt file
-// on which libhdf5 itself crashes or hangs is a BadWeights error: the
-// reader executable when this program has one (WeightStore::serve_reads,
-// the CLI), else a fork of this process.
+// read_file in a forked child (nn/child_process.h), so that a corrupt file
+// on which libhdf5 itself crashes or hangs is a BadWeights error.
 Child start_reader(const std::string& path, bool with_tensors) {
-  if (!reader_executable().empty()) {
-    Child c = Child::spawn({reader_executable(), kReaderCommand, path, with_tensors ? "tensors" : "attrs"});
-    if (c.started()) return c;
-  }
-  return Child::start([path, with_tensors](const ChildWrite& write) { write_file_message(path, with_tensors, write); });
+  return Child::start([path, with_tensors](const ChildWrite& write) {
+    WireWriter wire(with_tensors, write);
+    try {
+      read_file(path, wire);
+      wire.tag('D');
+    } catch (const Error& e) {
+      wire.tag('E');
+      wire.u64(uint64_t(e.kind()));
+      wire.str(e.what());
+    } catch (const std::bad_alloc&) {
+      wire.tag('M');
+    } catch (const std::exception& e) {
+      wire.tag('X');
+      wire.str(e.what());
+    }
+    wire.flush();
+  });
 }
 
 // Collects a reader's message into attrs and tensors (when not null), or
@@ -442,16 +426,6 @@ void read_weight_file(const std::string& path, Attrs& attrs, Tensors* tensors) {
 }
 
 }  // namespace
-
-int WeightStore::serve_reads(int argc, char** argv, const std::string& self) {
-  if (argc >= 2 && std::string(argv[1]) == kReaderCommand) {
-    if (argc != 4) return 2;
-    write_file_message(argv[2], std::string(argv[3]) == "tensors", write_all_to(1));
-    return 0;
-  }
-  reader_executable() = self;
-  return -1;
-}
 
 void WeightStore::prefetch(const std::string& path) {
   const std::optional<FileIdentity> id = identify(path);

@@ -46,15 +46,6 @@ class WeightStore {
   // frames); the next load() of the same file, unchanged, uses it.
   // Errors are reported by that load(), not here.
   static void prefetch(const std::string& path);
-  // For a program that can be its own reader (the CLI's main calls this
-  // first): when argv is a reader invocation (`self __read-weights PATH
-  // tensors|attrs`, made by this class), reads PATH, writes the message to
-  // standard output and returns the exit status; otherwise returns -1, and
-  // from then on every read spawns `self` (posix_spawn: nothing of this
-  // process is copied) instead of forking this process, whose page tables a
-  // fork copies and whose pages then fault on their next write. Programs
-  // that do not call it (the tests, the benches) fork.
-  static int serve_reads(int argc, char** argv, const std::string& self);
   // Builds a store in memory (tests, converters in C++).
   static WeightStore from_tensors(std::map<std::string, WeightTensor> tensors,
                                   std::map<std::string, std::string> attrs);

@@ -9,7 +9,6 @@
 #include <csignal>
 #include <cstdint>
 #include <stdexcept>
-#include <string>
 #include <thread>
 #include <vector>
 
@@ -117,33 +116,4 @@ TEST(ChildProcess, AChildThatWritesOnIsStopped) {
   ASSERT_TRUE(c.read_exact(buf, sizeof buf, 30));
   const ChildResult r = c.finish(30);
   EXPECT_EQ(r.end, ChildResult::End::Stopped) << r.describe(30);
-}
-
-// Another program as the child (the CLI spawns itself as the weight
-// reader): its standard output is the pipe, and its end is reported the
-// same way.
-TEST(ChildProcess, ASpawnedProgramHandsBackItsOutputAndItsCrash) {
-  Child c = Child::spawn({"/bin/sh", "-c", "printf abc; kill -SEGV $$"});
-  ASSERT_TRUE(c.started());
-  char buf[3];
-  ASSERT_TRUE(c.read_exact(buf, 3, 30));
-  EXPECT_EQ(std::string(buf, 3), "abc");
-  EXPECT_FALSE(c.read_exact(buf, 1, 30));
-  const ChildResult r = c.finish(30);
-  EXPECT_EQ(r.end, ChildResult::End::Crashed) << r.describe(30);
-  EXPECT_EQ(r.signal, SIGSEGV);
-  Child ok = Child::spawn({"/bin/sh", "-c", "printf done"});
-  char d[4];
-  ASSERT_TRUE(ok.read_exact(d, 4, 30));
-  EXPECT_EQ(ok.finish(30).end, ChildResult::End::Finished);
-}
-
-// A program that cannot be run is not started (the weight store then forks
-// instead), with the reason.
-TEST(ChildProcess, AProgramThatCannotRunIsNotStarted) {
-  Child c = Child::spawn({"/nonexistent/reader", "x"});
-  EXPECT_FALSE(c.started());
-  const ChildResult r = c.finish(1);
-  EXPECT_EQ(r.end, ChildResult::End::NoFork);
-  EXPECT_NE(r.error.find("/nonexistent/reader"), std::string::npos) << r.error;
 }

@@ -7,12 +7,8 @@
 #include "core/error.h"
 #include "estimator/cli/cli.h"
 #include "nn/heap.h"
-#include "nn/weights.h"
 
 int main(int argc, char** argv) {
-  // First: this executable is also the weight files' reader (a child
-  // process, so that a libhdf5 fault on a corrupt file ends the child).
-  if (const int status = ss::nn::WeightStore::serve_reads(argc, argv, "/proc/self/exe"); status >= 0) return status;
   ss::nn::retain_freed_heap_memory();
   ss::nn::back_heap_with_huge_pages();
   CLI::App app;
