@@ -57,7 +57,9 @@ int reap(pid_t pid) {
 Child Child::start(const std::function<void(const ChildWrite&)>& work) {
   Child c;
   int fds[2];
-  if (::pipe(fds) != 0) {
+  // O_CLOEXEC: a program this process runs later (a shell, a helper) must
+  // not hold the write end, or the read would not see the child's end.
+  if (::pipe2(fds, O_CLOEXEC) != 0) {
     c.error_ = std::string("pipe: ") + std::strerror(errno);
     return c;
   }
