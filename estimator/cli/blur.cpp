@@ -22,6 +22,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <vector>
 
@@ -90,7 +91,10 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   const nn::Tensor dir = direction_field(a, img.width, img.height);  // (2,H,W)
   const std::string weights = a.weights.empty() ? io::find_default_weights(models::ModelKind::BlurLength) : a.weights;
   auto model = models::load_blur_length_model(weights);
-  const nn::WeightStore ws = nn::WeightStore::load(weights);
+  // The weights' identity for the output's provenance: the attributes the
+  // load just read (kept by the weight store: no second read).
+  const std::map<std::string, std::string> ws_attrs = nn::WeightStore::read_attrs(weights);
+  const auto attr = [&](const char* k) { return ws_attrs.count(k) ? ws_attrs.at(k) : std::string(); };
   est::FlowGuidedParams p;
   p.stride = a.stride;
   p.min_flow_px = 0;  // a direction, not a motion: every pixel with one is measured
@@ -120,9 +124,9 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
                  {"direction", a.direction.empty() ? std::string("per pixel from ") + a.along : a.direction + " deg"},
                  {"weights", weights},
                  {"weights_model", model->name()},
-                 {"weights_variant", ws.attr("variant")},
-                 {"weights_source_sha256", ws.attr("source_sha256")},
-                 {"weights_converter_version", ws.attr("converter_version")},
+                 {"weights_variant", attr("variant")},
+                 {"weights_source_sha256", attr("source_sha256")},
+                 {"weights_converter_version", attr("converter_version")},
                  {"stride", std::to_string(p.stride)},
                  {"units", "px; length along the given direction (NaN: not measured); blur = length x direction"},
                  {"shutterscope_version", SS_VERSION}});
@@ -164,8 +168,11 @@ void run_blur(BlurArgs& a) {
   if (a.tile < 0) throw Error(ErrorKind::Usage, "--tile must be >= 0");
   if (!a.direction.empty() && !a.along.empty()) throw Error(ErrorKind::Usage, "give --direction or --along, not both");
   if (!a.direction.empty()) parse_degrees(a.direction);  // before any file is read
+  const bool guided = !a.direction.empty() || !a.along.empty();
+  // Read in a child while the image decodes.
+  io::prefetch_weights(a.weights, guided ? models::ModelKind::BlurLength : models::ModelKind::Blur);
   const ss::RgbImage img = io::load_rgb(a.img);
-  if (!a.direction.empty() || !a.along.empty()) {
+  if (guided) {
     run_blur_flow_guided(a, img);
     finish_common_options(a.common);
     return;
@@ -175,8 +182,10 @@ void run_blur(BlurArgs& a) {
   opt.decode = a.decode == "argmax" ? models::BlurDecode::Argmax : models::BlurDecode::Subpixel;
   opt.tile = a.tile;
   auto model = models::load_blur_model(weights, opt);
-  // Identity of the weights for the output's provenance (the file was just validated).
-  const nn::WeightStore ws = nn::WeightStore::load(weights);
+  // Identity of the weights for the output's provenance (the file was just
+  // validated; its attributes are kept by the weight store: no second read).
+  const std::map<std::string, std::string> ws_attrs = nn::WeightStore::read_attrs(weights);
+  const auto attr = [&](const char* k) { return ws_attrs.count(k) ? ws_attrs.at(k) : std::string(); };
 
   const auto t0 = std::chrono::steady_clock::now();
   const models::BlurField f = model->blur(img);
@@ -188,9 +197,9 @@ void run_blur(BlurArgs& a) {
                  {"image", a.img},
                  {"weights", weights},
                  {"weights_model", model->name()},
-                 {"weights_variant", ws.attr("variant")},
-                 {"weights_source_sha256", ws.attr("source_sha256")},
-                 {"weights_converter_version", ws.attr("converter_version")},
+                 {"weights_variant", attr("variant")},
+                 {"weights_source_sha256", attr("source_sha256")},
+                 {"weights_converter_version", attr("converter_version")},
                  {"decoder", a.decode},
                  {"tile", std::to_string(a.tile)},
                  {"units", "px; blur = (kx, ky) displacement during the exposure, kx >= 0 (modulo pi)"},
