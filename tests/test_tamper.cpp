@@ -401,6 +401,37 @@ TEST(Tamper, FalseAlarmsWithTheMotionStayUnderFivePercent) {
   EXPECT_LE(alarms, runs / 20) << alarms << " of " << runs;
 }
 
+// The same through the command line, from a track file (`tamper --track`,
+// the per-pair records an earlier run wrote, with their motion): the
+// default uses the motion, `--alpha-only` does not, and the JSON says which.
+TEST(TamperTrackCli, TheMotionWitnessAndAlphaOnlyFromATrackFile) {
+  const fs::path dir = ss::test::scratch_dir("tamper_track");
+  const auto flow = [](int i) { return i >= 20 && i < 40 ? 5.4 : 10.8; };
+  const auto blur = [](int i) { return i < 52 ? 2.5 + 0.6 * i / 51.0 : i < 60 ? 7.0 : 3.8; };
+  nlohmann::json frames = nlohmann::json::array();
+  for (const TrackPoint& q : with_motion(69, flow, blur, 11))
+    frames.push_back({{"frame", q.frame}, {"alpha_patch", *q.alpha}, {"alpha_sd", q.sd}, {"still", false},
+                      {"mean_flow_px", q.flow_px}, {"mean_blur_px", q.blur_px}});
+  const std::string track = (dir / "track.json").string();
+  std::ofstream(track) << nlohmann::json{{"frames", frames}, {"fps", 30.0}}.dump();
+  for (const bool alpha_only : {false, true}) {
+    SCOPED_TRACE(alpha_only ? "--alpha-only" : "default");
+    const std::string out = (dir / (alpha_only ? "alpha_only.json" : "default.json")).string();
+    const int rc = ss::test::run_command(ss::test::cli_path() + " tamper --track " + track + " --quiet --json " + out +
+                                         (alpha_only ? " --alpha-only" : "") + " >/dev/null 2>&1");
+    EXPECT_EQ(rc, ss::exit_code(ss::ErrorKind::Suspicious));
+    const nlohmann::json j = nlohmann::json::parse(std::ifstream(out));
+    EXPECT_EQ(j["tamper_settings"]["motion_witness"], !alpha_only);
+    EXPECT_EQ(j["reference_motion_px"].is_null(), alpha_only) << j["reference_motion_px"];
+    std::vector<nlohmann::json> flagged;
+    for (const auto& sg : j["segments"])
+      if (sg["kind"] != "consistent" && sg["kind"] != "undecided") flagged.push_back(sg);
+    const bool just_the_interpolation = flagged.size() == 1 && flagged[0]["kind"] == "interpolation" &&
+                                        flagged[0]["first_frame"] == 20 && flagged[0]["last_frame"] == 39;
+    EXPECT_EQ(just_the_interpolation, !alpha_only) << j["segments"].dump();
+  }
+}
+
 // The whole chain on generated clips: `synth --delete-factor 2` over output
 // pairs 10-19 of 30 (a textured painting, 8.5 px/frame pan, alpha 0.5), and
 // the same clip untampered. The first is suspicious (exit 9) with a deletion

@@ -416,6 +416,7 @@ struct TamperArgs {
   EstimateArgs m;
   std::string plot, track_json;
   double expected_alpha = 0, exposure_s = 0;
+  bool alpha_only = false;  // --alpha-only: params.use_motion off
   est::TamperParams params;
 };
 
@@ -496,6 +497,7 @@ TrackInput loaded_track(const std::string& path, double fps_option) {
 
 void run_tamper(TamperArgs& t) {
   EstimateArgs& a = t.m;
+  t.params.use_motion = !t.alpha_only;
   apply_common_options(a.common);
   check_method_options(a);
   if (t.expected_alpha != 0 && !(t.expected_alpha > 0 && t.expected_alpha <= 1))
@@ -684,7 +686,7 @@ SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
       ->capture_default_str();
   c->add_option("--min-points", t->params.min_points, "Estimated pairs a segment needs on each side of a change")
       ->capture_default_str();
-  c->add_flag("--alpha-only{false}", t->params.use_motion,
+  c->add_flag("--alpha-only", t->alpha_only,
               "Segment and compare by alpha alone, without the motion per frame as a second witness (the earlier "
               "method, for comparison)");
   add_measure_options(c, &t->m);
