@@ -20,7 +20,7 @@
 #     kernels' scratch and bounds contracts, the estimator's method, the
 #     flow-guided source and its blur-length chain, tamper's segmentation,
 #     the flow CLI's error paths, the robustness regressions, SHA-256, and
-#     the weight reader's child process, and every fuzz corpus: 97 tests,
+#     the weight reader's child process, and every fuzz corpus: 98 tests,
 #     about 3.5 min after a build of about 5
 #     from scratch (measured: docs/ROBUSTNESS.md, "Cost").
 #   usage: scripts/test_sanitizers.sh [CTEST_ARGS...]
