@@ -108,25 +108,30 @@ Child::~Child() {
   }
 }
 
-bool Child::read_exact(void* dst, size_t n, int timeout_s) {
-  char* p = static_cast<char*>(dst);
-  while (n > 0) {
-    if (read_fd_ < 0 || stalled_ || at_end_) return false;
+size_t Child::read_some(void* dst, size_t n, int timeout_s) {
+  while (read_fd_ >= 0 && !stalled_ && !at_end_) {
     pollfd pf{read_fd_, POLLIN, 0};
     const int ready = ::poll(&pf, 1, timeout_s * 1000);
     if (ready < 0 && errno == EINTR) continue;
     if (ready == 0) {
       stalled_ = true;
-      return false;
+      break;
     }
-    const ssize_t got = ::read(read_fd_, p, n);
+    const ssize_t got = ::read(read_fd_, dst, n);
     if (got < 0 && errno == EINTR) continue;
-    if (got <= 0) {  // the child closed its end (or the pipe failed): its exit status decides
-      at_end_ = true;
-      return false;
-    }
+    if (got > 0) return size_t(got);
+    at_end_ = true;  // the child closed its end (or the pipe failed): its exit status decides
+  }
+  return 0;
+}
+
+bool Child::read_exact(void* dst, size_t n, int timeout_s) {
+  char* p = static_cast<char*>(dst);
+  while (n > 0) {
+    const size_t got = read_some(p, n, timeout_s);
+    if (got == 0) return false;
     p += got;
-    n -= size_t(got);
+    n -= got;
   }
   return true;
 }
@@ -141,19 +146,10 @@ ChildResult Child::finish(int timeout_s) {
   // (at most 1 MiB: a child that goes on writing is stopped).
   bool killed = false;
   char scratch[4096];
-  for (size_t discarded = 0; !at_end_ && !stalled_;) {
-    if (discarded > (size_t(1) << 20)) break;
-    pollfd pf{read_fd_, POLLIN, 0};
-    const int ready = ::poll(&pf, 1, timeout_s * 1000);
-    if (ready < 0 && errno == EINTR) continue;
-    if (ready == 0) {
-      stalled_ = true;
-      break;
-    }
-    const ssize_t got = ::read(read_fd_, scratch, sizeof scratch);
-    if (got < 0 && errno == EINTR) continue;
-    if (got <= 0) at_end_ = true;
-    else discarded += size_t(got);
+  for (size_t discarded = 0; discarded <= (size_t(1) << 20);) {
+    const size_t got = read_some(scratch, sizeof scratch, timeout_s);
+    if (got == 0) break;  // the end, or a stall
+    discarded += got;
   }
   if (!at_end_) {
     ::kill(pid_, SIGKILL);

@@ -60,6 +60,9 @@ class Child {
 
  private:
   Child() = default;
+  // One read of up to n bytes: 0 when the child has closed its end
+  // (at_end_) or wrote nothing for timeout_s seconds (stalled_).
+  size_t read_some(void* dst, size_t n, int timeout_s);
   int pid_ = -1;  // -1: not started (error_ says why) or already reaped
   int read_fd_ = -1;
   bool stalled_ = false;
