@@ -21,6 +21,7 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <memory>
@@ -86,15 +87,22 @@ nn::Tensor direction_field(const BlurArgs& a, int W, int H) {
   return f;
 }
 
+// The weights' identity for the output's provenance: an attribute of the
+// file just loaded ("" when absent), from the attributes the load kept (no
+// second read).
+std::function<std::string(const char*)> weights_attr(const std::string& weights) {
+  return [attrs = nn::WeightStore::read_attrs(weights)](const char* k) {
+    const auto it = attrs.find(k);
+    return it == attrs.end() ? std::string() : it->second;
+  };
+}
+
 void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   if (a.stride < 1) throw Error(ErrorKind::Usage, "--stride must be >= 1");
   const nn::Tensor dir = direction_field(a, img.width, img.height);  // (2,H,W)
   const std::string weights = a.weights.empty() ? io::find_default_weights(models::ModelKind::BlurLength) : a.weights;
   auto model = models::load_blur_length_model(weights);
-  // The weights' identity for the output's provenance: the attributes the
-  // load just read (kept by the weight store: no second read).
-  const std::map<std::string, std::string> ws_attrs = nn::WeightStore::read_attrs(weights);
-  const auto attr = [&](const char* k) { return ws_attrs.count(k) ? ws_attrs.at(k) : std::string(); };
+  const auto attr = weights_attr(weights);
   est::FlowGuidedParams p;
   p.stride = a.stride;
   p.min_flow_px = 0;  // a direction, not a motion: every pixel with one is measured
@@ -182,10 +190,7 @@ void run_blur(BlurArgs& a) {
   opt.decode = a.decode == "argmax" ? models::BlurDecode::Argmax : models::BlurDecode::Subpixel;
   opt.tile = a.tile;
   auto model = models::load_blur_model(weights, opt);
-  // Identity of the weights for the output's provenance (the file was just
-  // validated; its attributes are kept by the weight store: no second read).
-  const std::map<std::string, std::string> ws_attrs = nn::WeightStore::read_attrs(weights);
-  const auto attr = [&](const char* k) { return ws_attrs.count(k) ? ws_attrs.at(k) : std::string(); };
+  const auto attr = weights_attr(weights);
 
   const auto t0 = std::chrono::steady_clock::now();
   const models::BlurField f = model->blur(img);

@@ -140,8 +140,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   // Both networks' weights are read in children while the video opens.
   io::prefetch_weights(a.weights, models::ModelKind::OpticalFlow, a.raft);
   if (!a.blur_oracle)
-    io::prefetch_weights(a.blur_weights,
-                         a.blur_source == "paper" ? models::ModelKind::Blur : models::ModelKind::BlurLength);
+    io::prefetch_weights(a.blur_weights, est::blur_model_kind(a.blur_source));
   auto src = est::open_input(a.input, &info, a.sel);
   const std::string flow_w =
       a.weights.empty() ? io::find_default_weights(models::ModelKind::OpticalFlow, a.raft) : a.weights;

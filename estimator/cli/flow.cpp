@@ -53,14 +53,13 @@ void run_flow(FlowArgs& a) {
     // time on a shared machine says more about its neighbours (BENCHMARKS.md,
     // "Start-up"). The weight reader's child (nn/weights.h) is counted too:
     // it has been reaped by now.
-    const auto cpu_ms = [](int who) {
-      rusage ru{};
-      getrusage(who, &ru);
+    const auto cpu_ms = [](const rusage& ru) {
       return (ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) * 1e3 + (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e3;
     };
-    const double self_ms = cpu_ms(RUSAGE_SELF), child_ms = cpu_ms(RUSAGE_CHILDREN);
-    rusage ru{};
+    rusage ru{}, children{};
     getrusage(RUSAGE_SELF, &ru);
+    getrusage(RUSAGE_CHILDREN, &children);
+    const double self_ms = cpu_ms(ru), child_ms = cpu_ms(children);
     std::fprintf(stderr,
                  "start-up: %.1f ms CPU before the network (%.1f in this process, %.1f in the weight reader; since "
                  "exec; peak RSS %ld MiB)\n",

@@ -120,6 +120,10 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
   progress.finish();
 }
 
+models::ModelKind blur_model_kind(const std::string& source) {
+  return source == "paper" ? models::ModelKind::Blur : models::ModelKind::BlurLength;
+}
+
 BlurSourceChoice resolve_blur_source(const std::string& requested, const std::string& weights) {
   BlurSourceChoice c;
   c.kind = requested;
@@ -138,9 +142,7 @@ BlurSourceChoice resolve_blur_source(const std::string& requested, const std::st
     c.kind = kind;
   }
   if (c.kind.empty()) c.kind = "flow-guided";
-  c.weights = !weights.empty() ? weights
-                               : io::find_default_weights(c.kind == "paper" ? models::ModelKind::Blur
-                                                                            : models::ModelKind::BlurLength);
+  c.weights = !weights.empty() ? weights : io::find_default_weights(blur_model_kind(c.kind));
   return c;
 }
 

@@ -85,6 +85,9 @@ struct BlurSourceChoice {
 // Which source and file, reading only the file's attributes (eval keys its
 // cache on them before it loads anything).
 BlurSourceChoice resolve_blur_source(const std::string& requested, const std::string& weights);
+// The network behind a blur source ("paper": the blur net; anything else,
+// "" included: the flow-guided blur length), for its default weight file.
+models::ModelKind blur_model_kind(const std::string& source);
 // resolve_blur_source, then the model loaded and validated.
 BlurSourceChoice open_blur_source(const std::string& requested, const std::string& weights,
                                   const FlowGuidedParams& p);

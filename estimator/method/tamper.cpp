@@ -32,7 +32,8 @@ constexpr double kSharpStep = 0.8;
 
 // The step at t: the medians of the (up to) w estimates on either side.
 struct Step {
-  double size = 0;  // |median right - median left|
+  double diff = 0;  // median right - median left
+  double size = 0;  // |diff|
   double z = 0;     // size in standard errors of the difference of the two medians
   double cost = 0;  // absolute deviation of the two windows from their medians (where in a plateau)
 };
@@ -41,7 +42,8 @@ Step step_at(const std::vector<double>& y, size_t t, size_t w, double sigma) {
   const std::vector<double> l(y.begin() + long(t - w), y.begin() + long(t)), r(y.begin() + long(t), y.begin() + long(t + w));
   const double ml = median_of(l), mr = median_of(r);
   Step s;
-  s.size = std::abs(mr - ml);
+  s.diff = mr - ml;
+  s.size = std::abs(s.diff);
   s.z = s.size / std::hypot(median_se(sigma, w), median_se(sigma, w));
   for (double v : l) s.cost += std::abs(v - ml);
   for (double v : r) s.cost += std::abs(v - mr);
@@ -119,18 +121,15 @@ double noise_of(const std::vector<double>& y, double floor) {
 // noisy, and a 4x interpolation by blending leaves only a handful of
 // estimates between its two ends (blend4_03 of the benchmark: 5), which
 // windows of min_points could not both find.
+int motion_min_points(const TamperParams& p) { return std::max(2, p.min_points / 2); }
+
 std::vector<size_t> motion_points(const std::vector<double>& yf, const std::vector<double>& ya, const TamperParams& p) {
   const double sigma_f = noise_of(yf, kMinMotionNoise);
-  const int min_points = std::max(2, p.min_points / 2);
-  const size_t mp = size_t(min_points);
+  const int min_points = motion_min_points(p);
   std::vector<size_t> out;
   for (size_t t : segment_points(yf, sigma_f, p.threshold, min_points, p.consistent_tol)) {
-    const size_t w = std::min({2 * mp, t, yf.size() - t});
-    const auto step = [&](const std::vector<double>& y) {
-      return median_of(std::vector<double>(y.begin() + long(t), y.begin() + long(t + w))) -
-             median_of(std::vector<double>(y.begin() + long(t - w), y.begin() + long(t)));
-    };
-    const double df = step(yf), da = step(ya);
+    const size_t w = std::min({2 * size_t(min_points), t, yf.size() - t});
+    const double df = step_at(yf, t, w, sigma_f).diff, da = step_at(ya, t, w, sigma_f).diff;
     if (da * df < 0 && std::abs(da) >= 0.5 * std::abs(df)) out.push_back(t);
   }
   return out;
@@ -258,7 +257,7 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
   const bool with_motion = p.use_motion && yf.size() == y.size();
   if (with_motion) {
     // A motion step replaces the alpha steps near it: the flow places it.
-    const size_t mp = size_t(std::max(2, p.min_points / 2));
+    const size_t mp = size_t(motion_min_points(p));
     for (size_t m : motion_points(yf, y, p)) {
       cuts.erase(std::remove_if(cuts.begin(), cuts.end(), [&](size_t c) { return (c > m ? c - m : m - c) < mp; }),
                  cuts.end());
@@ -480,7 +479,8 @@ TamperReport analyse_track(const std::vector<TrackPoint>& track, const TamperPar
       m.score = std::abs(std::log(m.ratio)) / se;
       const std::vector<double> f = flows_in(track, m.first, m.last);
       m.flow_px = f.empty() ? 0.0 : median_of(f);
-      const bool by_motion = std::abs(std::log(m.ratio)) > std::max(p.consistent_tol, 2 * se) && reference_flow > 0;
+      const bool by_motion = std::abs(std::log(m.ratio)) > std::max(p.consistent_tol, 2 * se) && reference_flow > 0 &&
+                             m.flow_px > 0 && std::abs(std::log(m.flow_px / reference_flow)) <= p.consistent_tol;
       m.why = "alpha " + num("%.3f", *m.alpha) + " is " + num("%.2f", m.ratio) + " x the reference " +
               num("%.3f", ref) + ": consistent (" + std::to_string(m.estimates) + " estimates" +
               (by_motion ? "; alpha is off, but the motion per frame (" + num("%.1f", m.flow_px) +
