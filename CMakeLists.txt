@@ -207,6 +207,11 @@ file(GLOB SS_CLI_SRC CONFIGURE_DEPENDS estimator/cli/*.cpp)
 list(REMOVE_ITEM SS_CLI_SRC ${CMAKE_SOURCE_DIR}/estimator/cli/main.cpp)
 # media.cpp (the module loader) is compiled per variant below.
 list(REMOVE_ITEM SS_EST_LIB_SRC ${CMAKE_SOURCE_DIR}/estimator/input/media.cpp)
+# The estimator links no OpenCV: the pictures draw through
+# libshutterscope_draw.so (estimator/input/media.h), loaded on first use. The
+# static build cannot dlopen() a module beside a static OpenCV, so there the
+# draw module's code is linked into the executable (ss_media, below) with
+# OpenCV core and imgproc from their archives.
 if(SHUTTERSCOPE_STATIC)
   foreach(m core imgproc)
     find_library(SS_OPENCV_${m}_A libopencv_${m}.a REQUIRED)
@@ -214,13 +219,14 @@ if(SHUTTERSCOPE_STATIC)
   find_library(SS_PNG_A libpng16.a REQUIRED)
   # Debian's opencv_core.a was built with TBB and OpenGL interop; those two
   # have no archive and stay shared.
-  set(SS_OPENCV_LINK ${SS_OPENCV_imgproc_A} ${SS_OPENCV_core_A} tbb GLX ${SS_PNG_A} ${SS_Z_A})
+  set(SS_DRAW_LINK ${SS_OPENCV_imgproc_A} ${SS_OPENCV_core_A} tbb GLX)
+  set(SS_PNG_LINK ${SS_PNG_A} ${SS_Z_A})
 else()
-  set(SS_OPENCV_LINK opencv_core opencv_imgproc PNG::PNG)
+  set(SS_PNG_LINK PNG::PNG)
 endif()
 add_library(ss_estimator STATIC ${SS_EST_LIB_SRC})
-target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator} ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(ss_estimator PUBLIC ss_models ${SS_OPENCV_LINK} nlohmann_json::nlohmann_json)
+target_include_directories(ss_estimator PUBLIC ${SS_ROOT_estimator})
+target_link_libraries(ss_estimator PUBLIC ss_models ${SS_PNG_LINK} nlohmann_json::nlohmann_json)
 target_link_libraries(ss_estimator PRIVATE Eigen3::Eigen)
 target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                SS_VERSION="${PROJECT_VERSION}")
@@ -231,7 +237,14 @@ target_compile_definitions(ss_estimator PUBLIC SS_SOURCE_DIR="${CMAKE_SOURCE_DIR
 # so the variant costs one small compile and one link). Every executable
 # links ss_estimator and then exactly one of them.
 function(ss_add_media name video imgcodecs)
-  add_library(${name} STATIC estimator/input/media.cpp)
+  if(SHUTTERSCOPE_STATIC)
+    add_library(${name} STATIC estimator/input/media.cpp estimator/input/modules/draw_module.cpp)
+    target_include_directories(${name} PRIVATE ${OpenCV_INCLUDE_DIRS})
+    target_compile_definitions(${name} PRIVATE SS_DRAW_LINKED=1)
+    target_link_libraries(${name} PUBLIC ${SS_DRAW_LINK})
+  else()
+    add_library(${name} STATIC estimator/input/media.cpp)
+  endif()
   target_include_directories(${name} PUBLIC ${SS_ROOT_estimator})
   target_compile_definitions(${name} PRIVATE SS_WITH_VIDEO_MODULE=${video} SS_WITH_IMGCODECS_MODULE=${imgcodecs})
   target_link_libraries(${name} PUBLIC ${CMAKE_DL_LIBS})
@@ -265,6 +278,9 @@ function(ss_add_module name src)
   endif()
   install(TARGETS ${name} LIBRARY DESTINATION lib/shutterscope)
 endfunction()
+if(NOT SHUTTERSCOPE_STATIC)
+  ss_add_module(shutterscope_draw estimator/input/modules/draw_module.cpp opencv_core opencv_imgproc)
+endif()
 if(SS_IMGCODECS)
   ss_add_module(shutterscope_imgcodecs estimator/input/modules/imgcodecs_module.cpp opencv_core opencv_imgcodecs)
 endif()
@@ -311,10 +327,10 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     endforeach()
   endif()
   add_executable(ss_tests ${SS_TEST_SRC})
-  target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR})  # tests/ and bench/ see every layer
+  target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR} ${OpenCV_INCLUDE_DIRS})  # tests/ and bench/ see every layer
   # The tests make their own test videos and images with OpenCV (an
   # independent writer), so they link imgcodecs (and videoio) directly.
-  set(SS_TEST_OPENCV opencv_imgcodecs)
+  set(SS_TEST_OPENCV opencv_core opencv_imgproc opencv_imgcodecs)
   if(SS_VIDEO)
     list(APPEND SS_TEST_OPENCV opencv_videoio)
   endif()
@@ -334,6 +350,9 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   endif()
   if(SS_IMGCODECS)
     add_dependencies(ss_tests shutterscope_imgcodecs)
+  endif()
+  if(NOT SHUTTERSCOPE_STATIC)
+    add_dependencies(ss_tests shutterscope_draw)
   endif()
   # What "a blur of L px" means, for the training renderer and the clip
   # renderer, against an interpolation-free box (issue: flow-guided length).

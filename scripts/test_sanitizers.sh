@@ -20,7 +20,8 @@
 #     kernels' scratch and bounds contracts, the estimator's method, the
 #     flow-guided source and its blur-length chain, tamper's segmentation,
 #     the flow CLI's error paths, the robustness regressions, SHA-256, and
-#     the weight reader's child process, and every fuzz corpus: 98 tests,
+#     the weight reader's child process, the pictures' canvas (it hands raw
+#     pixel buffers to OpenCV), and every fuzz corpus: 100 tests,
 #     about 3.5 min after a build of about 5
 #     from scratch (measured: docs/ROBUSTNESS.md, "Cost").
 #   usage: scripts/test_sanitizers.sh [CTEST_ARGS...]
@@ -30,7 +31,7 @@ cd "$(dirname "$0")/.."
 dir=${SHUTTERSCOPE_ASAN_DIR:-build-asan}
 set_name=${SS_SANITIZER_SET:-unit}
 ci_files='test_nn_core;test_robustness;test_kernels_contracts;test_estimator_method;test_tamper;test_cli_flow'
-ci_files+=';test_blur_length;test_sha256;test_child_process'
+ci_files+=';test_blur_length;test_sha256;test_child_process;test_canvas'
 case "$set_name" in
   unit) test_files='' ;;
   ci) test_files=$ci_files ;;
@@ -51,7 +52,7 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 include='Kernels|KernelIsa|EigenReference|NnArena|NnLayers|Arena|Tensor|WeightStore|WeightsRegistry|HeapPolicy'
 include+='|RaftLayers|BlurLengthKernel|BlurKernels|EstimatorMethod|FlowGuided|AlphaGate|Synth|Tamper|Video|FlowViz'
-include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus|ChildProcess|Hdf5LibraryFaults'
+include+='|CliFlow|CliEstimate|BlurCli|Robustness|FuzzCorpus|ChildProcess|Hdf5LibraryFaults|Canvas'
 # Whole-network and binary checks (see above), and the CLI cases that run the
 # full networks end to end.
 # HeapPolicy measures glibc malloc's reuse of freed blocks, which ASan's own

@@ -36,13 +36,23 @@ cv::Mat random_bgr(int h, int w, int type, uint64_t seed) {
   return m;
 }
 
+// An 8-bit 3-channel Mat's pixels as an RgbImage (channels kept in order).
+ss::RgbImage image_of(const cv::Mat& m) {
+  const cv::Mat c = m.isContinuous() ? m : m.clone();
+  ss::RgbImage img;
+  img.width = c.cols;
+  img.height = c.rows;
+  img.rgb.assign(c.data, c.data + size_t(c.cols) * c.rows * 3);
+  return img;
+}
+
 // The RGB that cv::imread(path, IMREAD_COLOR) gives, as an RgbImage.
 ss::RgbImage opencv_rgb(const std::string& path) {
   const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
   EXPECT_FALSE(bgr.empty()) << path;
   cv::Mat rgb;
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  return io::rgb_from_mat(rgb);
+  return image_of(rgb);
 }
 
 void expect_same_pixels(const ss::RgbImage& a, const ss::RgbImage& b, const std::string& what) {
@@ -96,7 +106,7 @@ TEST(ImageCodec, BuiltinPngBytesEqualOpenCv) {
     ASSERT_TRUE(cv::imwrite((d / "cv.png").string(), bgr));
     cv::Mat rgb;
     cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-    io::save_rgb(io::rgb_from_mat(rgb), (d / "ours.png").string());
+    io::save_rgb(image_of(rgb), (d / "ours.png").string());
     EXPECT_EQ(test::read_file((d / "ours.png").string()), test::read_file((d / "cv.png").string()))
         << w << "x" << h << ": PNG bytes differ from cv::imwrite's";
   }
@@ -104,7 +114,7 @@ TEST(ImageCodec, BuiltinPngBytesEqualOpenCv) {
   const cv::Mat bgr = random_bgr(20, 30, CV_8UC3, 5);
   cv::Mat rgb;
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  io::save_rgb(io::rgb_from_mat(rgb), (d / "ours.ppm").string());
+  io::save_rgb(image_of(rgb), (d / "ours.ppm").string());
   EXPECT_EQ(cv::norm(cv::imread((d / "ours.ppm").string()), bgr, cv::NORM_INF), 0.0);
 }
 
@@ -158,20 +168,53 @@ FlowRun flow_run(const std::string& exe, const fs::path& d, const std::string& e
 
 }  // namespace
 
-// The point of the modules: `flow` on PNGs (and --version) loads neither
-// OpenCV's imgcodecs nor its videoio, nor what they pull in.
-TEST(MediaModules, FlowOnPngsLoadsNoCodecLibraries) {
+// The point of the modules: `flow` on PNGs (its colour-wheel PNG included)
+// and --version load no OpenCV library at all, nor what OpenCV pulls in
+// (TBB, BLAS, X11, GStreamer, libavcodec, ...).
+TEST(MediaModules, FlowOnPngsLoadsNoOpenCv) {
   const fs::path d = test::scratch_dir("media");
   const FlowRun r = flow_run(test::cli_path(), d, "LD_DEBUG=files");
   ASSERT_EQ(r.rc, 0) << r.err;
-  ASSERT_NE(r.err.find("libopencv_core"), std::string::npos) << "LD_DEBUG=files gave no listing:\n" << r.err.substr(0, 2000);
-  for (const char* lib : {"libopencv_imgcodecs", "libopencv_videoio", "libavcodec", "libgstreamer", "libgdal",
+  ASSERT_NE(r.err.find("libpng16"), std::string::npos) << "LD_DEBUG=files gave no listing:\n" << r.err.substr(0, 2000);
+  for (const char* lib : {"libopencv", "libtbb", "libblas", "libX11", "libavcodec", "libgstreamer", "libgdal",
                           "libshutterscope_"})
     EXPECT_EQ(r.err.find(lib), std::string::npos) << "flow on PNGs loaded " << lib;
   EXPECT_TRUE(fs::exists(d / "o.png"));
   const std::string ver = (d / "ver.txt").string();
   ASSERT_EQ(test::run_command("LD_DEBUG=files " + test::cli_path() + " --version >/dev/null 2>" + ver), 0);
-  EXPECT_EQ(test::read_file(ver).find("libopencv_imgcodecs"), std::string::npos);
+  EXPECT_EQ(test::read_file(ver).find("libopencv"), std::string::npos) << test::read_file(ver).substr(0, 2000);
+}
+
+// A picture loads the draw module (and OpenCV's imgproc with it); without
+// the module, a command asked for one fails at once in one line, exit 3,
+// before its work and with nothing written, and the same command without
+// the picture still works.
+TEST(MediaModules, MissingDrawModuleFailsBeforeTheWork) {
+  const fs::path d = test::scratch_dir("media");
+  const test::GoldenFile g = test::GoldenFile::load(test::fixture_dir() + "/raft_small_random_golden.h5");
+  const std::string img = (d / "a.png").string();
+  io::save_rgb(g.get("image1").rgb(), img);
+  const std::string blur = "blur " + img + " --direction 30 --weights " + test::source_dir() + "/weights/blurlength.h5 -o " +
+                           (d / "b.h5").string();
+  const test::CliRun drawn = test::run_cli(blur + " --png " + (d / "b.png").string(), d.string(), "LD_DEBUG=files");
+  ASSERT_EQ(drawn.rc, 0) << drawn.err.substr(0, 2000);
+  EXPECT_NE(drawn.err.find("libshutterscope_draw.so"), std::string::npos) << "the picture did not load the draw module";
+  EXPECT_TRUE(fs::exists(d / "b.png"));
+  fs::remove(d / "b.h5");
+  fs::remove(d / "b.png");
+
+  fs::create_directories(d / "empty");
+  const std::string env = "SHUTTERSCOPE_MODULE_DIR=" + (d / "empty").string();
+  const test::CliRun r = test::run_cli(blur + " --png " + (d / "b.png").string(), d.string(), env);
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::InputMissing)) << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("drawing (OpenCV imgproc) is unavailable: libshutterscope_draw.so not found"), std::string::npos)
+      << r.err;
+  EXPECT_FALSE(fs::exists(d / "b.h5"));
+  EXPECT_FALSE(fs::exists(d / "b.png"));
+  const test::CliRun plain = test::run_cli(blur, d.string(), env);
+  EXPECT_EQ(plain.rc, 0) << plain.err;
+  EXPECT_TRUE(fs::exists(d / "b.h5"));
 }
 
 #if SS_TESTS_HAVE_VIDEO

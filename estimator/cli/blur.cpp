@@ -29,6 +29,7 @@
 
 #include "core/error.h"
 #include "estimator/viz/blur_viz.h"
+#include "estimator/viz/canvas.h"
 #include "estimator/cli/cli.h"
 #include "estimator/method/flow_guided.h"
 #include "estimator/input/blur_h5.h"
@@ -166,7 +167,10 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
 void run_blur(BlurArgs& a) {
   apply_common_options(a.common);
   io::check_output_file(a.out);
-  if (!a.png.empty()) io::check_output_file(a.png);
+  if (!a.png.empty()) {
+    io::check_output_file(a.png);
+    viz::check_drawing_available();  // before the work, not after it
+  }
   if (!a.trace.path.empty()) {
     io::check_output_file(a.trace.path);
     // The paper's classifier has no trace points yet (docs/ARCHITECTURE.md, "Audit trace").

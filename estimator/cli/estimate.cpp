@@ -24,6 +24,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "estimator/viz/canvas.h"
 #include "estimator/viz/charts.h"
 #include "estimator/viz/estimate_viz.h"
 #include "estimator/cli/cli.h"
@@ -394,7 +395,10 @@ void run_estimate(EstimateArgs& a) {
   check_method_options(a);
   if (!a.json_out.empty()) io::check_output_file(a.json_out);
   if (!a.csv_out.empty()) io::check_output_file(a.csv_out);
-  if (!a.viz_dir.empty()) io::check_output_folder(a.viz_dir);
+  if (!a.viz_dir.empty()) {
+    io::check_output_folder(a.viz_dir);
+    viz::check_drawing_available();  // before the work, not after it
+  }
   if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
   Measured m = measure(a, "estimate", false);
   const report::ClipRun& run = m.clip;
@@ -512,7 +516,10 @@ void run_tamper(TamperArgs& t) {
   if (t.exposure_s > 0 && a.fps <= 0 && !a.input.empty() && fs::is_directory(a.input))
     throw Error(ErrorKind::Usage, "--exposure needs a frame rate: a frame folder has none; pass --fps F");
   if (!a.json_out.empty()) io::check_output_file(a.json_out);
-  if (!t.plot.empty()) io::check_output_file(t.plot);
+  if (!t.plot.empty()) {
+    io::check_output_file(t.plot);
+    viz::check_drawing_available();  // before the work, not after it
+  }
   // The per-pair track: measured now, or read back from an earlier --json.
   TrackInput in = t.track_json.empty() ? measured_track(a) : loaded_track(t.track_json, a.fps);
   in.run.track_json = t.track_json;

@@ -10,7 +10,6 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <opencv2/core.hpp>
 
 #include "core/error.h"
 #include "estimator/input/image_codec.h"
@@ -45,19 +44,6 @@ bool write_image_file(const ss::RgbImage& img, const std::string& path) {
       break;
   }
   return media::image_module().imwrite(path, bgr.data(), img.width, img.height);
-}
-
-cv::Mat mat_from_rgb(const ss::RgbImage& img) {
-  return cv::Mat(img.height, img.width, CV_8UC3, const_cast<uint8_t*>(img.rgb.data())).clone();
-}
-
-ss::RgbImage rgb_from_mat(const cv::Mat& m) {
-  const cv::Mat c = m.isContinuous() ? m : m.clone();
-  ss::RgbImage img;
-  img.width = c.cols;
-  img.height = c.rows;
-  img.rgb.assign(c.data, c.data + size_t(c.cols) * c.rows * 3);
-  return img;
 }
 
 namespace {

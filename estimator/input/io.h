@@ -8,10 +8,6 @@
 #include "core/image.h"
 #include "nn/tensor.h"
 
-namespace cv {
-class Mat;
-}
-
 namespace ss::io {
 
 // Reads an image as 8-bit RGB: the pixels cv::imread(IMREAD_COLOR) gives.
@@ -26,11 +22,6 @@ void save_rgb(const ss::RgbImage& img, const std::string& path);
 // The same, written in place (for a file inside a temporary folder).
 // Returns false when the image cannot be written.
 bool write_image_file(const ss::RgbImage& img, const std::string& path);
-
-// An RgbImage as an 8-bit 3-channel Mat (a copy) and back. Both keep the
-// channels in RGB order: the drawing code works in RGB throughout.
-cv::Mat mat_from_rgb(const ss::RgbImage& img);
-ss::RgbImage rgb_from_mat(const cv::Mat& m /* CV_8UC3 */);
 
 // Every command checks its outputs with these before any compute, so a bad
 // path fails at once and leaves nothing behind. Error(OutputFailed) names

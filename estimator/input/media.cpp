@@ -16,6 +16,14 @@
 #ifndef SS_WITH_IMGCODECS_MODULE
 #define SS_WITH_IMGCODECS_MODULE 1
 #endif
+// 1: the drawing code is linked into the executable (the static build).
+#ifndef SS_DRAW_LINKED
+#define SS_DRAW_LINKED 0
+#endif
+
+#if SS_DRAW_LINKED
+extern "C" const void* ss_draw_module(int abi);  // estimator/input/modules/draw_module.cpp
+#endif
 
 namespace ss::media {
 
@@ -100,6 +108,19 @@ const VideoModuleApi& video_module() {
   throw Error(ErrorKind::Unsupported,
               "built without video support (SHUTTERSCOPE_VIDEO=OFF or SHUTTERSCOPE_STATIC=ON): give a folder of PNG or PPM frames instead");
 #endif
+}
+
+const DrawModuleApi& draw_module() {
+  static std::once_flag once;
+  static const DrawModuleApi* api = nullptr;
+  std::call_once(once, [] {
+#if SS_DRAW_LINKED
+    api = static_cast<const DrawModuleApi*>(ss_draw_module(kModuleAbi));
+#else
+    api = static_cast<const DrawModuleApi*>(load("libshutterscope_draw.so", "ss_draw_module", "drawing (OpenCV imgproc)"));
+#endif
+  });
+  return *api;
 }
 
 }  // namespace ss::media

@@ -2,11 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
 
-#include "estimator/input/io.h"
+#include "estimator/viz/canvas.h"
 
 namespace ss::viz {
 
@@ -53,13 +52,13 @@ float blur_auto_max_len(const nn::Tensor& blur) {
 
 namespace {
 
-cv::Mat field_mat(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
+Canvas field_canvas(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   const int H = blur.h(), W = blur.w();
-  cv::Mat img(H, W, CV_8UC3);  // RGB order throughout
+  Canvas img(W, H, {});  // RGB order throughout
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {
       const auto c = blur_color(blur.at(0, y, x), blur.at(1, y, x), max_len);
-      img.at<cv::Vec3b>(y, x) = cv::Vec3b(c[0], c[1], c[2]);
+      img.set(x, y, c[0], c[1], c[2]);
     }
   if (arrows && arrow_step > 0) {
     for (int y = arrow_step / 2; y < H; y += arrow_step)
@@ -67,10 +66,10 @@ cv::Mat field_mat(const nn::Tensor& blur, float max_len, bool arrows, int arrow_
         const float kx = blur.at(0, y, x), ky = blur.at(1, y, x);
         if (!std::isfinite(kx) || !std::isfinite(ky) || std::hypot(kx, ky) < 0.5f) continue;
         // Sub-pixel end points in 1/16 px fixed point (cv::line's shift argument).
-        const cv::Point a{int(std::lround((x - kx / 2) * 16)), int(std::lround((y - ky / 2) * 16))};
-        const cv::Point b{int(std::lround((x + kx / 2) * 16)), int(std::lround((y + ky / 2) * 16))};
-        cv::line(img, a, b, cv::Scalar(0, 0, 0), 3, cv::LINE_AA, 4);
-        cv::line(img, a, b, cv::Scalar(255, 255, 255), 1, cv::LINE_AA, 4);
+        const Point a{int(std::lround((x - kx / 2) * 16)), int(std::lround((y - ky / 2) * 16))};
+        const Point b{int(std::lround((x + kx / 2) * 16)), int(std::lround((y + ky / 2) * 16))};
+        img.line(a, b, {0, 0, 0}, 3, Stroke::Smooth, 4);
+        img.line(a, b, {255, 255, 255}, 1, Stroke::Smooth, 4);
       }
   }
   return img;
@@ -78,21 +77,19 @@ cv::Mat field_mat(const nn::Tensor& blur, float max_len, bool arrows, int arrow_
 
 // The key: a disc of radius R on a dark panel; the point at offset d shows
 // K = d / R * max_len, so opposite points agree (K is modulo pi).
-cv::Mat key_mat(float max_len, int height) {
+Canvas key_canvas(float max_len, int height) {
   const int panel = 120, R = 44, cx = panel / 2, cy = 56;
-  cv::Mat img(std::max(height, 150), panel, CV_8UC3, cv::Scalar(32, 32, 32));
+  Canvas img(panel, std::max(height, 150), {32, 32, 32});
   for (int dy = -R; dy <= R; ++dy)
     for (int dx = -R; dx <= R; ++dx) {
       if (dx * dx + dy * dy > R * R) continue;
       const auto c = blur_color(float(dx) / R * max_len, float(dy) / R * max_len, max_len);
-      img.at<cv::Vec3b>(cy + dy, cx + dx) = cv::Vec3b(c[0], c[1], c[2]);
+      img.set(cx + dx, cy + dy, c[0], c[1], c[2]);
     }
   char txt[64];
   std::snprintf(txt, sizeof txt, "|K| 0-%.0f px", max_len);
-  cv::putText(img, txt, cv::Point(8, cy + R + 20), cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(230, 230, 230), 1,
-              cv::LINE_AA);
-  cv::putText(img, "dir mod 180", cv::Point(8, cy + R + 38), cv::FONT_HERSHEY_SIMPLEX, 0.4,
-              cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
+  img.text(txt, {8, cy + R + 20}, 0.4, {230, 230, 230});
+  img.text("dir mod 180", {8, cy + R + 38}, 0.4, {230, 230, 230});
   return img;
 }
 
@@ -100,18 +97,18 @@ cv::Mat key_mat(float max_len, int height) {
 
 ss::RgbImage blur_field_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   if (max_len <= 0) max_len = blur_auto_max_len(blur);
-  return io::rgb_from_mat(field_mat(blur, max_len, arrows, arrow_step));
+  return field_canvas(blur, max_len, arrows, arrow_step).to_rgb();
 }
 
-ss::RgbImage blur_key_rgb(float max_len, int height) { return io::rgb_from_mat(key_mat(max_len, height)); }
+ss::RgbImage blur_key_rgb(float max_len, int height) { return key_canvas(max_len, height).to_rgb(); }
 
 ss::RgbImage blur_to_rgb(const nn::Tensor& blur, float max_len, bool arrows, int arrow_step) {
   if (max_len <= 0) max_len = blur_auto_max_len(blur);
-  const cv::Mat field = field_mat(blur, max_len, arrows, arrow_step), key = key_mat(max_len, field.rows);
-  cv::Mat img(key.rows, field.cols + key.cols, CV_8UC3, cv::Scalar(32, 32, 32));
-  field.copyTo(img(cv::Rect(0, 0, field.cols, field.rows)));
-  key.copyTo(img(cv::Rect(field.cols, 0, key.cols, key.rows)));
-  return io::rgb_from_mat(img);
+  const Canvas field = field_canvas(blur, max_len, arrows, arrow_step), key = key_canvas(max_len, field.height());
+  Canvas img(field.width() + key.width(), key.height(), {32, 32, 32});
+  img.paste(field, 0, 0);
+  img.paste(key, field.width(), 0);
+  return img.to_rgb();
 }
 
 nn::Tensor blur_for_display(const nn::Tensor& blur) {

@@ -6,11 +6,11 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <opencv2/imgproc.hpp>
 
 #include "estimator/input/io.h"
 #include "estimator/report/format.h"
 #include "estimator/viz/blur_viz.h"
+#include "estimator/viz/canvas.h"
 #include "estimator/viz/charts.h"
 #include "estimator/viz/flow_viz.h"
 
@@ -41,30 +41,28 @@ nn::Tensor crop(const nn::Tensor& t, int x0, int y0, int w, int h) {
 }
 
 // One labelled panel, scaled by an integer factor (nearest: pixels stay visible).
-cv::Mat panel(const ss::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
+Canvas panel(const ss::RgbImage& img, int scale, const std::string& title, const est::Patch* p, int ox, int oy,
              const std::vector<std::string>& caption = {}) {
-  cv::Mat m = io::mat_from_rgb(img), big;
-  cv::resize(m, big, {}, scale, scale, cv::INTER_NEAREST);
+  Canvas big = Canvas(img).upscaled(scale);
   if (p)
-    cv::rectangle(big, {(p->x - ox) * scale, (p->y - oy) * scale},
-                  {(p->x - ox + p->size) * scale - 1, (p->y - oy + p->size) * scale - 1}, cv::Scalar(255, 255, 255), 2);
-  cv::Mat out(big.rows + 28 + 20 * int(caption.size()), big.cols, CV_8UC3, cv::Scalar(255, 255, 255));
-  big.copyTo(out(cv::Rect(0, 28, big.cols, big.rows)));
-  cv::putText(out, title, {4, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+    big.rectangle({(p->x - ox) * scale, (p->y - oy) * scale},
+                  {(p->x - ox + p->size) * scale - 1, (p->y - oy + p->size) * scale - 1}, {255, 255, 255}, 2);
+  Canvas out(big.width(), big.height() + 28 + 20 * int(caption.size()), {255, 255, 255});
+  out.paste(big, 0, 28);
+  out.text(title, {4, 20}, 0.5, {30, 30, 30});
   for (size_t i = 0; i < caption.size(); ++i)
-    cv::putText(out, caption[i], {4, 28 + big.rows + 16 + 20 * int(i)}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+    out.text(caption[i], {4, 28 + big.height() + 16 + 20 * int(i)}, 0.45, {30, 30, 30});
   return out;
 }
 
-cv::Mat hconcat_padded(const std::vector<cv::Mat>& parts) {
+Canvas hconcat_padded(const std::vector<Canvas>& parts) {
   int h = 0, w = 0;
-  for (const auto& p : parts) h = std::max(h, p.rows), w += p.cols + 10;
-  cv::Mat out(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (const auto& p : parts) h = std::max(h, p.height()), w += p.width() + 10;
+  Canvas out(w, h, {255, 255, 255});
   int x = 0;
   for (const auto& p : parts) {
-    p.copyTo(out(cv::Rect(x, 0, p.cols, p.rows)));
-    x += p.cols + 10;
+    out.paste(p, x, 0);
+    x += p.width() + 10;
   }
   return out;
 }
@@ -109,17 +107,17 @@ void write_estimate_viz(const std::string& viz_dir, const std::string& input, co
   const est::Patch& p = pick->patches.front();
   // Whole frame with the patch.
   {
-    cv::Mat m = io::mat_from_rgb(f0);
+    Canvas m(f0);
     for (const auto& q : pick->patches) {
-      cv::rectangle(m, {q.x - 2, q.y - 2}, {q.x + q.size + 1, q.y + q.size + 1}, cv::Scalar(0, 0, 0), 3);
-      cv::rectangle(m, {q.x - 1, q.y - 1}, {q.x + q.size, q.y + q.size}, cv::Scalar(255, 230, 0), 2);
+      m.rectangle({q.x - 2, q.y - 2}, {q.x + q.size + 1, q.y + q.size + 1}, {0, 0, 0}, 3);
+      m.rectangle({q.x - 1, q.y - 1}, {q.x + q.size, q.y + q.size}, {255, 230, 0}, 2);
     }
     const std::string label = "frame " + std::to_string(pick->frame) + ": alpha_patch " + fmt("%.3f", *pick->alpha) +
                               ", " + std::to_string(pick->patch_valid) + " valid px in the " + std::to_string(p.size) +
                               "x" + std::to_string(p.size) + " patch";
-    cv::rectangle(m, {0, 0}, {m.cols, 26}, cv::Scalar(0, 0, 0), cv::FILLED);
-    cv::putText(m, label, {6, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-    io::save_rgb(io::rgb_from_mat(m), (dir / "patch_on_frame.png").string());
+    m.rectangle({0, 0}, {m.width(), 26}, {0, 0, 0}, kFilled);
+    m.text(label, {6, 18}, 0.5, {255, 255, 255});
+    io::save_rgb(m.to_rgb(), (dir / "patch_on_frame.png").string());
   }
   // Full-frame flow and blur fields.
   io::save_rgb(flow_to_rgb(flow), (dir / "flow.png").string());
@@ -145,7 +143,7 @@ void write_estimate_viz(const std::string& viz_dir, const std::string& input, co
   for (size_t i = 0; i < tests.size(); ++i)
     for (int c = 0; c < 3; ++c)
       mask.rgb[3 * i + c] = uint8_t((mask.rgb[3 * i + c] + 3 * colors[size_t(tests[i])][c]) / 4);
-  const std::vector<cv::Mat> parts = {
+  const std::vector<Canvas> parts = {
       panel(crop(f0, x0, y0, side, side), scale, "frame " + std::to_string(pick->frame), &p, x0, y0),
       panel(flow_to_rgb(fc), scale, "flow (mean " + fmt("%.1f", pick->mean_flow_px) + " px)", &p, x0, y0),
       panel(blur_field_rgb(bc, blur_len, true, 12), scale,
@@ -156,7 +154,7 @@ void write_estimate_viz(const std::string& viz_dir, const std::string& input, co
       // The blur key at its own size: scaled with the close-ups it would be
       // wider than the field it explains.
       panel(blur_key_rgb(blur_len, 150), 1, "blur key", nullptr, 0, 0)};
-  io::save_rgb(io::rgb_from_mat(hconcat_padded(parts)), (dir / "patch_fields.png").string());
+  io::save_rgb(hconcat_padded(parts).to_rgb(), (dir / "patch_fields.png").string());
 }
 
 
