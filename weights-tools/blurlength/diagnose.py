@@ -13,6 +13,12 @@ of a weight file (the C++ engine matches it layer by layer).
       samples, and the mean of those above the method's 1 px cutoff (what a
       patch mean averages). The curve a length calibration would invert.
 
+  /usr/bin/python3 weights-tools/blurlength/diagnose.py rules [--weights W] [--n N]
+      Could a stricter "measured" rule meet the false-blur target? The
+      held-out set of the accuracy gate (make_eval_set.py's lengths and
+      renderer, bsds500-test), each sample read along its direction and
+      turned 90 degrees, scored under spread limits and anisotropy gates.
+
 "Measured" is the product's rule (contrast >= 0.02, spread <= 1.5 px);
 uniform blur along an exact direction, as the accuracy gate renders it.
 """
@@ -94,9 +100,53 @@ def curve(net, n, split):
                                                                       v[v > 1].mean()), flush=True)
 
 
+def rules(net, n):
+    from make_eval_set import LENGTHS
+    imgs = synth.load_images("val")
+    rng = np.random.default_rng(777)
+    along, across, spread, contrast, length = [], [], [], [], []
+    for L in LENGTHS:
+        got = 0
+        while got < n:
+            rgb, centres = render.render_crop(rng, imgs, soft_prob=0.25, L=L, kind="uniform")
+            g = render.PT.grey(rgb)
+            cx, cy = np.array([c[0] for c in centres]), np.array([c[1] for c in centres])
+            th = np.array([c[3] for c in centres]) if L > 0 else rng.uniform(-np.pi, np.pi, len(centres))
+            reads = []
+            for t in (th, th + np.pi / 2):
+                x, c = render.PT.normalise(render.PT.resample(g, cx, cy, t, net.across))
+                with torch.no_grad():
+                    e, sd = M.decode(net(torch.from_numpy(x)[:, None]))[:2]
+                reads.append((e.numpy(), sd.numpy(), c))
+            along.append(reads[0][0]), across.append(reads[1][0]), spread.append(reads[0][1])
+            contrast.append(reads[0][2]), length.append(np.full(len(centres), L, np.float32))
+            got += len(centres)
+    e, ex, sd, c, Ls = (np.concatenate(v) for v in (along, across, spread, contrast, length))
+    texture = c >= MIN_CONTRAST
+    print("| rule | still: measured, > 1 px | " + " | ".join("L = %g: measured, median abs / signed" % L for L in LENGTHS[1:]) + " |")
+    print("| --- " * len(LENGTHS) + "| --- |")
+    def row(name, keep, reading=e):
+        cells = []
+        for L in LENGTHS:
+            m = (Ls == L) & keep
+            v = reading[m] - L
+            share = 100 * m.sum() / max(1, (Ls == L).sum())
+            if L == 0:
+                cells.append("%.0f%%, %.1f%%" % (share, 100 * (v > 1).mean() if m.any() else 0))
+            else:
+                cells.append("%.0f%%, %.2f / %+.2f" % (share, np.median(abs(v)), np.median(v)) if m.any() else "-")
+        print("| %s | %s |" % (name, " | ".join(cells)), flush=True)
+    for s_max in (1.5, 1.0, 0.8, 0.6):
+        row("spread <= %.1f px%s" % (s_max, " (the product's)" if s_max == 1.5 else ""), texture & (sd <= s_max))
+    row("spread <= max(0.6, 0.15 L) px", texture & (sd <= np.minimum(1.5, np.maximum(0.6, 0.15 * e))))
+    for t in (0.0, 0.3, 0.5):
+        row("product + along - across >= %.1f px" % t, texture & (sd <= MAX_SPREAD) & (e - ex >= t))
+    row("product, 0 px where along - across < 0.5 px", texture & (sd <= MAX_SPREAD), np.where(e - ex >= 0.5, e, 0.0))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["conditions", "curve"])
+    ap.add_argument("what", choices=["conditions", "curve", "rules"])
     ap.add_argument("--weights", default=os.path.join(HERE, "..", "..", "weights", "blurlength.h5"))
     ap.add_argument("--n", type=int, default=480, help="samples per row")
     ap.add_argument("--flips", action="store_true", help="`conditions`: average the four flips of each patch")
@@ -108,6 +158,8 @@ def main():
     net = load_net(a.weights)
     if a.what == "conditions":
         conditions(net, a.n, a.flips)
+    elif a.what == "rules":
+        rules(net, a.n)
     else:
         curve(net, a.n, a.split)
 
