@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+
 #include "estimator/method/method.h"
 #include "estimator/viz/canvas.h"
 
