@@ -7,7 +7,8 @@ of a weight file (the C++ engine matches it layer by layer).
       clean (no noise, no codec, no soft source), + sensor noise, + codec,
       and the training mix (25% soft sources). Answers: is the false blur
       the noise, the codec, the soft sources, or the model itself?
-      --flips: the same with the four exact flips of each patch averaged.
+      --flips: the same with the four exact flips of each patch averaged;
+      --long: the signed error at 8, 12 and 16 px instead of 1-4 px.
   /usr/bin/python3 weights-tools/blurlength/diagnose.py curve [--weights W] [--n N] [--split train|val]
       The reading against the true length: quartiles of the measured
       samples, and the mean of those above the method's 1 px cutoff (what a
@@ -68,9 +69,10 @@ def readings(net, imgs, rng, L, n, flips=False, **kw):
     return e.numpy(), sd.numpy(), np.concatenate(cs)[:n]
 
 
-def conditions(net, n, flips):
+def conditions(net, n, flips, lengths=(1.0, 2.0, 3.0, 4.0)):
     imgs = synth.load_images("val")
-    print("| condition | still: measured | still: > 1 px | still: median (px) | median signed error at L = 1 / 2 / 3 / 4 px |")
+    print("| condition | still: measured | still: > 1 px | still: median (px) | median signed error at L = %s px |"
+          % " / ".join("%g" % L for L in lengths))
     print("| --- | --- | --- | --- | --- |")
     for name, soft, noise, codec in [("clean", 0, False, False), ("sensor noise", 0, True, False),
                                      ("noise + codec", 0, True, True), ("training mix (25% soft)", 0.25, True, True)]:
@@ -78,7 +80,7 @@ def conditions(net, n, flips):
         e, sd, c = readings(net, imgs, rng, 0.0, n, flips, soft_prob=soft, noise=noise, compress=codec)
         m = measured(c, sd)
         signed = []
-        for L in (1.0, 2.0, 3.0, 4.0):
+        for L in lengths:
             el, sdl, cl = readings(net, imgs, rng, L, n, flips, soft_prob=soft, noise=noise, compress=codec)
             ml = measured(cl, sdl)
             signed.append("%+.2f" % np.median(el[ml] - L))
@@ -150,6 +152,7 @@ def main():
     ap.add_argument("--weights", default=os.path.join(HERE, "..", "..", "weights", "blurlength.h5"))
     ap.add_argument("--n", type=int, default=480, help="samples per row")
     ap.add_argument("--flips", action="store_true", help="`conditions`: average the four flips of each patch")
+    ap.add_argument("--long", action="store_true", help="`conditions`: the signed error at 8, 12 and 16 px instead")
     ap.add_argument("--split", default="train", choices=["train", "val"], help="photos for `curve`")
     a = ap.parse_args()
     import cv2
@@ -157,7 +160,7 @@ def main():
     torch.set_num_threads(1)
     net = load_net(a.weights)
     if a.what == "conditions":
-        conditions(net, a.n, a.flips)
+        conditions(net, a.n, a.flips, (8.0, 12.0, 16.0) if a.long else (1.0, 2.0, 3.0, 4.0))
     elif a.what == "rules":
         rules(net, a.n)
     else:
