@@ -20,6 +20,12 @@
 namespace ss::cli {
 namespace {
 
+// When this executable's static objects were initialised: after the
+// dynamic linker has loaded and relocated it, before main(). The start-up
+// line's wall time counts from here (the linking before it is in the CPU
+// time).
+const auto g_initialised_at = std::chrono::steady_clock::now();
+
 struct FlowArgs {
   std::string img1, img2, out, png, weights;
   FlowCliOptions flow;
@@ -52,7 +58,7 @@ void run_flow(FlowArgs& a) {
     // parsing, image decoding, weight loading), as CPU time since exec: wall
     // time on a shared machine says more about its neighbours (BENCHMARKS.md,
     // "Start-up"). The weight reader's child (nn/weights.h) is counted too:
-    // it has been reaped by now.
+    // it has been reaped by now. The wall time follows, for idle machines.
     const auto cpu_ms = [](const rusage& ru) {
       return (ru.ru_utime.tv_sec + ru.ru_stime.tv_sec) * 1e3 + (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec) / 1e3;
     };
@@ -60,10 +66,12 @@ void run_flow(FlowArgs& a) {
     getrusage(RUSAGE_SELF, &ru);
     getrusage(RUSAGE_CHILDREN, &children);
     const double self_ms = cpu_ms(ru), child_ms = cpu_ms(children);
+    const double wall_ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - g_initialised_at).count();
     std::fprintf(stderr,
                  "start-up: %.1f ms CPU before the network (%.1f in this process, %.1f in the weight reader; since "
-                 "exec; peak RSS %ld MiB)\n",
-                 self_ms + child_ms, self_ms, child_ms, ru.ru_maxrss / 1024);
+                 "exec; peak RSS %ld MiB); %.1f ms wall since the executable was loaded\n",
+                 self_ms + child_ms, self_ms, child_ms, ru.ru_maxrss / 1024, wall_ms);
   }
   // The trace is written under a temporary name while the model runs and
   // renamed last, after the other outputs.
