@@ -6,7 +6,6 @@
 #pragma once
 #include <cstdint>
 #include <string>
-#include <vector>
 
 #include "core/image.h"
 
@@ -16,9 +15,10 @@ struct Point {
   int x = 0, y = 0;
 };
 
-// Three channel values, 0-255, in the canvas's channel order.
+// Three channel values, 0-255, in the canvas's channel order (the draw
+// module's `colour` argument as it is).
 struct Colour {
-  double c0 = 0, c1 = 0, c2 = 0;
+  double c[3] = {0, 0, 0};
 };
 
 // How a line or circle edge is drawn (OpenCV's LINE_8 and LINE_AA).
@@ -38,9 +38,9 @@ class Canvas {
  public:
   Canvas(int width, int height, Colour fill);  // (height, width, 3)
   explicit Canvas(const ss::RgbImage& img);    // a copy of img's pixels
-  int width() const { return width_; }
-  int height() const { return height_; }
-  uint8_t* pixel(int x, int y) { return px_.data() + (size_t(y) * size_t(width_) + size_t(x)) * 3; }
+  int width() const { return img_.width; }
+  int height() const { return img_.height; }
+  uint8_t* pixel(int x, int y) { return img_.rgb.data() + (size_t(y) * size_t(img_.width) + size_t(x)) * 3; }
   void set(int x, int y, uint8_t c0, uint8_t c1, uint8_t c2) {
     uint8_t* p = pixel(x, y);
     p[0] = c0, p[1] = c1, p[2] = c2;
@@ -61,11 +61,10 @@ class Canvas {
   void paste(const Canvas& src, int x, int y);
   Canvas rotated_ccw() const;           // a quarter turn anticlockwise
   Canvas upscaled(int factor) const;    // nearest neighbour, factor x factor pixels each
-  ss::RgbImage to_rgb() const;
+  const ss::RgbImage& to_rgb() const { return img_; }
 
  private:
-  int width_ = 0, height_ = 0;
-  std::vector<uint8_t> px_;  // (height, width, 3)
+  ss::RgbImage img_;  // (height, width, 3)
 };
 
 }  // namespace ss::viz

@@ -249,18 +249,10 @@ ss::RgbImage timeline_chart(const std::vector<int64_t>& frames, const std::vecto
 }
 
 ss::RgbImage stacked(const ss::RgbImage& a, const ss::RgbImage& b) {
-  ss::RgbImage out;
-  out.width = std::max(a.width, b.width);
-  out.height = a.height + b.height;
-  out.rgb.assign(size_t(out.width) * size_t(out.height) * 3, 255);
-  int y0 = 0;
-  for (const ss::RgbImage* im : {&a, &b}) {
-    for (int y = 0; y < im->height; ++y)
-      std::copy_n(im->rgb.begin() + long(size_t(y) * size_t(im->width) * 3), size_t(im->width) * 3,
-                  out.rgb.begin() + long(size_t(y0 + y) * size_t(out.width) * 3));
-    y0 += im->height;
-  }
-  return out;
+  Canvas out(std::max(a.width, b.width), a.height + b.height, {255, 255, 255});
+  out.paste(Canvas(a), 0, 0);
+  out.paste(Canvas(b), 0, a.height);
+  return out.to_rgb();
 }
 
 }  // namespace ss::viz
