@@ -50,7 +50,7 @@ nn::Tensor grey_of(const RgbImage& img) {
   return g;
 }
 
-// The layer tables: PyTorch's LAYERS_V2 / LAYERS_V3 in model.py, with the
+// The layer tables: PyTorch's LAYERS_V2 / V3 / V4 in model.py, with the
 // engine's stride for the collapsing conv (header) and each output's rows
 // per patch and rows between patches in the stacked chunk.
 std::vector<BlurLength::Layer> BlurLength::make_layers(const std::string& variant) {
@@ -83,11 +83,24 @@ std::vector<BlurLength::Layer> BlurLength::make_layers(const std::string& varian
         plain("fc1", shape(96, 128, 1, 12, 1, 1)),
         plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
     };
-  throw Error(ErrorKind::BadWeights, "blurlength variant '" + variant + "' is not one this engine runs (v2, v3)");
+  if (variant == "v4")  // fc1: PyTorch's mean over the 10 positions + 1x1 conv, exported tied (header)
+    return {
+        bn("c1", shape(1, 16, 3, 3, 2, 1), 23, 24),
+        bn("c2", shape(16, 32, 3, 3, 2, 1), 11, 12),
+        bn("c3", shape(32, 48, 3, 3, 2, 1), 5, 6),
+        bn("c4", shape(48, 64, 5, 3, 6, 1), 1, 1),
+        bn("c5", shape(64, 64, 1, 3, 1, 2), 1, 1),
+        bn("c6", shape(64, 96, 1, 3, 1, 1), 1, 1),
+        bn("c7", shape(96, 96, 1, 3, 1, 2), 1, 1),
+        bn("c8", shape(96, 128, 1, 3, 1, 1), 1, 1),
+        plain("fc1", shape(128, 128, 1, 10, 1, 1)),
+        plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
+    };
+  throw Error(ErrorKind::BadWeights, "blurlength variant '" + variant + "' is not one this engine runs (v2, v3, v4)");
 }
 
 int BlurLength::across_of(const std::string& variant) {
-  return variant == "v2" ? kAcrossV2 : variant == "v3" ? kAcrossV3 : 0;
+  return variant == "v2" ? kAcrossV2 : (variant == "v3" || variant == "v4") ? kAcrossV3 : 0;
 }
 
 BlurLength::BlurLength(const nn::WeightStore& ws)

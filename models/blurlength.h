@@ -26,8 +26,15 @@
 //   c5  1x3 /(1,2) (64, N, 27);  c6 1x3 (96, N, 25);  c7 1x3 /(1,2) (96, N, 12)
 //   fc1 1x12 (128, N, 1);  fc2 1x1 (41, N, 1)
 //
+// Variant v4 (A = 48): v3 up to c7, then
+//   c8  1x3 (128, N, 10)
+//   fc1 1x10 (128, N, 1): PyTorch averages c8 over the 10 positions and
+//       applies a 1x1 conv; the file holds that conv tied (weights / 10 at
+//       every position), which is the same function as a plain 1x10 conv
+//   fc2 1x1 (41, N, 1)
+//
 // BatchNorm is folded into the convolutions at load time, ReLU fused into
-// each conv. Weight file: model "blurlength", variant "v2" or "v3" (the file
+// each conv. Weight file: model "blurlength", variant "v2", "v3" or "v4" (the file
 // says which); attributes across, along, bins, bin_step, l_max, norm_eps
 // must equal the variant's geometry.
 #pragma once
@@ -49,7 +56,7 @@ class BlurLength : public BlurLengthModel {
   static constexpr int kChunk = 256;  // patches per pass through the net
   static constexpr int kAcrossV2 = 16, kAcrossV3 = 48;
 
-  // The variant is the weight file's ("v2", "v3"); anything else is refused.
+  // The variant is the weight file's ("v2", "v3", "v4"); anything else is refused.
   explicit BlurLength(const nn::WeightStore& ws);
   static nn::Manifest manifest(const std::string& variant);
   static int across_of(const std::string& variant);  // 0: no such variant

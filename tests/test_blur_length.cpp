@@ -133,7 +133,8 @@ TEST_P(BlurLengthGolden, EveryLayerMatchesPyTorch) {
     EXPECT_LT(m, 1e-4 * std::max(1.0, r)) << "max |diff| " << m << ", max |ref| " << r;
   }
   EXPECT_EQ(compared, int(blobs.size()));  // every PyTorch layer, and no C++ layer without a twin
-  EXPECT_EQ(compared, net.variant() == "v2" ? 8 : 9);  // model.py's LAYERS_V2 / LAYERS_V3
+  const std::map<std::string, int> layers_of = {{"v2", 8}, {"v3", 9}, {"v4", 10}};  // model.py's LAYERS_V2 / V3 / V4
+  EXPECT_EQ(compared, layers_of.at(net.variant()));
   // Logits (41, n) against PyTorch's (n, 41), then the decoder.
   const auto& ref = g_.get("logits").f32;
   for (int i = 0; i < 7; ++i) {
@@ -162,7 +163,7 @@ TEST_P(BlurLengthGolden, MeasureRunsTheWholeChainFromPixels) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Weights, BlurLengthGolden, ::testing::Values("shipped", "v2", "v3"),
+INSTANTIATE_TEST_SUITE_P(Weights, BlurLengthGolden, ::testing::Values("shipped", "v2", "v3", "v4"),
                          [](const ::testing::TestParamInfo<std::string>& i) { return i.param; });
 
 TEST(BlurLengthKernel, OrientedPatchOfALinearRampIsTheRampAtTheRotatedPoints) {
@@ -226,10 +227,11 @@ TEST(BlurLengthWeights, WrongModelOrGeometryIsRefusedLoudly) {
     }
   }
   // A file of one variant labelled as the other: its tensors are not the other's.
-  {
+  for (const char* other : {"v2", "v3", "v4"}) {
+    if (ws.attr("variant") == other) continue;
     auto relabelled = ws.attrs();
-    relabelled["variant"] = ws.attr("variant") == "v2" ? "v3" : "v2";
-    EXPECT_THROW(BlurLength(ss::nn::WeightStore::from_tensors(ws.tensors(), relabelled)), ss::Error);
+    relabelled["variant"] = other;
+    EXPECT_THROW(BlurLength(ss::nn::WeightStore::from_tensors(ws.tensors(), relabelled)), ss::Error) << other;
   }
   auto attrs = ws.attrs();
   attrs.erase("norm_eps");

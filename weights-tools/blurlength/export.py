@@ -1,5 +1,5 @@
 """Exports a BlurLengthNet (or its checkpoint) to the shutterscope weight
-scheme: model "blurlength", the net's variant ("v2", "v3"), the state dict's tensors under
+scheme: model "blurlength", the net's variant ("v2", "v3", "v4"), the state dict's tensors under
 their PyTorch names (BatchNorm counters dropped), the patch geometry and
 length bins as attributes, so models/blurlength.cpp can check that it runs
 the geometry the weights were trained for.
@@ -33,7 +33,7 @@ def tensors_of(net):
         t[k] = v.detach().cpu().float().numpy()
         if k.endswith(".conv.weight") and k.replace(".weight", ".bias") not in net.state_dict():
             t[k.replace(".weight", ".bias")] = np.zeros(v.shape[0], np.float32)
-    return t
+    return M.engine_tensors(net, t)
 
 
 def export(net, out, meta):

@@ -44,13 +44,13 @@ def load_net(path):
     want = net.state_dict()
     st = {}
     with h5py.File(path, "r") as f:
-        for k in f.keys():
-            a = np.asarray(f[k], np.float32)
-            if k not in want:
-                if k.endswith(".conv.bias") and not np.any(a):
-                    continue
-                raise SystemExit("unexpected tensor %s" % k)
-            st[k] = torch.from_numpy(a)
+        arrays = M.from_engine_tensors(variant, {k: np.asarray(f[k], np.float32) for k in f.keys()})
+    for k, a in arrays.items():
+        if k not in want:
+            if k.endswith(".conv.bias") and not np.any(a):
+                continue
+            raise SystemExit("unexpected tensor %s" % k)
+        st[k] = torch.from_numpy(a)
     for k in want:
         if k.endswith("num_batches_tracked"):
             st[k] = want[k]

@@ -18,6 +18,7 @@ lengths), the across axis is halved at once and collapsed by c3.
   fc1 conv 1x12      -> (N,128,1,1)   ReLU      (the whole along axis)
   fc2 conv 1x1       -> (N,41,1,1)    logits
 """
+import numpy as np
 import torch
 import torch.nn as nn
 
@@ -60,8 +61,28 @@ LAYERS_V3 = [
     ("fc2", 128, len(PT.BINS), (1, 1), (1, 1), False),
 ]
 
+# v4: v3's front end, one more layer along the flow (receptive field 27 px
+# along, against v3's 19 at c7) and a translation-invariant head: fc1 reads
+# the MEAN over the along positions of c8, so each of the 10 positions gives
+# the same kind of local evidence and the head averages it, where v3's fc1
+# weighs every position on its own. The engine runs that head as a plain
+# 1x10 conv whose weights are fc1's 1x1 weights / 10 at every position
+# (engine_tensors below), which is the same function.
+#   ... c7 as v3                        -> (N,96,1,12)
+#   c8 conv 1x3        -> (N,128,1,10)  BN ReLU
+#   fc1 mean over 10, conv 1x1 -> (N,128,1,1)  ReLU  (engine: conv 1x10, tied)
+#   fc2 conv 1x1       -> (N,41,1,1)    logits
+LAYERS_V4 = LAYERS_V3[:7] + [
+    ("c8", 96, 128, (1, 3), (1, 1), True),
+    ("fc1", 128, 128, (1, 10), (1, 1), False),
+    ("fc2", 128, len(PT.BINS), (1, 1), (1, 1), False),
+]
+
 # variant -> (layers, patch rows across the direction); along is PT.ALONG.
-VARIANTS = {"v2": (LAYERS_V2, 16), "v3": (LAYERS_V3, 48)}
+VARIANTS = {"v2": (LAYERS_V2, 16), "v3": (LAYERS_V3, 48), "v4": (LAYERS_V4, 48)}
+# Layers that average their input over the along axis and apply a 1x1 conv
+# (the table's kernel is the engine's equivalent tied conv).
+POOLED = {"v4": {"fc1"}}
 
 
 class Unit(nn.Module):
@@ -78,13 +99,35 @@ class Unit(nn.Module):
         return torch.relu(x) if self.relu else x
 
 
+class PooledUnit(nn.Module):
+    """Mean over the along axis, then a 1x1 conv (+ ReLU): the engine's
+    1 x width conv with the same weights / width at every position."""
+
+    def __init__(self, cin, cout, width, relu):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, (1, 1))
+        self.width = width
+        self.relu = relu
+
+    def forward(self, x):
+        assert x.shape[3] == self.width, "pooled layer expects %d along positions, got %d" % (self.width, x.shape[3])
+        x = self.conv(x.mean(dim=3, keepdim=True))
+        return torch.relu(x) if self.relu else x
+
+
 class BlurLengthNet(nn.Module):
     def __init__(self, variant="v2"):
         super().__init__()
         self.variant = variant
         self.layers, self.across = VARIANTS[variant]
+        pooled = POOLED.get(variant, set())
         for i, (name, cin, cout, k, s, bn) in enumerate(self.layers):
-            setattr(self, name, Unit(cin, cout, k, s, bn, relu=i + 1 < len(self.layers)))
+            relu = i + 1 < len(self.layers)
+            if name in pooled:
+                assert k[0] == 1 and s == (1, 1) and not bn
+                setattr(self, name, PooledUnit(cin, cout, k[1], relu))
+            else:
+                setattr(self, name, Unit(cin, cout, k, s, bn, relu))
 
     def forward(self, x, blobs=None):
         for name, *_ in self.layers:
@@ -92,6 +135,30 @@ class BlurLengthNet(nn.Module):
             if blobs is not None:
                 blobs[name] = x
         return x.flatten(1)  # (N, bins)
+
+
+def engine_tensors(net, t):
+    """t: the state dict as numpy arrays -> the engine's tensors: each pooled
+    layer's 1x1 weight becomes the tied 1 x width conv (weight / width at
+    every position)."""
+    t = dict(t)
+    for name in POOLED.get(net.variant, set()):
+        w = t[name + ".conv.weight"]
+        width = getattr(net, name).width
+        t[name + ".conv.weight"] = np.ascontiguousarray(np.repeat(w, width, axis=3) / width, np.float32)
+    return t
+
+
+def from_engine_tensors(variant, t):
+    """The inverse of engine_tensors: a tied 1 x width conv back to the 1x1
+    weight (the sum over positions); positions that differ are refused."""
+    t = dict(t)
+    for name in POOLED.get(variant, set()):
+        w = t[name + ".conv.weight"]
+        if not np.allclose(w, w[..., :1], rtol=1e-6, atol=1e-8):
+            raise ValueError("%s.conv.weight is not tied over the along positions" % name)
+        t[name + ".conv.weight"] = np.ascontiguousarray(w.sum(axis=3, keepdims=True), np.float32)
+    return t
 
 
 def decode(logits):
