@@ -50,7 +50,8 @@ for s in $SUBSETS; do
       --rotation "$rot" --subset "$label" --quiet
   done
 done
-echo "make_bsd_like: $(find "$OUT" -name ground_truth.json | wc -l) clips in $OUT"
+# A PNG clip is a folder with ground_truth.json, an MP4 clip a clip_NN.mp4 beside its clip_NN.json.
+echo "make_bsd_like: $(find "$OUT" \( -name ground_truth.json -o -name 'clip_*.mp4' \) | wc -l) clips in $OUT"
 if [ "${EVAL:-1}" != 0 ]; then
   # shellcheck disable=SC2086
   nice -n 10 "$SS" eval "$OUT" --variants --cache "$OUT/.eval-cache" --csv "$OUT/table.csv" --json "$OUT/clips.json" ${EVAL_ARGS:-}
