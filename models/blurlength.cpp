@@ -71,31 +71,25 @@ std::vector<BlurLength::Layer> BlurLength::make_layers(const std::string& varian
         plain("fc1", shape(96, 128, 1, 12, 1, 1)),
         plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
     };
-  if (variant == "v3")
-    return {
-        bn("c1", shape(1, 16, 3, 3, 2, 1), 23, 24),
-        bn("c2", shape(16, 32, 3, 3, 2, 1), 11, 12),
-        bn("c3", shape(32, 48, 3, 3, 2, 1), 5, 6),
-        bn("c4", shape(48, 64, 5, 3, 6, 1), 1, 1),
-        bn("c5", shape(64, 64, 1, 3, 1, 2), 1, 1),
-        bn("c6", shape(64, 96, 1, 3, 1, 1), 1, 1),
-        bn("c7", shape(96, 96, 1, 3, 1, 2), 1, 1),
-        plain("fc1", shape(96, 128, 1, 12, 1, 1)),
-        plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
-    };
-  if (variant == "v4")  // fc1: PyTorch's mean over the 10 positions + 1x1 conv, exported tied (header)
-    return {
-        bn("c1", shape(1, 16, 3, 3, 2, 1), 23, 24),
-        bn("c2", shape(16, 32, 3, 3, 2, 1), 11, 12),
-        bn("c3", shape(32, 48, 3, 3, 2, 1), 5, 6),
-        bn("c4", shape(48, 64, 5, 3, 6, 1), 1, 1),
-        bn("c5", shape(64, 64, 1, 3, 1, 2), 1, 1),
-        bn("c6", shape(64, 96, 1, 3, 1, 1), 1, 1),
-        bn("c7", shape(96, 96, 1, 3, 1, 2), 1, 1),
-        bn("c8", shape(96, 128, 1, 3, 1, 1), 1, 1),
-        plain("fc1", shape(128, 128, 1, 10, 1, 1)),
-        plain("fc2", shape(128, kBins, 1, 1, 1, 1)),
-    };
+  if (variant == "v3" || variant == "v4") {
+    std::vector<Layer> t;  // v4 is v3 up to c7 (model.py's LAYERS_V4 = LAYERS_V3[:7] + ...)
+    t.push_back(bn("c1", shape(1, 16, 3, 3, 2, 1), 23, 24));
+    t.push_back(bn("c2", shape(16, 32, 3, 3, 2, 1), 11, 12));
+    t.push_back(bn("c3", shape(32, 48, 3, 3, 2, 1), 5, 6));
+    t.push_back(bn("c4", shape(48, 64, 5, 3, 6, 1), 1, 1));
+    t.push_back(bn("c5", shape(64, 64, 1, 3, 1, 2), 1, 1));
+    t.push_back(bn("c6", shape(64, 96, 1, 3, 1, 1), 1, 1));
+    t.push_back(bn("c7", shape(96, 96, 1, 3, 1, 2), 1, 1));
+    if (variant == "v3") {
+      t.push_back(plain("fc1", shape(96, 128, 1, 12, 1, 1)));
+    } else {
+      t.push_back(bn("c8", shape(96, 128, 1, 3, 1, 1), 1, 1));
+      // PyTorch's mean over the 10 positions + 1x1 conv, exported tied (header)
+      t.push_back(plain("fc1", shape(128, 128, 1, 10, 1, 1)));
+    }
+    t.push_back(plain("fc2", shape(128, kBins, 1, 1, 1, 1)));
+    return t;
+  }
   throw Error(ErrorKind::BadWeights, "blurlength variant '" + variant + "' is not one this engine runs (v2, v3, v4)");
 }
 
