@@ -226,7 +226,7 @@ TEST(BlurLengthWeights, WrongModelOrGeometryIsRefusedLoudly) {
       EXPECT_NE(std::string(e.what()).find(key == "model" ? "model" : key), std::string::npos) << e.what();
     }
   }
-  // A file of one variant labelled as the other: its tensors are not the other's.
+  // A file of one variant labelled as any other: its tensors are not the other's.
   for (const char* other : {"v2", "v3", "v4"}) {
     if (ws.attr("variant") == other) continue;
     auto relabelled = ws.attrs();

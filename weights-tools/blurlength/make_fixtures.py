@@ -44,7 +44,10 @@ def load_net(path):
     want = net.state_dict()
     st = {}
     with h5py.File(path, "r") as f:
-        arrays = M.from_engine_tensors(variant, {k: np.asarray(f[k], np.float32) for k in f.keys()})
+        try:
+            arrays = M.from_engine_tensors(variant, {k: np.asarray(f[k], np.float32) for k in f.keys()})
+        except (ValueError, KeyError) as e:  # an untied or missing pooled layer: one line, like the refusals below
+            raise SystemExit("%s: %s" % (path, e))
     for k, a in arrays.items():
         if k not in want:
             if k.endswith(".conv.bias") and not np.any(a):
