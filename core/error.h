@@ -17,6 +17,8 @@ enum class ErrorKind {
   Inconsistent = 8,    // the method ran, and the evidence contradicts its assumptions (blur the motion cannot explain)
   Suspicious = 9,      // tamper: some segment's exposure fraction disagrees with the reference (edited footage?)
   Unsupported = 10,    // this build lacks what the input needs (SHUTTERSCOPE_VIDEO=OFF given a video, ...)
+  Interrupted = 130,   // SIGINT: the shell's 128 + 2, so scripts see what a killed tool would give
+  Terminated = 143,    // SIGTERM: 128 + 15
 };
 
 // Exit codes are part of the CLI contract (documented in README.md).
