@@ -33,4 +33,13 @@ class Error : public std::runtime_error {
   ErrorKind kind_;
 };
 
+// The method's answer when it is not a number: a verdict ("insufficient
+// blur", "blur and motion disagree", tamper's "suspicious"). The tool
+// worked, so the CLI prints it as a finding, not an error, with its kind's
+// exit code, and the command's outputs are committed.
+class Finding : public Error {
+ public:
+  using Error::Error;
+};
+
 }  // namespace ss

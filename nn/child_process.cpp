@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <csignal>
 #include <cstring>
 
 namespace ss::nn {
@@ -71,6 +72,11 @@ Child Child::start(const std::function<void(const ChildWrite&)>& work) {
     return c;
   }
   if (pid == 0) {  // the child: only this thread exists here
+    // A terminal's Ctrl-C reaches the whole process group: the parent
+    // decides when to stop, and a child that outlives it dies on its next
+    // write to the closed pipe.
+    std::signal(SIGINT, SIG_IGN);
+    std::signal(SIGTERM, SIG_IGN);
     ::close(fds[0]);
     const int out = fds[1];
     int status = 0;

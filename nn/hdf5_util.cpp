@@ -141,3 +141,9 @@ bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t
 }
 
 }  // namespace ss::nn::h5
+
+namespace ss::nn::h5 {
+
+void skip_library_exit_cleanup() { H5dont_atexit(); }
+
+}  // namespace ss::nn::h5

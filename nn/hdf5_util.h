@@ -60,4 +60,11 @@ bool write_attr(hid_t loc, const std::string& key, int64_t value);
 bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const float* data);
 bool write_dataset(hid_t loc, const std::string& name, const std::vector<hsize_t>& dims, const uint8_t* data);
 
+// Call first in main(), before any HDF5 call: libhdf5 then registers no
+// exit handler. Its handler closes every file still open, and Debian's
+// 1.10.8 segfaults in H5F__close_cb on a file whose write failed (a full
+// disk): the failure was reported and the temporary removed, so nothing is
+// left for it to flush.
+void skip_library_exit_cleanup();
+
 }  // namespace ss::nn::h5

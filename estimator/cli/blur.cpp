@@ -33,6 +33,7 @@
 #include "estimator/cli/cli.h"
 #include "estimator/method/flow_guided.h"
 #include "estimator/input/blur_h5.h"
+#include "estimator/input/interrupt.h"
 #include "estimator/input/io.h"
 #include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
@@ -125,6 +126,8 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
   model->set_trace(nullptr);
   if (trace) trace->record("length", g.length.reshaped({1, g.length.h(), g.length.w()}), {"flow_guided_blur"});
   models::BlurField f{g.blur, g.confidence};
+  io::stop_if_interrupted();
+  io::OutputBatch outs;  // all outputs or none
   io::write_blur_h5(a.out, f, &g.length,
                 {{"format", "shutterscope-blur"},
                  {"format_version", "1"},
@@ -139,14 +142,9 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
                  {"stride", std::to_string(p.stride)},
                  {"units", "px; length along the given direction (NaN: not measured); blur = length x direction"},
                  {"shutterscope_version", SS_VERSION}});
-  try {
-    if (!a.png.empty()) io::save_rgb(viz::blur_to_rgb(viz::blur_for_display(g.blur), 0.f, a.arrows), a.png);
-    if (trace) trace->commit();
-  } catch (...) {
-    std::remove(a.out.c_str());  // all outputs or none
-    if (!a.png.empty() && trace) std::remove(a.png.c_str());
-    throw;
-  }
+  if (!a.png.empty()) io::save_rgb(viz::blur_to_rgb(viz::blur_for_display(g.blur), 0.f, a.arrows), a.png);
+  if (trace) trace->commit();
+  outs.commit();
   std::vector<float> len;
   for (std::size_t i = 0; i < g.length.numel(); ++i)
     if (!std::isnan(g.length.data()[i])) len.push_back(g.length.data()[i]);
@@ -161,7 +159,7 @@ void run_blur_flow_guided(BlurArgs& a, const ss::RgbImage& img) {
                   model->name().c_str(), img.width, img.height, secs, omp_get_max_threads(), (long long)measured,
                   g.samples.size(), len[len.size() / 2], a.out.c_str(), a.png.empty() ? "" : ", ", a.png.c_str());
   }
-  std::cout << line << "\n";
+  io::console() << line << "\n";
 }
 
 void run_blur(BlurArgs& a) {
@@ -200,6 +198,8 @@ void run_blur(BlurArgs& a) {
   const models::BlurField f = model->blur(img);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
+  io::stop_if_interrupted();
+  io::OutputBatch outs;  // all outputs or none
   io::write_blur_h5(a.out, f, nullptr,
                 {{"format", "shutterscope-blur"},
                  {"format_version", "1"},
@@ -213,14 +213,8 @@ void run_blur(BlurArgs& a) {
                  {"tile", std::to_string(a.tile)},
                  {"units", "px; blur = (kx, ky) displacement during the exposure, kx >= 0 (modulo pi)"},
                  {"shutterscope_version", SS_VERSION}});
-  if (!a.png.empty()) {
-    try {
-      io::save_rgb(viz::blur_to_rgb(f.blur, 0.f, a.arrows), a.png);
-    } catch (...) {
-      std::remove(a.out.c_str());  // all outputs or none
-      throw;
-    }
-  }
+  if (!a.png.empty()) io::save_rgb(viz::blur_to_rgb(f.blur, 0.f, a.arrows), a.png);
+  outs.commit();
   std::vector<float> len(f.blur.plane());
   double conf = 0;
   for (std::size_t i = 0; i < len.size(); ++i) {
@@ -233,7 +227,7 @@ void run_blur(BlurArgs& a) {
                 model->name().c_str(), img.width, img.height, a.decode.c_str(), secs, omp_get_max_threads(),
                 len[len.size() / 2], conf / double(len.size()), a.out.c_str(), a.png.empty() ? "" : ", ",
                 a.png.c_str());
-  std::cout << line << "\n";
+  io::console() << line << "\n";
   finish_common_options(a.common);
 }
 

@@ -265,8 +265,8 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
     }
   const double blur_med = *est::median(blur_px), flow_med = *est::median(flow_px);
   const size_t pairs = run.records.size();
-  std::cout << "verdict                    blur and motion disagree (stabilised or edited footage?): cannot tell alpha\n";
-  std::cout << "why                        in " << agg.frames_disagree << " of " << pairs << " frame pairs "
+  io::console() << "verdict                    blur and motion disagree (stabilised or edited footage?): cannot tell alpha\n";
+  io::console() << "why                        in " << agg.frames_disagree << " of " << pairs << " frame pairs "
             << fmt("%.0f", 100 * *est::median(share)) << "% of the textured points (median) show "
             << fmt("%.1f", blur_med) << " px of directional blur where the flow is " << fmt("%.1f", flow_med)
             << " px or points another way; the method needs the flow to be the motion during the exposure\n";
@@ -275,7 +275,7 @@ Measured measure(EstimateArgs& a, const char* what, bool still_pairs) {
   rep.doc["flow_at_blur_px"] = flow_med;
   rep.doc["unexplained_share"] = *est::median(share);
   report::write_report(rep, a.json_out, "");
-  throw Error(ErrorKind::Inconsistent, "blur and motion disagree in " + std::to_string(agg.frames_disagree) + " of " +
+  throw Finding(ErrorKind::Inconsistent, "blur and motion disagree in " + std::to_string(agg.frames_disagree) + " of " +
                                            std::to_string(pairs) + " frame pairs (" + fmt("%.1f", blur_med) +
                                            " px of blur, " + fmt("%.1f", flow_med) +
                                            " px of flow): stabilised or edited footage? no alpha");
@@ -292,13 +292,13 @@ std::string variable_rate_why(const est::FrameTiming& t) {
 // measured until then are reported; nothing is averaged.
 [[noreturn]] void conclude_variable_rate(const EstimateArgs& a, const report::ClipRun& run) {
   const est::FrameTiming& t = run.timing;
-  std::cout << "verdict                    variable frame rate: cannot tell alpha\n";
-  std::cout << "why                        " << variable_rate_why(t)
+  io::console() << "verdict                    variable frame rate: cannot tell alpha\n";
+  io::console() << "why                        " << variable_rate_why(t)
             << "; alpha is a fraction of one frame interval, so it has no single value (measure a constant-rate "
                "stretch with --start and --max-frames)\n";
   report::Report rep = report::verdict_report(run, "variable_frame_rate");
   report::write_report(rep, a.json_out, "");
-  throw Error(ErrorKind::NoEstimate, "variable frame rate: " + variable_rate_why(t) + "; no alpha");
+  throw Finding(ErrorKind::NoEstimate, "variable frame rate: " + variable_rate_why(t) + "; no alpha");
 }
 
 // A verdict, not a failure to run: it is reported (and written) in full,
@@ -309,20 +309,20 @@ std::string variable_rate_why(const est::FrameTiming& t) {
   const std::string bound = fmt("%.4f", agg.alpha_upper_bound);
   // alpha <= 1 whatever the footage: a bound at or above 1 says nothing.
   const bool informative = agg.alpha_upper_bound < 1;
-  std::cout << "verdict                    insufficient blur: cannot tell alpha\n";
+  io::console() << "verdict                    insufficient blur: cannot tell alpha\n";
   if (informative)
-    std::cout << "upper bound                alpha < " << bound << "   (shutter angle < "
+    io::console() << "upper bound                alpha < " << bound << "   (shutter angle < "
               << fmt("%.1f", 360 * agg.alpha_upper_bound) << " deg"
               << (fps ? ", exposure < " + exposure_str(agg.alpha_upper_bound / *fps) : std::string()) << ")\n";
   else
-    std::cout << "upper bound                none: alpha < " << bound
+    io::console() << "upper bound                none: alpha < " << bound
               << " holds for any footage (alpha <= 1); the motion is too small for the blur to tell anything\n";
-  std::cout << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
+  io::console() << "why                        at " << fmt("%.1f", agg.motion_px) << " px of motion per frame the blur reads "
             << "below " << fmt("%.2f", agg.cutoff_px) << " px";
   if (agg.frames_unresolved > 0)
-    std::cout << ", or no longer along the flow than across it (the image's own softness), or shorter than the blur "
+    io::console() << ", or no longer along the flow than across it (the image's own softness), or shorter than the blur "
                  "model resolves,";
-  std::cout << " in " << agg.frames_short_blur << " of " << run.records.size() << " frame pairs; blur under "
+  io::console() << " in " << agg.frames_short_blur << " of " << run.records.size() << " frame pairs; blur under "
             << fmt("%.2f", agg.cutoff_px + agg.length_margin_px) << " px at that motion means alpha < " << bound << "\n";
   report::Report rep = report::verdict_report(run, "insufficient_blur");
   json& j = rep.doc;
@@ -334,7 +334,7 @@ std::string variable_rate_why(const est::FrameTiming& t) {
   j["cutoff_px"] = agg.cutoff_px;
   j["length_margin_px"] = agg.length_margin_px;
   report::write_report(rep, a.json_out, "");
-  throw Error(ErrorKind::NoEstimate,
+  throw Finding(ErrorKind::NoEstimate,
               informative ? "insufficient blur: alpha < " + bound + " (motion " + fmt("%.1f", agg.motion_px) +
                                 " px per frame, blur below " + fmt("%.2f", agg.cutoff_px + agg.length_margin_px) +
                                 " px)"
@@ -355,13 +355,13 @@ std::string variable_rate_why(const est::FrameTiming& t) {
   const bool still = 2 * flow_small > total;
   const std::string hint = still ? "is anything moving? (the method needs more than 1 px of motion per frame)"
                                  : "blur and flow disagree; try a larger --max-angle to diagnose";
-  std::cout << "verdict                    no estimate: cannot tell alpha\n";
-  std::cout << "why                        no frame pair had a valid pixel (" << skip_summary(recs) << "); " << hint
+  io::console() << "verdict                    no estimate: cannot tell alpha\n";
+  io::console() << "why                        no frame pair had a valid pixel (" << skip_summary(recs) << "); " << hint
             << "\n";
   report::Report rep = report::verdict_report(run, still ? "too_little_motion" : "no_valid_pixel");
   rep.doc["reason"] = hint;
   report::write_report(rep, a.json_out, "");
-  throw Error(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
+  throw Finding(ErrorKind::NoEstimate, "no estimate: none of the " + std::to_string(recs.size()) +
                                          " frame pairs had a valid pixel (excluded: " + skip_summary(recs) + "); " +
                                          hint);
 }
@@ -369,25 +369,37 @@ std::string variable_rate_why(const est::FrameTiming& t) {
 void print_estimate(const report::ClipRun& run) {
   const est::Aggregate& agg = run.aggregate;
   const double al = *agg.alpha;
-  std::cout << "alpha (exposure fraction)  " << fmt("%.4f", al) << "   95% interval " << fmt("%.4f", agg.interval.lo)
+  io::console() << "alpha (exposure fraction)  " << fmt("%.4f", al) << "   95% interval " << fmt("%.4f", agg.interval.lo)
             << " - " << fmt("%.4f", agg.interval.hi) << "\n";
-  std::cout << "shutter angle              " << fmt("%.1f", 360 * al) << " deg   (" << fmt("%.1f", 360 * agg.interval.lo)
+  io::console() << "shutter angle              " << fmt("%.1f", 360 * al) << " deg   (" << fmt("%.1f", 360 * agg.interval.lo)
             << " - " << fmt("%.1f", 360 * agg.interval.hi) << ")\n";
   if (run.fps)
-    std::cout << "exposure time              " << exposure_str(al / *run.fps) << " at " << fmt("%.3f", *run.fps)
+    io::console() << "exposure time              " << exposure_str(al / *run.fps) << " at " << fmt("%.3f", *run.fps)
               << " fps (" << run.fps_source << ")\n";
   else
-    std::cout << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
+    io::console() << "exposure time              unknown: the input has no frame rate; pass --fps F\n";
   if (run.timing.pairs_timed > 0)
-    std::cout << "frame timing               constant: " << fmt("%.3f", run.timing.median_ms) << " ms per frame ("
+    io::console() << "frame timing               constant: " << fmt("%.3f", run.timing.median_ms) << " ms per frame ("
               << fmt("%.3f", 1000 / run.timing.median_ms) << " fps) over " << run.timing.pairs_timed
               << " pairs, from the container's timestamps\n";
   if (run.info.rotation_metadata_deg != 0)
-    std::cout << "rotation                   the container asks for a " << run.info.rotation_metadata_deg
+    io::console() << "rotation                   the container asks for a " << run.info.rotation_metadata_deg
               << " deg display rotation; frames are measured as stored\n";
-  std::cout << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
+  io::console() << "frame pairs                " << agg.frames_used << " used, " << agg.frames_skipped << " without estimate"
             << (agg.frames_skipped ? " (" + skip_summary(run.records) + ")" : std::string()) << "\n";
-  for (const auto& w : agg.warnings) std::cout << "warning: " << w << "\n";
+  for (const auto& w : agg.warnings) io::console() << "warning: " << w << "\n";
+}
+
+// A verdict is the command's answer: what it wrote (its report, the trace)
+// is committed before the finding is reported. Any other error leaves the
+// batch uncommitted, so nothing new is left behind.
+void commit_on_finding(io::OutputBatch& outs, const std::function<void()>& work) {
+  try {
+    work();
+  } catch (const Finding&) {
+    outs.commit();
+    throw;
+  }
 }
 
 void run_estimate(EstimateArgs& a) {
@@ -400,16 +412,20 @@ void run_estimate(EstimateArgs& a) {
     viz::check_drawing_available();  // before the work, not after it
   }
   if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
-  Measured m = measure(a, "estimate", false);
-  const report::ClipRun& run = m.clip;
-  if (run.timing.variable) conclude_variable_rate(a, run);
-  if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
-  if (run.aggregate.insufficient_blur) conclude_insufficient_blur(a, run);
-  if (!run.aggregate.alpha) conclude_no_valid_pixel(a, run);
-  print_estimate(run);
-  report::write_report(report::estimate_report(run), a.json_out, a.csv_out);
-  if (!a.viz_dir.empty())
-    viz::write_estimate_viz(a.viz_dir, a.input, run.records, run.aggregate, a.method, *m.flow_model, *m.blur.source);
+  io::OutputBatch outs;  // --json, --csv, --viz and --trace: all of them or none
+  commit_on_finding(outs, [&] {
+    Measured m = measure(a, "estimate", false);
+    const report::ClipRun& run = m.clip;
+    if (run.timing.variable) conclude_variable_rate(a, run);
+    if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
+    if (run.aggregate.insufficient_blur) conclude_insufficient_blur(a, run);
+    if (!run.aggregate.alpha) conclude_no_valid_pixel(a, run);
+    report::write_report(report::estimate_report(run), a.json_out, a.csv_out);
+    if (!a.viz_dir.empty())
+      viz::write_estimate_viz(a.viz_dir, a.input, run.records, run.aggregate, a.method, *m.flow_model, *m.blur.source);
+    outs.commit();
+    print_estimate(run);
+  });
   finish_common_options(a.common);
 }
 
@@ -435,7 +451,7 @@ TrackInput measured_track(EstimateArgs& a) {
   const report::ClipRun& clip = m.clip;
   // Per-pair alphas over different intervals would differ like an edit.
   if (clip.timing.variable)
-    throw Error(ErrorKind::NoEstimate, "variable frame rate: " + variable_rate_why(clip.timing) +
+    throw Finding(ErrorKind::NoEstimate, "variable frame rate: " + variable_rate_why(clip.timing) +
                                            "; the per-pair alphas are not comparable");
   TrackInput in;
   in.run.frames = json::array();
@@ -498,6 +514,8 @@ TrackInput loaded_track(const std::string& path, double fps_option) {
   return in;
 }
 
+void tamper_and_write(TamperArgs& t, io::OutputBatch& outs);
+
 void run_tamper(TamperArgs& t) {
   EstimateArgs& a = t.m;
   t.params.use_motion = !t.alpha_only;
@@ -520,6 +538,13 @@ void run_tamper(TamperArgs& t) {
     io::check_output_file(t.plot);
     viz::check_drawing_available();  // before the work, not after it
   }
+  io::OutputBatch outs;  // --json and --plot: both or none
+  commit_on_finding(outs, [&] { tamper_and_write(t, outs); });
+  finish_common_options(a.common);
+}
+
+void tamper_and_write(TamperArgs& t, io::OutputBatch& outs) {
+  EstimateArgs& a = t.m;
   // The per-pair track: measured now, or read back from an earlier --json.
   TrackInput in = t.track_json.empty() ? measured_track(a) : loaded_track(t.track_json, a.fps);
   in.run.track_json = t.track_json;
@@ -540,17 +565,17 @@ void run_tamper(TamperArgs& t) {
   const std::vector<est::TrackPoint>& track = in.track;
   const est::TamperReport rep = est::analyse_track(track, t.params, expected);
   const char* verdict = report::tamper_verdict(rep);
-  std::cout << "verdict                    "
+  io::console() << "verdict                    "
             << (!rep.decided ? "cannot decide" : rep.suspicious ? "SUSPICIOUS: exposure fraction not consistent" : "clean")
             << "\n";
-  std::cout << "why                        " << rep.why << "\n";
+  io::console() << "why                        " << rep.why << "\n";
   if (rep.reference_alpha)
-    std::cout << "reference alpha            " << fmt("%.4f", *rep.reference_alpha) << " ("
+    io::console() << "reference alpha            " << fmt("%.4f", *rep.reference_alpha) << " ("
               << (expected ? expected_source : rep.reference_source) << ")\n";
   for (const auto& s : rep.segments) {
-    std::cout << "  frames " << s.first << "-" << s.last << ": " << est::segment_kind_name(s.kind);
-    if (s.kind == est::SegmentKind::Deletion) std::cout << " (k = " << s.factor << ")";
-    std::cout << (s.alpha ? ", alpha " + fmt("%.4f", *s.alpha) + " (" + fmt("%.4f", s.interval.lo) + " - " +
+    io::console() << "  frames " << s.first << "-" << s.last << ": " << est::segment_kind_name(s.kind);
+    if (s.kind == est::SegmentKind::Deletion) io::console() << " (k = " << s.factor << ")";
+    io::console() << (s.alpha ? ", alpha " + fmt("%.4f", *s.alpha) + " (" + fmt("%.4f", s.interval.lo) + " - " +
                                 fmt("%.4f", s.interval.hi) + ")"
                           : std::string())
               << ", " << s.estimates << " of " << s.points << " pairs estimated: " << s.why << "\n";
@@ -592,9 +617,9 @@ void run_tamper(TamperArgs& t) {
                      : alpha_chart,
                  t.plot);
   }
-  finish_common_options(a.common);
-  if (!rep.decided) throw Error(ErrorKind::NoEstimate, rep.why);
-  if (rep.suspicious) throw Error(ErrorKind::Suspicious, "suspicious: " + rep.why);
+  outs.commit();
+  if (!rep.decided) throw Finding(ErrorKind::NoEstimate, rep.why);
+  if (rep.suspicious) throw Finding(ErrorKind::Suspicious, "suspicious: " + rep.why);
 }
 
 // The measuring options estimate and tamper share (all but the input and the outputs).

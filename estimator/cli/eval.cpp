@@ -264,17 +264,19 @@ void run_eval(EvalArgs& a) {
 
   const auto [grid, grid_results] = select_cells(cells, results, [&](size_t i) { return i < n_grid; });
   const est::Table t = est::make_table(grid, grid_results);
-  std::cout << est::table_text(t, "MAE of alpha per exposure subset (" + std::to_string(clips.size()) +
+  io::console() << est::table_text(t, "MAE of alpha per exposure subset (" + std::to_string(clips.size()) +
                                       " clips; avg = mean over subsets)");
   std::optional<est::Table> vt;
   if (a.variants) {
     const auto [vcells, vres] =
         select_cells(cells, results, [&](size_t i) { return i >= n_grid || is_paper_default(cells[i]); });
     vt = est::make_table(vcells, vres);
-    std::cout << "\n" << est::table_text(*vt, "Variants (D=30, phi=5) beside the paper's method");
+    io::console() << "\n" << est::table_text(*vt, "Variants (D=30, phi=5) beside the paper's method");
   }
+  io::OutputBatch outs;  // --json and --csv: both or none
   report::write_report(report::eval_report(per_clip, fw, bw, a.flow.iters, a.flow.corr, t, vt ? &*vt : nullptr),
                        a.json_out, a.csv_out);
+  outs.commit();
   finish_common_options(a.common);
 }
 

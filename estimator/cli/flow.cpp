@@ -13,6 +13,7 @@
 #include "core/error.h"
 #include "estimator/cli/cli.h"
 #include "estimator/viz/flow_viz.h"
+#include "estimator/input/interrupt.h"
 #include "estimator/input/io.h"
 #include "estimator/input/weights_locator.h"
 #include "models/interfaces.h"
@@ -91,15 +92,12 @@ void run_flow(FlowArgs& a) {
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   model->set_trace(nullptr);
 
+  io::stop_if_interrupted();
+  io::OutputBatch outs;  // all outputs or none
   io::write_flo(a.out, flow);
-  try {
-    if (!a.png.empty()) io::save_rgb(viz::flow_to_rgb(flow), a.png);
-    if (trace) trace->commit();
-  } catch (...) {
-    std::remove(a.out.c_str());  // all outputs or none
-    if (!a.png.empty() && trace) std::remove(a.png.c_str());
-    throw;
-  }
+  if (!a.png.empty()) io::save_rgb(viz::flow_to_rgb(flow), a.png);
+  if (trace) trace->commit();
+  outs.commit();
   double mean = 0;
   for (int y = 0; y < flow.h(); ++y)
     for (int x = 0; x < flow.w(); ++x) mean += std::hypot(flow.at(0, y, x), flow.at(1, y, x));
@@ -108,7 +106,7 @@ void run_flow(FlowArgs& a) {
   std::snprintf(line, sizeof line, "%s %dx%d, %d iterations, %.2f s, %d threads, mean |f| %.3f px -> %s%s%s",
                 model->name().c_str(), flow.w(), flow.h(), a.flow.iters, secs, omp_get_max_threads(), mean, a.out.c_str(),
                 a.png.empty() ? "" : ", ", a.png.c_str());
-  std::cout << line << "\n";
+  io::console() << line << "\n";
   finish_common_options(a.common);
 }
 

@@ -70,7 +70,7 @@ void run_synth(SynthArgs& a) {
   if (!a.subset.empty()) truth["subset"] = a.subset;
   est::write_clip(frames, truth, a.spec.fps / a.spec.drop, a.out);
   if (!a.quiet)
-    std::cout << "wrote " << frames.size() << " frames to " << a.out << " (alpha " << double(truth["alpha"])
+    io::console() << "wrote " << frames.size() << " frames to " << a.out << " (alpha " << double(truth["alpha"])
               << ", fps " << double(truth["fps"]) << ", " << r.subframes() << " sub-frames per frame)\n";
 }
 

@@ -18,18 +18,24 @@ namespace ss::io {
 
 TraceFile::TraceFile(const std::string& path) : path_(path) {
   check_output_file(path);
-  tmp_ = temp_path_for(path);
+  tmp_ = open_temp_for(path);
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // failures are reported as one-line errors below
   file_ = H5Fcreate(tmp_.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
-  if (file_ < 0) throw Error(ErrorKind::OutputFailed, "cannot create the trace " + path);
-  attr("format", "shutterscope-trace");
-  attr("trace_version", int64_t(1));
+  try {
+    if (file_ < 0) throw Error(ErrorKind::OutputFailed, "cannot create the trace " + path);
+    attr("format", "shutterscope-trace");
+    attr("trace_version", int64_t(1));
+  } catch (...) {  // no destructor runs for a constructor that throws
+    if (file_ >= 0) H5Fclose(file_);
+    discard_temp(tmp_);
+    throw;
+  }
 }
 
 TraceFile::~TraceFile() {
   if (file_ >= 0) {
     H5Fclose(file_);
-    std::remove(tmp_.c_str());
+    discard_temp(tmp_);
   }
 }
 
@@ -39,7 +45,7 @@ void TraceFile::fail(const std::string& what) {
 
 void TraceFile::record(const std::string& name, const nn::Tensor& t, const nn::TraceMeta& meta) {
   const std::vector<hsize_t> dims{hsize_t(t.c()), hsize_t(t.h()), hsize_t(t.w())};
-  if (!nn::h5::write_dataset(file_, name, dims, t.data())) fail("dataset " + name + " (a name traced twice?)");
+  if (!nn::h5::write_dataset(file_, name, dims, t.data())) fail("dataset " + name + " (a full disk, or a name traced twice)");
   nn::h5::Id d{H5Dopen2(file_, name.c_str(), H5P_DEFAULT), H5Dclose};
   if (d.id < 0 || !nn::h5::write_attr(d.id, "index", index_) || !nn::h5::write_attr(d.id, "kernel", meta.kernel) ||
       !nn::h5::write_attr(d.id, "activation", std::string(meta.activation)))
@@ -74,13 +80,10 @@ void TraceFile::commit() {
   const herr_t rc = H5Fclose(file_);
   file_ = -1;
   if (rc < 0) {
-    std::remove(tmp_.c_str());
+    discard_temp(tmp_);
     throw Error(ErrorKind::OutputFailed, "cannot write the trace " + path_);
   }
-  if (std::rename(tmp_.c_str(), path_.c_str()) != 0) {
-    std::remove(tmp_.c_str());
-    throw Error(ErrorKind::OutputFailed, "cannot write the trace " + path_);
-  }
+  deliver(path_, tmp_);
 }
 
 }  // namespace ss::io

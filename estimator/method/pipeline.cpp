@@ -10,6 +10,7 @@
 #include <cstdio>
 
 #include "core/error.h"
+#include "estimator/input/interrupt.h"
 #include "estimator/input/weights_locator.h"
 #include "nn/profiler.h"
 #include "nn/weights.h"
@@ -104,6 +105,7 @@ void run_pairs(FrameSource& src, const PairSelection& sel, models::OpticalFlowMo
   ss::RgbImage a, b;
   int64_t j = 0;
   for (int64_t n = 0; reader.next(j, a, b); ++n) {
+    io::stop_if_interrupted();  // between pairs: nothing is half-measured
     if (before_pair && !before_pair(n, j, pair_interval_ms(src, j), a, b)) break;
     PairFields p;
     p.frame = j;

@@ -10,6 +10,7 @@
 #include <random>
 
 #include "core/error.h"
+#include "estimator/input/interrupt.h"
 #include "estimator/input/io.h"
 #include "estimator/input/media.h"
 
@@ -563,8 +564,10 @@ void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& t
   if (ext == ".avi" || ext == ".mkv" || ext == ".mp4") {
     // OpenCV's videoio, loaded now (estimator/input/media.h).
     const auto& video = media::video_module();
+    io::OutputBatch outs;  // the clip and its truth: both or none
     io::write_atomically(out, [&](const std::string& tmp) { video.write(tmp, ext, frames, fps, out); });
     io::write_json((fs::path(out).parent_path() / fs::path(out).stem()).string() + ".json", truth);
+    outs.commit();
     return;
   }
   const fs::path target(out);
@@ -582,6 +585,7 @@ void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& t
   try {
     char name[32];
     for (size_t i = 0; i < frames.size(); ++i) {
+      io::stop_if_interrupted();
       std::snprintf(name, sizeof name, "frame_%05zu.png", i);
       if (!io::write_image_file(frames[i], (tmp / name).string())) throw Error(ErrorKind::OutputFailed, "cannot write frame " + std::string(name) + " into " + out);
     }

@@ -72,7 +72,7 @@ Canvas hconcat_padded(const std::vector<Canvas>& parts) {
 void write_estimate_viz(const std::string& viz_dir, const std::string& input, const std::vector<est::FrameRecord>& recs,
                         const est::Aggregate& agg, const est::MethodParams& method,
                         models::OpticalFlowModel& flow_model, est::BlurSource& blur_source) {
-  fs::create_directories(viz_dir);
+  io::make_output_folder(viz_dir);
   const fs::path dir(viz_dir);
   std::vector<double> vals;
   std::vector<int64_t> frames;
