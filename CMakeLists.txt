@@ -338,6 +338,13 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   target_compile_definitions(ss_tests PRIVATE SS_BUILD_DIR="${CMAKE_BINARY_DIR}"
                                               SS_CLI_PATH="$<TARGET_FILE:shutterscope>")
   add_dependencies(ss_tests shutterscope)
+  # A disk that fills at the N-th write, preloaded into the executable by the
+  # output fault tests (tests/fault/fault_shim.c).
+  add_library(ss_fault_shim SHARED tests/fault/fault_shim.c)
+  target_link_libraries(ss_fault_shim PRIVATE ${CMAKE_DL_LIBS})
+  add_dependencies(ss_tests ss_fault_shim)
+  set_property(SOURCE tests/test_output_faults.cpp APPEND PROPERTY COMPILE_DEFINITIONS
+               SS_FAULT_SHIM_PATH="$<TARGET_FILE:ss_fault_shim>")
   # tests/video_support.h: the files that read or write videos (only they
   # see the flag, so switching it recompiles only them).
   set_source_files_properties(tests/test_video.cpp tests/test_cli_estimate.cpp tests/test_cli_estimate_eval.cpp

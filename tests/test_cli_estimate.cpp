@@ -159,9 +159,10 @@ TEST(CliEstimate, StaticSceneGivesNoEstimate) {
   const CliRun r = run_cli("estimate " + d.string() + " --weights " + raft + " --blur-weights " + test::fixture_dir() +
                         "/blurnet_random_weights.h5 --quiet --json " + (o / "r.json").string());
   EXPECT_EQ(r.rc, exit_code(ErrorKind::NoEstimate)) << r.err;
-  EXPECT_EQ(lines(r.err), 1) << r.err;
-  EXPECT_NE(r.err.find("no estimate"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("flow<=1px"), std::string::npos) << r.err;
+  // A verdict is a finding, on stdout, not an error.
+  EXPECT_EQ(lines(r.err), 0) << r.err;
+  EXPECT_NE(r.out.find("shutterscope: finding: no estimate"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("flow<=1px"), std::string::npos) << r.out;
   // The verdict, not an estimate, is the report: no alpha in it.
   ASSERT_TRUE(fs::exists(o / "r.json"));
   const nlohmann::json j = nlohmann::json::parse(std::ifstream(o / "r.json"));
@@ -251,7 +252,7 @@ TEST(CliEstimate, OpenCvSampleVideosRunToCompletion) {
                           (o / "viz").string());
     ++ran;
     if (r.rc == exit_code(ErrorKind::NoEstimate)) {
-      EXPECT_NE(r.err.find("no estimate"), std::string::npos) << r.err;
+      EXPECT_NE(r.out.find("shutterscope: finding: no estimate"), std::string::npos) << r.out;
       continue;
     }
     ASSERT_EQ(r.rc, 0) << name << ": " << r.err;

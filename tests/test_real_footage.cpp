@@ -66,7 +66,7 @@ class RealFootage : public ::testing::Test {
   struct Result {
     int rc = -1;
     nlohmann::json json;
-    std::string err;
+    std::string err;  // what the command printed, stdout and stderr
   };
   // fps: "--fps 15" (the synth clip's rate), or "" for the container's.
   Result estimate(const std::string& input, const std::string& fps = "--fps 15") {
@@ -74,7 +74,7 @@ class RealFootage : public ::testing::Test {
     fs::remove(js);
     Result r;
     r.rc = ss::test::run_command(ss::test::cli_path() + " estimate " + input + " " + fps + " --weights " + raft_ +
-                                 " --quiet --json " + js + " >/dev/null 2>" + err);
+                                 " --quiet --json " + js + " >" + err + " 2>&1");  // a finding is on stdout
     std::ifstream e(err);
     std::stringstream s;
     s << e.rdbuf();
