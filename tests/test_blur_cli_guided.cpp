@@ -146,8 +146,8 @@ TEST_F(BlurCliGuided, BadInputsGetTheirExitCodeAndNoOutput) {
   write_flo(nan, 200, 160, 5.f, 0.f, true);
   for (const Case& c : {Case{"--along " + wrong, ErrorKind::BadInput, "the image is 200x160"},
                         Case{"--along " + nan, ErrorKind::BadInput, "NaN"},
-                        Case{"--direction abc", ErrorKind::Usage, "--direction must be a number"},
-                        Case{"--direction 1e999", ErrorKind::Usage, "--direction must be a number"},
+                        Case{"--direction abc", ErrorKind::Usage, "--direction: 'abc' is not a number"},
+                        Case{"--direction 1e999", ErrorKind::Usage, "--direction: 1e999 is not finite"},
                         Case{"--direction 0 --along " + wrong, ErrorKind::Usage, "not both"},
                         Case{"--along " + (dir_ / "missing.flo").string(), ErrorKind::InputMissing, "missing.flo"}}) {
     SCOPED_TRACE(c.args);

@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "estimator/cli/cli.h"
+#include "estimator/cli/option_rules.h"
 #include "estimator/input/sha256.h"
 #include "kernels/isa.h"
 #include "kernels/kernel_path.h"
@@ -24,7 +25,7 @@ std::vector<std::pair<int, Registrar>>& registry() {
 }
 
 void add_common_options(CLI::App* cmd, CommonOptions& o) {
-  cmd->add_option("--threads", o.threads, "Worker threads (default: all cores)")->check(CLI::NonNegativeNumber);
+  add_number(cmd, "--threads", o.threads, "Worker threads (default: all cores)");
   cmd->add_flag("--profile", o.profile, "Print a per-stage time/GFLOP table on stderr");
   cmd->add_flag("--reference", o.reference, "Run every kernel on its scalar reference path (slow; for audits)");
 }
@@ -36,13 +37,12 @@ void apply_common_options(const CommonOptions& o) {
 }
 
 void add_flow_options(CLI::App* cmd, FlowCliOptions& o) {
-  cmd->add_option("--iters", o.iters, "RAFT update iterations")->check(CLI::Range(1, 1000))->capture_default_str();
+  add_number(cmd, "--iters", o.iters, "RAFT update iterations")->capture_default_str();
   cmd->add_option("--corr", o.corr, "Correlation: all-pairs volume, alternate (on the fly, low memory) or auto")
       ->check(CLI::IsMember({"all-pairs", "alternate", "auto"}))
       ->capture_default_str();
-  cmd->add_option("--corr-budget", o.corr_budget_mib,
+  add_number(cmd, "--corr-budget", o.corr_budget_mib,
                   "auto: MiB the all-pairs pyramid may take before alternate is used")
-      ->check(CLI::PositiveNumber)
       ->capture_default_str();
 }
 
@@ -51,10 +51,9 @@ void add_trace_options(CLI::App* cmd, TraceCliOptions& o, bool with_pairs) {
                   "Write an audit trace: every named intermediate tensor, the inputs, the weights' sha256 and the "
                   "settings, as HDF5 (weights-tools/compare_trace.py compares it with PyTorch)");
   if (with_pairs)
-    cmd->add_option("--trace-pairs", o.pairs,
+    add_number(cmd, "--trace-pairs", o.pairs,
                     "With --trace: trace the first N frame pairs (each pair's RAFT-small trace is about 2 KB per "
                     "pixel: 0.9 GB at 1024x436)")
-        ->check(CLI::PositiveNumber)
         ->capture_default_str();
 }
 

@@ -31,6 +31,7 @@
 #include "estimator/viz/blur_viz.h"
 #include "estimator/viz/canvas.h"
 #include "estimator/cli/cli.h"
+#include "estimator/cli/option_rules.h"
 #include "estimator/method/flow_guided.h"
 #include "estimator/input/blur_h5.h"
 #include "estimator/input/io.h"
@@ -244,17 +245,16 @@ SubcommandRegistrar reg(20, [](CLI::App& app) {
   c->add_option("-o,--output", a->out, "Output HDF5: blur (H,W,2) px and confidence (H,W)")->required();
   c->add_option("--png", a->png, "Also write a colour map: hue = direction modulo 180 deg, brightness = length");
   c->add_flag("--arrows", a->arrows, "Overlay the blur segments on the PNG");
-  c->add_option("--direction", a->direction,
+  add_number(c, "--direction", a->direction,
                 "Measure the blur's length along this direction, degrees in image axes (x right, y down; 0 = +x, 90 = +y)");
   c->add_option("--along", a->along, "Measure the blur's length along the direction of this flow (.flo, same size as IMG)");
-  c->add_option("--stride", a->stride, "With --direction/--along: px between length samples")->capture_default_str();
+  add_number(c, "--stride", a->stride, "With --direction/--along: px between length samples")->capture_default_str();
   c->add_option("--weights", a->weights,
                 "Weight file (.h5); default blurnet.h5, or blurlength.h5 with --direction/--along, from the weight search path");
   c->add_option("--decode", a->decode, "argmax: class centres; subpixel: probability-weighted mean around the argmax")
       ->check(CLI::IsMember({"argmax", "subpixel"}))
       ->capture_default_str();
-  c->add_option("--tile", a->tile, "Tile side in px (>= 144; 0 = whole frame) to bound memory; output is identical")
-      ->check(CLI::NonNegativeNumber);
+  add_number(c, "--tile", a->tile, "Tile side in px (>= 144; 0 = whole frame) to bound memory; output is identical");
   add_trace_options(c, a->trace, /*with_pairs=*/false);
   add_common_options(c, a->common);
   c->callback([a] { run_blur(*a); });

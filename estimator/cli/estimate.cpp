@@ -28,6 +28,7 @@
 #include "estimator/viz/charts.h"
 #include "estimator/viz/estimate_viz.h"
 #include "estimator/cli/cli.h"
+#include "estimator/cli/option_rules.h"
 #include "estimator/report/format.h"
 #include "estimator/report/report.h"
 #include "estimator/input/io.h"
@@ -599,11 +600,11 @@ void run_tamper(TamperArgs& t) {
 
 // The measuring options estimate and tamper share (all but the input and the outputs).
 void add_measure_options(CLI::App* c, EstimateArgs* a) {
-  c->add_option("--fps", a->fps, "Frame rate (overrides the container's; needed for image folders)");
-  c->add_option("--patch", a->method.patch, "Patch side D, px")->capture_default_str();
-  c->add_option("--max-angle", a->method.max_angle_deg, "Largest angle between flow and blur, degrees (phi)")
+  add_number(c, "--fps", a->fps, "Frame rate (overrides the container's; needed for image folders)");
+  add_number(c, "--patch", a->method.patch, "Patch side D, px")->capture_default_str();
+  add_number(c, "--max-angle", a->method.max_angle_deg, "Largest angle between flow and blur, degrees (phi)")
       ->capture_default_str();
-  c->add_option("--patches", a->method.patches, "Pool the best N non-overlapping patches (1: the paper)")
+  add_number(c, "--patches", a->method.patches, "Pool the best N non-overlapping patches (1: the paper)")
       ->capture_default_str();
   c->add_option("--ratio", a->ratio, "Patch ratio: mean (the paper: |mean K|/|mean f|) or median (of |K|/|f|)")
       ->check(CLI::IsMember({"mean", "median"}))
@@ -620,7 +621,7 @@ void add_measure_options(CLI::App* c, EstimateArgs* a) {
   c->add_flag("--blur-oracle", a->blur_oracle,
               "Synth clips only: exact blur vectors from the ground truth instead of the blur model (isolates RAFT + "
               "method)");
-  c->add_option("--min-blur", a->method.min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
+  add_number(c, "--min-blur", a->method.min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
       ->capture_default_str();
   c->add_option("--aggregate", a->aggregate,
                 "Per frame: patch (the paper's best DxD patch), frame (median |K|/|f| over every valid pixel) or "
@@ -628,24 +629,23 @@ void add_measure_options(CLI::App* c, EstimateArgs* a) {
       ->check(CLI::IsMember({"auto", "patch", "frame"}))
       ->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
-  c->add_option("--min-anisotropy", a->method.min_anisotropy_px,
+  add_number(c, "--min-anisotropy", a->method.min_anisotropy_px,
                 std::string(est::kMinAnisotropyOptionHelp) + "; default " +
                     fmt("%.1f", est::kFlowGuidedFrameMinAnisotropyPx) + " with --aggregate frame, " +
                     fmt("%.1f", est::kFlowGuidedMinAnisotropyPx) + " with patch")
       ->each([a](const std::string&) { a->min_anisotropy_given = true; });
-  c->add_option("--min-resolved-blur", a->method.min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)
+  add_number(c, "--min-resolved-blur", a->method.min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)
       ->capture_default_str();
-  c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
-  c->add_option("--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
-  c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
+  add_number(c, "--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
+  add_number(c, "--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
+  add_number(c, "--sample-stride", a->guided.stride, "Flow-guided: px between length samples (at least)")
       ->capture_default_str();
-  c->add_option("--max-samples", a->guided.max_samples,
+  add_number(c, "--max-samples", a->guided.max_samples,
                 "Flow-guided: at most this many samples per frame (the stride grows to fit; 0: no limit)")
       ->capture_default_str();
-  c->add_option("--start", a->sel.start, "First frame")->check(CLI::NonNegativeNumber);
-  c->add_option("--stride", a->sel.stride, "Estimate every S-th pair (each pair is still two consecutive frames)")
-      ->check(CLI::PositiveNumber);
-  c->add_option("--max-frames", a->sel.max_pairs, "Estimate at most N frame pairs (0: all)")->check(CLI::NonNegativeNumber);
+  add_number(c, "--start", a->sel.start, "First frame");
+  add_number(c, "--stride", a->sel.stride, "Estimate every S-th pair (each pair is still two consecutive frames)");
+  add_number(c, "--max-frames", a->sel.max_pairs, "Estimate at most N frame pairs (0: all)");
   c->add_flag("--quiet", a->common.quiet, "No progress on stderr");
   add_common_options(c, a->common);
 }
@@ -683,14 +683,14 @@ SubcommandRegistrar reg_tamper(35, [](CLI::App& app) {
                 "without measuring (other --threshold, --min-points or reference)");
   c->add_option("--json", t->m.json_out, "Write the verdict, the segments and the per-frame track as JSON");
   c->add_option("--plot", t->plot, "Write a PNG of alpha over time with the flagged segments shaded");
-  c->add_option("--expected-alpha", t->expected_alpha,
+  add_number(c, "--expected-alpha", t->expected_alpha,
                 "The reference alpha (e.g. from the camera's settings); default: the clip's majority segment");
-  c->add_option("--exposure", t->exposure_s,
+  add_number(c, "--exposure", t->exposure_s,
                 "The reference as an exposure time in seconds (alpha = exposure x fps, fps from the container or --fps)");
-  c->add_option("--threshold", t->params.threshold,
+  add_number(c, "--threshold", t->params.threshold,
                 "A change point needs the two sides' median log alpha to differ by this many standard errors")
       ->capture_default_str();
-  c->add_option("--min-points", t->params.min_points, "Estimated pairs a segment needs on each side of a change")
+  add_number(c, "--min-points", t->params.min_points, "Estimated pairs a segment needs on each side of a change")
       ->capture_default_str();
   c->add_flag("--alpha-only", t->alpha_only,
               "Segment and compare by alpha alone, without the motion per frame as a second witness (the earlier "

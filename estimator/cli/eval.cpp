@@ -14,6 +14,7 @@
 
 #include "core/error.h"
 #include "estimator/cli/cli.h"
+#include "estimator/cli/option_rules.h"
 #include "estimator/eval/evaluation.h"
 #include "estimator/input/io.h"
 #include "estimator/synth/oracle.h"
@@ -286,10 +287,9 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--csv", a->csv_out, "Write the table as CSV");
   c->add_option("--json", a->json_out, "Write every clip's estimates as JSON");
   c->add_option("--cache", a->cache_dir, "Keep per-clip results here; a rerun skips clips already done");
-  c->add_option("--patch-grid", a->patches, "Patch sides D of the grid")->delimiter(',')->capture_default_str();
-  c->add_option("--angle-grid", a->angles, "Angles phi (deg) of the grid")->delimiter(',')->capture_default_str();
-  c->add_option("--clips-per-subset", a->per_subset, "Only the first N clips of each subset (0: all)")
-      ->check(CLI::NonNegativeNumber);
+  add_number(c, "--patch-grid", a->patches, "Patch sides D of the grid")->delimiter(',')->capture_default_str();
+  add_number(c, "--angle-grid", a->angles, "Angles phi (deg) of the grid")->delimiter(',')->capture_default_str();
+  add_number(c, "--clips-per-subset", a->per_subset, "Only the first N clips of each subset (0: all)");
   c->add_flag("--variants", a->variants, "Also measure the improvements (more patches, median ratio) at D=30, phi=5");
   c->add_flag("--blur-oracle", a->blur_oracle,
               "Synth clips only: exact blur vectors from the ground truth instead of the blur net (isolates RAFT + method)");
@@ -299,17 +299,17 @@ SubcommandRegistrar reg(50, [](CLI::App& app) {
   c->add_option("--blur", a->blur_source, "Blur source: flow-guided (default) or paper, as estimate --blur")
       ->check(CLI::IsMember({"flow-guided", "paper"}));
   c->add_option("--blur-weights", a->blur_weights, "Blur weight file (.h5); default blurlength.h5 or blurnet.h5");
-  c->add_option("--min-blur", a->min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
+  add_number(c, "--min-blur", a->min_blur_px, "Pixels need blur longer than this, px (the paper: 1)")
       ->capture_default_str();
-  c->add_option("--sample-stride", a->guided.stride, "Flow-guided: px between length samples")->capture_default_str();
+  add_number(c, "--sample-stride", a->guided.stride, "Flow-guided: px between length samples")->capture_default_str();
   c->add_option("--border", a->border, est::kBorderOptionHelp)->capture_default_str();
-  c->add_option("--min-anisotropy", a->min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
-  c->add_option("--min-resolved-blur", a->min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)->capture_default_str();
-  c->add_option("--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
-  c->add_option("--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
-  c->add_option("--start", a->sel.start, "First frame of each clip")->check(CLI::NonNegativeNumber);
-  c->add_option("--stride", a->sel.stride, "Every S-th pair of each clip")->check(CLI::PositiveNumber);
-  c->add_option("--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)")->check(CLI::NonNegativeNumber);
+  add_number(c, "--min-anisotropy", a->min_anisotropy_px, est::kMinAnisotropyOptionHelp)->capture_default_str();
+  add_number(c, "--min-resolved-blur", a->min_resolved_blur_px, est::kMinResolvedBlurOptionHelp)->capture_default_str();
+  add_number(c, "--across-probes", a->guided.across_probes, est::kAcrossProbesOptionHelp)->capture_default_str();
+  add_number(c, "--motion-points", a->guided.motion_points, est::kMotionPointsOptionHelp)->capture_default_str();
+  add_number(c, "--start", a->sel.start, "First frame of each clip");
+  add_number(c, "--stride", a->sel.stride, "Every S-th pair of each clip");
+  add_number(c, "--max-frames", a->sel.max_pairs, "At most N pairs per clip (0: all)");
   c->add_flag("--quiet", a->common.quiet, "No progress on stderr");
   add_common_options(c, a->common);
   c->callback([a]() { run_eval(*a); });

@@ -64,7 +64,7 @@ std::string range_text(const Range& r) {
   if (lo && hi) return t + bound_text(">=", ">", r.lo_inclusive, r.lo) + " and " + bound_text("<=", "<", r.hi_inclusive, r.hi);
   if (lo) return t + bound_text(">=", ">", r.lo_inclusive, r.lo) + (r.integer ? "" : " and finite");
   if (hi) return t + bound_text("<=", "<", r.hi_inclusive, r.hi) + (r.integer ? "" : " and finite");
-  return r.integer ? "a whole number" : "any finite number";
+  return r.integer ? "a whole number" : "a finite number";
 }
 
 std::string check_number(const Range& r, const std::string& value, double type_max) {

@@ -122,7 +122,7 @@ inline constexpr OptionRule kOptionRules[] = {
 // one. An option without a row is a programming error: std::logic_error.
 const OptionRule& option_rule(const std::string& name, const std::string& command);
 
-// "> 0 and <= 10000", "a whole number from 1 to 1000", "any finite number".
+// "> 0 and <= 10000", "a whole number from 1 to 1000", "a finite number".
 std::string range_text(const Range& r);
 
 // "" when `value` is a number in r (and <= type_max); else why not, e.g.

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "estimator/cli/cli.h"
+#include "estimator/cli/option_rules.h"
 #include "estimator/input/io.h"
 #include "estimator/synth/synth.h"
 #include "estimator/input/video.h"
@@ -81,45 +82,45 @@ SubcommandRegistrar reg(40, [](CLI::App& app) {
       ->required();
   auto& s = args->spec;
   c->add_option("--source", args->source, "Sharp photo, or a folder of photos (the seed picks one); default: procedural texture");
-  c->add_option("--width", s.width, "Frame width")->capture_default_str();
-  c->add_option("--height", s.height, "Frame height")->capture_default_str();
-  c->add_option("--frames", s.frames, "Frames to render (before --duplicate/--insert-blended)")->capture_default_str();
-  c->add_option("--fps", s.fps, "Frame rate")->capture_default_str();
-  c->add_option("--alpha", s.alpha, "Exposure fraction (shutter angle / 360)")->capture_default_str();
-  c->add_option("--seed", s.seed, "Random seed (objects, noise, photo choice)")->capture_default_str();
-  c->add_option("--pan-x", s.pan_x, "Camera pan: content velocity x, px/frame")->capture_default_str();
-  c->add_option("--pan-y", s.pan_y, "Camera pan: content velocity y, px/frame")->capture_default_str();
-  c->add_option("--accel", s.accel, "Relative pan velocity change per frame (slowly varying motion)")->capture_default_str();
-  c->add_option("--zoom", s.zoom, "Zoom, log scale per frame")->capture_default_str();
-  c->add_option("--rotation", s.rotation_deg, "Rotation, degrees per frame")->capture_default_str();
-  c->add_option("--objects", args->objects, "Independently moving textured discs")->capture_default_str();
-  c->add_option("--object-speed", args->object_speed, "Their speed, px/frame")->capture_default_str();
+  add_number(c, "--width", s.width, "Frame width")->capture_default_str();
+  add_number(c, "--height", s.height, "Frame height")->capture_default_str();
+  add_number(c, "--frames", s.frames, "Frames to render (before --duplicate/--insert-blended)")->capture_default_str();
+  add_number(c, "--fps", s.fps, "Frame rate")->capture_default_str();
+  add_number(c, "--alpha", s.alpha, "Exposure fraction (shutter angle / 360)")->capture_default_str();
+  add_number(c, "--seed", s.seed, "Random seed (objects, noise, photo choice)")->capture_default_str();
+  add_number(c, "--pan-x", s.pan_x, "Camera pan: content velocity x, px/frame")->capture_default_str();
+  add_number(c, "--pan-y", s.pan_y, "Camera pan: content velocity y, px/frame")->capture_default_str();
+  add_number(c, "--accel", s.accel, "Relative pan velocity change per frame (slowly varying motion)")->capture_default_str();
+  add_number(c, "--zoom", s.zoom, "Zoom, log scale per frame")->capture_default_str();
+  add_number(c, "--rotation", s.rotation_deg, "Rotation, degrees per frame")->capture_default_str();
+  add_number(c, "--objects", args->objects, "Independently moving textured discs")->capture_default_str();
+  add_number(c, "--object-speed", args->object_speed, "Their speed, px/frame")->capture_default_str();
   c->add_flag("--no-noise", args->no_noise, "No sensor noise");
-  c->add_option("--full-well", s.full_well, "Electrons at full white (shot noise)")->capture_default_str();
-  c->add_option("--read-noise", s.read_noise, "Read noise, electrons")->capture_default_str();
+  add_number(c, "--full-well", s.full_well, "Electrons at full white (shot noise)")->capture_default_str();
+  add_number(c, "--read-noise", s.read_noise, "Read noise, electrons")->capture_default_str();
   c->add_flag("--stabilise", s.stabilise,
               "Translate every frame after its exposure by the camera pan (electronic stabilisation): the blur stays, "
               "the motion between frames goes");
-  c->add_option("--drop", s.drop, "Keep every K-th rendered frame (alpha' = alpha/K)")->capture_default_str();
-  c->add_option("--duplicate", s.duplicate, "Repeat every K-th frame (0: off)")->capture_default_str();
-  c->add_option("--delete-factor", s.delete_factor,
+  add_number(c, "--drop", s.drop, "Keep every K-th rendered frame (alpha' = alpha/K)")->capture_default_str();
+  add_number(c, "--duplicate", s.duplicate, "Repeat every K-th frame (0: off)")->capture_default_str();
+  add_number(c, "--delete-factor", s.delete_factor,
                 "Delete K-1 of every K frames between output frames --delete-from and --delete-to (1: off)")
       ->capture_default_str();
-  c->add_option("--delete-from", s.delete_from, "First output frame of the deleted segment")->capture_default_str();
-  c->add_option("--delete-to", s.delete_to, "Output frame where the deleted segment ends (exclusive)")
+  add_number(c, "--delete-from", s.delete_from, "First output frame of the deleted segment")->capture_default_str();
+  add_number(c, "--delete-to", s.delete_to, "Output frame where the deleted segment ends (exclusive)")
       ->capture_default_str();
-  c->add_option("--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")
+  add_number(c, "--insert-blended", s.insert_blended, "Insert a 50/50 blend after every K-th frame (0: off)")
       ->capture_default_str();
-  c->add_option("--duplicate-from", s.duplicate_from, "--duplicate only from this rendered frame on")
+  add_number(c, "--duplicate-from", s.duplicate_from, "--duplicate only from this rendered frame on")
       ->capture_default_str();
-  c->add_option("--duplicate-to", s.duplicate_to, "--duplicate only before this rendered frame (0: to the end)")
+  add_number(c, "--duplicate-to", s.duplicate_to, "--duplicate only before this rendered frame (0: to the end)")
       ->capture_default_str();
-  c->add_option("--interpolate", s.interp_factor,
+  add_number(c, "--interpolate", s.interp_factor,
                 "Interpolate M-fold between rendered frames --interpolate-from and --interpolate-to (1: off)")
       ->capture_default_str();
-  c->add_option("--interpolate-from", s.interp_from, "First rendered frame of the interpolated segment")
+  add_number(c, "--interpolate-from", s.interp_from, "First rendered frame of the interpolated segment")
       ->capture_default_str();
-  c->add_option("--interpolate-to", s.interp_to, "Rendered frame where the interpolated segment ends (exclusive)")
+  add_number(c, "--interpolate-to", s.interp_to, "Rendered frame where the interpolated segment ends (exclusive)")
       ->capture_default_str();
   c->add_option("--interpolate-method", args->interp_method,
                 "blend (weighted average of the two frames) or warp (both frames moved along the RAFT flow)")
