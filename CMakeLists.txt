@@ -327,6 +327,10 @@ if(SHUTTERSCOPE_BUILD_TESTS)
     endforeach()
   endif()
   add_executable(ss_tests ${SS_TEST_SRC})
+  # tests/test_option_rules.cpp feeds the executable's own parser (build_app)
+  # without running it, as the CLI fuzzer does.
+  target_sources(ss_tests PRIVATE $<TARGET_OBJECTS:ss_cli>)
+  target_link_libraries(ss_tests PRIVATE CLI11::CLI11)
   target_include_directories(ss_tests PRIVATE ${CMAKE_SOURCE_DIR} ${OpenCV_INCLUDE_DIRS})  # tests/ and bench/ see every layer
   # The tests make their own test videos and images with OpenCV (an
   # independent writer), so they link imgcodecs (and videoio) directly.
