@@ -341,7 +341,7 @@ if(SHUTTERSCOPE_BUILD_TESTS)
   # tests/video_support.h: the files that read or write videos (only they
   # see the flag, so switching it recompiles only them).
   set_source_files_properties(tests/test_video.cpp tests/test_cli_estimate.cpp tests/test_cli_estimate_eval.cpp
-                              tests/test_real_footage.cpp tests/test_media.cpp
+                              tests/test_real_footage.cpp tests/test_media.cpp tests/test_gpmf.cpp
                               PROPERTIES COMPILE_DEFINITIONS SS_TESTS_HAVE_VIDEO=${SS_VIDEO_01})
   if(SS_VIDEO)
     add_dependencies(ss_tests shutterscope_video shutterscope-novideo)

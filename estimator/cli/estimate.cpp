@@ -401,7 +401,9 @@ void run_estimate(EstimateArgs& a) {
   }
   if (!a.trace.path.empty()) io::check_output_file(a.trace.path);
   Measured m = measure(a, "estimate", false);
+  m.clip.camera = report::camera_record(a.input, m.clip.fps);  // the file's own record, beside the estimate
   const report::ClipRun& run = m.clip;
+  std::cout << report::camera_record_text(run.camera);
   if (run.timing.variable) conclude_variable_rate(a, run);
   if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
   if (run.aggregate.insufficient_blur) conclude_insufficient_blur(a, run);

@@ -113,6 +113,39 @@ CsvTable frames_table(const std::vector<est::FrameRecord>& records) {
   return t;
 }
 
+std::optional<CameraRecord> camera_record(const std::string& input, std::optional<double> fps) {
+  CameraRecord c;
+  try {
+    const auto frames = est::read_recorded_exposure(input);
+    if (!frames) return std::nullopt;
+    c.summary = est::summarise_exposure(*frames, fps);
+  } catch (const Error& e) {
+    c.unreadable = e.what();
+  }
+  return c;
+}
+
+json camera_record_json(const CameraRecord& c) {
+  if (!c.summary) return {{"source", "GPMF SHUT"}, {"error", c.unreadable}};
+  const est::ExposureSummary& s = *c.summary;
+  return {{"exposure_s", s.median_s}, {"exposure_min_s", s.min_s}, {"exposure_max_s", s.max_s},
+          {"frames", s.frames},       {"alpha", or_null(s.alpha)}, {"source", s.source}};
+}
+
+std::string camera_record_text(const std::optional<CameraRecord>& c) {
+  if (!c) return "";
+  const std::string label = "camera recorded exposure   ";
+  if (!c->summary) return label + "unreadable: " + c->unreadable + "\n";
+  const est::ExposureSummary& s = *c->summary;
+  const std::string spread = s.max_s > s.min_s ? " median, " + fmt("%.2f", 1000 * s.min_s) + " - " +
+                                                     fmt("%.2f", 1000 * s.max_s) + " ms"
+                                               : "";
+  return label + "1/" + fmt("%.0f", 1 / s.median_s) + " s (" + fmt("%.2f", 1000 * s.median_s) + " ms" + spread +
+         ", " + std::to_string(s.frames) + " frames), " +
+         (s.alpha ? "alpha " + fmt("%.4f", *s.alpha) : std::string("alpha unknown (no frame rate)")) + " (" +
+         s.source + ")\n";
+}
+
 static json input_json(const ClipRun& run) {
   return {{"path", run.input},
           {"description", run.info.description},
@@ -162,6 +195,7 @@ Report estimate_report(const ClipRun& run) {
   j["settings"] = run.settings;
   j["weights"] = run.weights;
   j["frames"] = frames_json(run.records);
+  if (run.camera) j["camera_recorded"] = camera_record_json(*run.camera);
   r.table = frames_table(run.records);
   return r;
 }
@@ -183,6 +217,7 @@ Report verdict_report(const ClipRun& run, const std::string& verdict) {
   j["input"] = input_json(run);
   j["frame_timing"] = timing_json(run.timing);
   j["frames"] = frames_json(run.records);
+  if (run.camera) j["camera_recorded"] = camera_record_json(*run.camera);
   return r;
 }
 

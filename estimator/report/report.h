@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "estimator/eval/evaluation.h"
+#include "estimator/input/gpmf.h"
 #include "estimator/method/method.h"
 #include "estimator/method/pipeline.h"
 #include "estimator/method/tamper.h"
@@ -39,6 +40,21 @@ struct Report {
 // an empty path skips that output.
 void write_report(const Report& r, const std::string& json_path, const std::string& csv_path);
 
+// What the input file itself recorded of the exposure (est::read_recorded_exposure),
+// reported beside the estimate. A record that cannot be read (a corrupt GPMF
+// track) is reported as such, not fatal: the pixels can still be measured.
+struct CameraRecord {
+  std::optional<est::ExposureSummary> summary;
+  std::string unreadable;  // the reader's error, when there is no summary
+};
+// nullopt when the input records no exposure (a folder, a file without GPMF
+// or without SHUT); alpha from `fps` (the estimate's).
+std::optional<CameraRecord> camera_record(const std::string& input, std::optional<double> fps);
+// estimate's "camera_recorded" object.
+json camera_record_json(const CameraRecord& c);
+// estimate's line for it ("" without a record).
+std::string camera_record_text(const std::optional<CameraRecord>& c);
+
 // One measured clip, as estimate and tamper report it: the input, the
 // settings and weights the run used, and every selected pair's record.
 struct ClipRun {
@@ -52,6 +68,7 @@ struct ClipRun {
   json settings;              // the measuring options
   json weights;               // {"flow": weight_identity, "blur": weight_identity}
   double length_bias_px = 0;  // the interval's blur-length error (MethodParams::length_bias_px)
+  std::optional<CameraRecord> camera;  // estimate: the file's own record, written when present
 };
 
 // What the report says of a weight file (path, model, variant, hashes), or
