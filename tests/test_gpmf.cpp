@@ -14,6 +14,7 @@
 
 #include "core/error.h"
 #include "estimator/input/gpmf.h"
+#include "estimator/report/report.h"
 #include "tests/test_env.h"
 
 using namespace ss;
@@ -140,7 +141,8 @@ TEST(GpmfKlv, ComplexStructShutIsLaidOutByType) {
   EXPECT_EQ(shut_of(nest("STRM", klv("TYPE", 'c', 1, 1, "f") + klv("SHUT", '?', 4, 2, floats({0.25f, 0.125f})))),
             (std::vector<double>{0.25, 0.125}));
   // Two elements per struct is not one exposure per frame; no TYPE at all says nothing.
-  EXPECT_EQ(kind_of([&] { shut_of(nest("STRM", klv("TYPE", 'c', 1, 2, "ff") + klv("SHUT", '?', 8, 1, floats({1, 2})))); }),
+  const std::string two = klv("TYPE", 'c', 1, 2, "ff") + klv("SHUT", '?', 8, 1, floats({1, 2}));
+  EXPECT_EQ(kind_of([&] { shut_of(nest("STRM", two)); }),
             ErrorKind::BadInput);
   EXPECT_EQ(kind_of([&] { shut_of(nest("STRM", klv("SHUT", '?', 4, 1, floats({1})))); }), ErrorKind::BadInput);
 }
@@ -216,16 +218,19 @@ std::string hand_mp4(const std::vector<std::string>& s, const Layout& o) {
     const uint64_t c1 = mdat_body_at, c2 = c1 + s[0].size() + s[1].size() + 4;
     std::string sizes;
     for (const auto& x : s) sizes += o.stz2 ? be(x.size(), 2) : be(x.size(), 4);
-    const std::string stsz = o.stz2 ? full("stz2", be(16, 4) + be(3, 4) + sizes) : full("stsz", be(0, 4) + be(3, 4) + sizes);
-    const std::string stco = o.co64 ? full("co64", be(2, 4) + be(c1, 8) + be(c2, 8)) : full("stco", be(2, 4) + be(c1, 4) + be(c2, 4));
+    const std::string stsz =
+        o.stz2 ? full("stz2", be(16, 4) + be(3, 4) + sizes) : full("stsz", be(0, 4) + be(3, 4) + sizes);
+    const std::string stco = o.co64 ? full("co64", be(2, 4) + be(c1, 8) + be(c2, 8))
+                                    : full("stco", be(2, 4) + be(c1, 4) + be(c2, 4));
     const std::string stbl =
         box("stbl", full("stsd", be(1, 4) + box(o.format, std::string(6, '\0') + be(1, 2) + be(0, 4))) + e +
                         full("stts", be(1, 4) + be(3, 4) + be(1001, 4)) +
                         full("stsc", be(2, 4) + be(1, 4) + be(2, 4) + be(1, 4) + be(2, 4) + be(1, 4) + be(1, 4)) +
                         stsz + e + stco);
-    const std::string mdia = box("mdia", full("mdhd", be(0, 4) + be(0, 4) + be(1000, 4) + be(3003, 4) + be(0, 4)) +
-                                             full("hdlr", be(0, 4) + "meta" + std::string(12, '\0') + "GoPro MET" + '\0') +
-                                             e + box("minf", e + stbl));
+    const std::string hdlr = full("hdlr", be(0, 4) + "meta" + std::string(12, '\0') + "GoPro MET" + '\0');
+    const std::string mdia =
+        box("mdia", full("mdhd", be(0, 4) + be(0, 4) + be(1000, 4) + be(3003, 4) + be(0, 4)) + hdlr + e +
+                        box("minf", e + stbl));
     // In the 64-bit layout a box before the trak ends in 0xff bytes: a walker
     // that steps over a 16-byte header as if it were 8 lands on them.
     const std::string udta = o.large_sizes ? box64("udta", std::string(8, '\xff')) : "";
@@ -378,6 +383,40 @@ TEST(GpmfMp4, TablesThatDoNotFitTheFileAreBadInput) {
   EXPECT_NE(msg.find("'trak'"), std::string::npos) << msg;
 }
 
+// What estimate prints and writes of it (report::camera_record): the
+// summary, or why the record could not be read; nothing without one.
+TEST(GpmfReport, CameraRecordSummaryUnreadableOrNone) {
+  const std::string d = test::scratch_dir("gpmf");
+  const std::string good = write_file(d, "good.mp4", hand_mp4(three_samples(), {}));
+  const auto c = report::camera_record(good, 30.0);
+  ASSERT_TRUE(c.has_value() && c->summary.has_value());
+  EXPECT_EQ(report::camera_record_text(c),
+            "camera recorded exposure   1/80 s (12.50 ms median, 10.00 - 15.00 ms, 6 frames), alpha 0.3750 "
+            "(GPMF SHUT)\n");
+  const nlohmann::json j = report::camera_record_json(*c);
+  EXPECT_EQ(j["exposure_s"].get<double>(), (double(0.012f) + double(0.013f)) / 2);
+  EXPECT_EQ(j["exposure_min_s"].get<double>(), double(0.010f));
+  EXPECT_EQ(j["exposure_max_s"].get<double>(), double(0.015f));
+  EXPECT_EQ(j["frames"], 6);
+  EXPECT_EQ(j["source"], "GPMF SHUT");
+  const auto no_fps = report::camera_record(good, std::nullopt);
+  EXPECT_TRUE(report::camera_record_json(*no_fps)["alpha"].is_null());
+  EXPECT_NE(report::camera_record_text(no_fps).find("alpha unknown (no frame rate)"), std::string::npos);
+
+  const std::string bytes = hand_mp4(three_samples(), {});
+  const std::string cut = write_file(d, "cut.mp4", bytes.substr(0, bytes.size() - 10));
+  const auto u = report::camera_record(cut, 30.0);
+  ASSERT_TRUE(u.has_value());
+  EXPECT_FALSE(u->summary.has_value());
+  EXPECT_NE(u->unreadable.find("'moov'"), std::string::npos) << u->unreadable;
+  EXPECT_EQ(report::camera_record_text(u).rfind("camera recorded exposure   unreadable: " + cut + ": ", 0), 0u)
+      << report::camera_record_text(u);
+  EXPECT_EQ(report::camera_record_json(*u)["error"], u->unreadable);
+
+  EXPECT_FALSE(report::camera_record(d, 30.0).has_value());
+  EXPECT_EQ(report::camera_record_text(std::nullopt), "");
+}
+
 // ---- a clip ffmpeg writes, and estimate on it ----
 
 namespace {
@@ -406,7 +445,8 @@ std::string plain_clip(const std::string& dir) {
 // the raw demuxer cut the file into them.
 std::string gpmf_clip(const std::string& dir) {
   const std::string v = plain_clip(dir);
-  const std::string s0 = nest("DEVC", shut_stream(planted_exposure(0))), s1 = nest("DEVC", shut_stream(planted_exposure(1)));
+  const std::string s0 = nest("DEVC", shut_stream(planted_exposure(0)));
+  const std::string s1 = nest("DEVC", shut_stream(planted_exposure(1)));
   EXPECT_EQ(s0.size(), s1.size());
   std::ofstream(dir + "/gpmf.bin", std::ios::binary) << s0 + s1;
   const std::string mov = dir + "/gpmf.mov", mp4 = dir + "/gpmf.mp4";

@@ -61,7 +61,8 @@ class FieldReader {
   uint64_t u64() { return need(8), pos_ += 8, be64(b_.p + pos_ - 8); }
   // A table of `count` entries of `entry_bytes` each must fit in the rest.
   void need_table(uint64_t count, size_t entry_bytes) {
-    if (count > kMaxSamples) bad(std::string(box_) + ": " + std::to_string(count) + " entries, more than any camera file");
+    if (count > kMaxSamples)
+      bad(std::string(box_) + ": " + std::to_string(count) + " entries, more than any camera file");
     need(size_t(count) * entry_bytes);
   }
 
