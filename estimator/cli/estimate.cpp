@@ -416,7 +416,9 @@ void run_estimate(EstimateArgs& a) {
   io::OutputBatch outs;  // --json, --csv, --viz and --trace: all of them or none
   commit_on_finding(outs, [&] {
     Measured m = measure(a, "estimate", false);
+    m.clip.camera = report::camera_record(a.input, m.clip.fps);  // the file's own record, beside the estimate
     const report::ClipRun& run = m.clip;
+    io::console() << report::camera_record_text(run.camera);
     if (run.timing.variable) conclude_variable_rate(a, run);
     if (run.aggregate.motion_disagrees) conclude_disagreement(a, run);
     if (run.aggregate.insufficient_blur) conclude_insufficient_blur(a, run);
