@@ -31,7 +31,7 @@ cd "$(dirname "$0")/.."
 dir=${SHUTTERSCOPE_ASAN_DIR:-build-asan}
 set_name=${SS_SANITIZER_SET:-unit}
 ci_files='test_nn_core;test_robustness;test_kernels_contracts;test_estimator_method;test_tamper;test_cli_flow'
-ci_files+=';test_blur_length;test_sha256;test_child_process;test_canvas'
+ci_files+=';test_blur_length;test_sha256;test_child_process;test_canvas;test_gpmf;test_output_faults'
 case "$set_name" in
   unit) test_files='' ;;
   ci) test_files=$ci_files ;;
@@ -65,6 +65,10 @@ exclude+='|ReferenceAlternateAndProfile|CorrBudgetSwitches|OpenCvSampleVideos|St
 if [[ "$set_name" == ci ]]; then
   exclude+='|TamperCli.Middle'
   include+='|BlurLengthGolden|Sha256'
+  # The GPMF reader parses camera files byte by byte; the output policy's
+  # batch and interrupt table run in process (the harness's CLI cases preload
+  # a shim, which GCC's ASan runtime refuses to follow).
+  include+='|GpmfKlv|GpmfMp4|GpmfReport|OutputPolicy[.]'
 fi
 ctest --test-dir "$dir" --output-on-failure -j1 -R "$include" -E "$exclude" "$@"
 end=$(date +%s)

@@ -205,6 +205,46 @@ TEST_P(OutputFaults, AFullDiskAtEveryWriteKeepsTheOldFiles) {
   EXPECT_TRUE(fs::is_empty(b.out));
 }
 
+// A real full file system where the test may mount one (root, a kernel
+// that allows tmpfs here): a 16 MiB tmpfs in the scratch folder, filled to
+// the last page, holding the old outputs. Every command fails with exit 7
+// and leaves them; with the filler gone, it succeeds.
+struct TmpfsMount {
+  fs::path at;
+  bool mounted = false;
+  explicit TmpfsMount(const fs::path& dir) : at(dir) {
+    fs::create_directories(at);
+    mounted = ::geteuid() == 0 &&
+              ss::test::run_command("mount -t tmpfs -o size=16m tmpfs " + at.string() + " 2>/dev/null") == 0;
+  }
+  ~TmpfsMount() {
+    if (mounted) ss::test::run_command("umount " + at.string());
+  }
+};
+
+TEST_P(OutputFaults, ARealFullFileSystemKeepsTheOldFiles) {
+  const Writer& w = GetParam();
+  Bench b = bench("output_faults");
+  const TmpfsMount disk(b.root / "disk");
+  if (!disk.mounted) GTEST_SKIP() << "no tmpfs could be mounted here (needs root and a kernel that allows it); "
+                                     "the shim's full-disk test covers every write";
+  b.out = disk.at / "out";
+  fs::create_directories(b.out);
+  const auto p = paths_in(b, w);
+  for (const auto& q : p) write_bytes(q, kOld);
+  const std::string filler = (disk.at / "filler").string();
+  ss::test::run_command("dd if=/dev/zero of=" + filler + " bs=4k 2>/dev/null");
+  const auto r = run(b, fill(w.args, b.in.string(), p));
+  EXPECT_EQ(r.rc, exit_code(ErrorKind::OutputFailed)) << r.err;
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  for (const auto& q : p) EXPECT_EQ(ss::test::read_file(q), kOld) << q;
+  EXPECT_EQ(ss::test::file_names_in(b.out.string()), std::set<std::string>(w.outputs.begin(), w.outputs.end()));
+  fs::remove(filler);
+  const auto ok = run(b, fill(w.args, b.in.string(), p));
+  EXPECT_EQ(ok.rc, w.ok_rc) << ok.err;
+  for (const auto& q : p) EXPECT_TRUE(looks_complete(q, ss::test::read_file(q))) << q;
+}
+
 // Reads a FIFO to its end on a thread of its own.
 struct FifoReader {
   std::string bytes;
@@ -312,19 +352,27 @@ INSTANTIATE_TEST_SUITE_P(Writers, OutputFaults, ::testing::ValuesIn(writers()),
                          [](const auto& info) { return info.param.name; });
 
 // `--json -` and `--json /dev/stdout` into a pipe, as `| python3 -m json.tool`
-// reads it; /dev/stdout is still the link it was.
+// reads it, as this user and (where the test runs as root) as nobody, who
+// may not write /dev; /dev/stdout is still the link it was.
 TEST(OutputPolicyCli, JsonToStdoutThroughAPipe) {
   const Bench b = bench("output_policy");
+  fs::permissions(b.root, fs::perms::all);  // nobody writes parsed.json here
   const std::string cmd = ss::test::cli_path() + " tamper --track " + (b.in / "track.json").string() + " --quiet --json ";
-  for (const std::string target : {"-", "/dev/stdout"}) {
-    SCOPED_TRACE(target);
-    const std::string parsed = (b.root / "parsed.json").string();
-    const int rc = ss::test::run_command("bash -c 'set -o pipefail; " + cmd + target +
-                                         " 2>/dev/null | python3 -m json.tool > " + parsed + "'");
-    EXPECT_EQ(rc, exit_code(ErrorKind::Suspicious));  // tamper's own exit, through the pipe
-    EXPECT_TRUE(nlohmann::json::accept(ss::test::read_file(parsed)));
-  }
+  std::vector<std::string> users{""};
+  if (::geteuid() == 0 && ss::test::run_command("setpriv --reuid=nobody --regid=nogroup --clear-groups true") == 0)
+    users.push_back("setpriv --reuid=nobody --regid=nogroup --clear-groups ");
+  for (const std::string& as : users)
+    for (const std::string target : {"-", "/dev/stdout"}) {
+      SCOPED_TRACE(target + (as.empty() ? " as this user" : " as nobody"));
+      const std::string parsed = (b.root / "parsed.json").string();
+      fs::remove(parsed);
+      const int rc = ss::test::run_command("bash -c 'set -o pipefail; " + as + cmd + target +
+                                           " 2>/dev/null | python3 -m json.tool > " + parsed + "'");
+      EXPECT_EQ(rc, exit_code(ErrorKind::Suspicious));  // tamper's own exit, through the pipe
+      EXPECT_TRUE(nlohmann::json::accept(ss::test::read_file(parsed)));
+    }
   EXPECT_TRUE(fs::is_symlink("/dev/stdout"));
+  EXPECT_EQ(fs::read_symlink("/dev/stdout"), fs::path("/proc/self/fd/1"));
 }
 
 // A finding is the tool working: on stdout, without "error:".

@@ -283,7 +283,10 @@ TEST(Robustness, ArenaLargerThanTheAvailableMemoryIsRefused) {
     msg = e.what();
   }
   setrlimit(RLIMIT_AS, &saved);
-  EXPECT_LE(avail, headroom) << "the address-space limit is not counted";
+  // glibc may trim the heap's free top between the two reads of
+  // /proc/self/statm, so the room it sees can be a few pages more than
+  // `headroom`; without the limit counted it would be the machine's GBs.
+  EXPECT_LE(avail, headroom + (std::size_t(1) << 20)) << "the address-space limit is not counted";
   EXPECT_GT(avail, headroom / 2);
   EXPECT_EQ(small.capacity(), std::size_t(16) << 20);
   EXPECT_EQ(kind, ErrorKind::BadInput) << msg;
