@@ -87,6 +87,8 @@ inline constexpr OptionRule kOptionRules[] = {
     {"--exposure", "", range::positive_finite},      // seconds
     {"--threshold", "", range::positive_finite},     // standard errors; 0 would split at any difference
     {"--min-points", "", {2, range::kInf, true, true, true}},  // a median and a spread need two
+    // batch.
+    {"--timeout", "", range::non_negative_finite},   // seconds per clip; 0: no limit
     // synth (SynthRenderer's own limits, now refused at parse time).
     {"--width", "", {8, 8192, true, true, true}},
     {"--height", "", {8, 8192, true, true, true}},
