@@ -16,6 +16,8 @@ bash scripts/setup.sh
 BUILD_DIR=${SHUTTERSCOPE_BUILD_DIR:-build}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 ctest --test-dir "$BUILD_DIR" --output-on-failure -j1 "$@"
+# The container image of docs/SCALING.md: built where docker works, else skipped with the reason.
+if [ $# -eq 0 ]; then bash scripts/check-docker-image.sh; fi
 # With ctest arguments (a part of the suite, by hand) the default is to skip it.
 sanitizers=${SHUTTERSCOPE_SANITIZERS:-ci}
 [ $# -gt 0 ] && [ -z "${SHUTTERSCOPE_SANITIZERS:-}" ] && sanitizers=0
