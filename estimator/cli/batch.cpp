@@ -110,6 +110,7 @@ ChildResult run_child(const std::vector<std::string>& args, double timeout_s) {
   const pid_t pid = fork();
   if (pid < 0) throw Error(ErrorKind::Internal, std::string("batch: fork: ") + std::strerror(errno));
   if (pid == 0) exec_child(args, po[1], pe[1], parent);
+  setpgid(pid, pid);  // also here, so that a kill at once after the fork finds the group
   close(po[1]);
   close(pe[1]);
   ChildResult r;
@@ -121,6 +122,7 @@ ChildResult run_child(const std::vector<std::string>& args, double timeout_s) {
     if (timeout_s > 0) {
       const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0) {
+        kill(-pid, SIGKILL);  // the group: estimate's own reader child (nn/child_process.h) too
         kill(pid, SIGKILL);
         r.timed_out = true;
         break;
