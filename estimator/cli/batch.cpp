@@ -208,7 +208,9 @@ json clip_record(const Clip& c, const ChildResult& cr, double timeout_s) {
 // most the clip being measured; a line cut short by one (a full disk, power)
 // is ignored when the file is read back and that clip measured again. One
 // write per line under O_APPEND also lets concurrent shards share one file
-// on a local file system (not over NFS: give each shard its own file there).
+// on a local file system without interleaving; a line cut there would take
+// the next shard's record with it, so the recipes give each shard its own
+// file (docs/SCALING.md), as NFS needs anyway.
 class RecordLog {
  public:
   explicit RecordLog(const std::string& path) : path_(path) {
