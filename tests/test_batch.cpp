@@ -226,6 +226,8 @@ TEST(Batch, BatchLevelFailuresExit) {
     EXPECT_EQ(r.rc, 5) << m << ": " << r.err;
     EXPECT_NE(r.err.find("manifest: "), std::string::npos) << r.err;
   }
+  std::ofstream(d + "/bom.csv") << "\xEF\xBB\xBFpath,fps\nnope,25\n";  // as a spreadsheet saves it
+  EXPECT_EQ(run_cli("batch " + d + "/bom.csv -o " + d + "/bom.jsonl", d).rc, 0);
   EXPECT_EQ(run_cli("batch " + d + "/absent.csv -o " + d + "/r.jsonl", d).rc, 3);
   EXPECT_EQ(run_cli("batch " + d + "/ok.csv -o " + d + "/no/such/r.jsonl", d).rc, 7);
   EXPECT_EQ(run_cli("batch " + d + "/ok.csv -o " + d, d).rc, 7);

@@ -147,7 +147,8 @@ std::vector<Clip> read_manifest(const std::string& manifest) {
   if (!f || fs::is_directory(manifest)) throw Error(ErrorKind::InputMissing, "cannot open the manifest " + manifest);
   std::stringstream ss;
   ss << f.rdbuf();
-  const std::string text = ss.str();
+  std::string text = ss.str();
+  if (text.rfind("\xEF\xBB\xBF", 0) == 0) text.erase(0, 3);  // the UTF-8 mark spreadsheets put before the header
   const std::string ext = fs::path(manifest).extension().string();
   const size_t first = text.find_first_not_of(" \t\r\n");
   const bool jsonl = ext == ".jsonl" || ext == ".ndjson" || (ext != ".csv" && first != std::string::npos && text[first] == '{');
