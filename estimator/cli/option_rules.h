@@ -115,6 +115,12 @@ inline constexpr OptionRule kOptionRules[] = {
     {"--interpolate", "", {1, 16, true, true, true}},
     {"--interpolate-from", "", range::count_from_0},
     {"--interpolate-to", "", range::count_from_0},
+    // synth's camera-real options.
+    {"--shake", "", range::non_negative_finite},     // px, amplitude per axis
+    {"--rolling-shutter", "", {0, 1, true, true, false}},  // readout / frame interval; 0: global shutter
+    {"--denoise", "", {0, 1, true, true, false}},    // blend weight towards the bilateral filter
+    {"--sharpen", "", {0, 10, true, true, false}},   // unsharp-mask gain
+    {"--crf", "", {0, 51, true, true, true}},        // x264/x265's own CRF scale
 };
 // clang-format on
 

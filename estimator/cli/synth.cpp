@@ -18,7 +18,7 @@ namespace ss::cli {
 namespace {
 
 struct SynthArgs {
-  std::string out, source, subset, interp_method = "blend", weights;
+  std::string out, source, subset, interp_method = "blend", weights, tone = "srgb";
   est::SynthSpec spec;
   int objects = 2;
   double object_speed = 6;
@@ -26,7 +26,9 @@ struct SynthArgs {
   bool quiet = false;
 };
 
-void run_synth(SynthArgs& a) {
+void run_synth(SynthArgs& a, bool crf_given) {
+  // Checked before any rendering: a CRF for the default writer would be silently ignored.
+  if (crf_given && a.spec.codec.empty()) throw Error(ErrorKind::Usage, "synth: --crf needs --codec h264|h265");
   ss::RgbImage src;
   std::mt19937_64 rng(a.spec.seed);
   if (a.source.empty()) {
@@ -55,6 +57,7 @@ void run_synth(SynthArgs& a) {
     o.tex_y = o.radius / bs + U(rng) * std::max(1.0, src.height - 2 * o.radius / bs);
     a.spec.objects.push_back(o);
   }
+  a.spec.tone = a.tone == "filmic" ? est::SynthSpec::Tone::Filmic : est::SynthSpec::Tone::Srgb;
   a.spec.interp_method = a.interp_method == "warp" ? est::SynthSpec::Interp::Warp : est::SynthSpec::Interp::Blend;
   est::SynthRenderer r(a.spec, src);
   // Warping interpolation moves the frames along the project's own RAFT flow.
@@ -69,7 +72,7 @@ void run_synth(SynthArgs& a) {
   nlohmann::json truth;
   const auto frames = r.render_clip(&truth, flow);
   if (!a.subset.empty()) truth["subset"] = a.subset;
-  est::write_clip(frames, truth, a.spec.fps / a.spec.drop, a.out);
+  est::write_clip(frames, truth, a.spec.fps / a.spec.drop, a.out, a.spec.codec, a.spec.crf);
   if (!a.quiet)
     io::console() << "wrote " << frames.size() << " frames to " << a.out << " (alpha " << double(truth["alpha"])
               << ", fps " << double(truth["fps"]) << ", " << r.subframes() << " sub-frames per frame)\n";
@@ -127,11 +130,26 @@ SubcommandRegistrar reg(40, [](CLI::App& app) {
       ->check(CLI::IsMember({"blend", "warp"}))
       ->capture_default_str();
   c->add_option("--weights", args->weights, "RAFT weight file for --interpolate-method warp (default: raft-small.h5)");
+  add_number(c, "--shake", s.shake,
+             "Hand-held shake: smooth random camera offset of at most PX per axis (1-8 Hz), followed within each exposure")
+      ->capture_default_str();
+  add_number(c, "--rolling-shutter", s.rolling_shutter,
+             "Rolling shutter readout as a fraction of the frame interval: row y opens R*y/height frames later")
+      ->capture_default_str();
+  c->add_option("--tone", args->tone, "Camera tone curve: srgb or filmic (an S-curve on sRGB)")
+      ->check(CLI::IsMember({"srgb", "filmic"}))
+      ->capture_default_str();
+  add_number(c, "--denoise", s.denoise, "In-camera denoise: blend weight towards a 5x5 bilateral filter")
+      ->capture_default_str();
+  add_number(c, "--sharpen", s.sharpen, "In-camera sharpening: unsharp-mask gain")->capture_default_str();
+  c->add_option("--codec", s.codec, "Encode the .mp4/.mkv with ffmpeg: h264 (libx264) or h265 (libx265), yuv420p")
+      ->check(CLI::IsMember({"h264", "h265"}));
+  add_number(c, "--crf", s.crf, "CRF of --codec")->capture_default_str();
   c->add_flag("--mirror-photo", s.mirror_photo,
               "The photo continues mirrored beyond its edges, so a long pan never runs off it");
   c->add_option("--subset", args->subset, "Column name for `eval` (default: the alpha)");
   c->add_flag("--quiet", args->quiet, "Print nothing on success");
-  c->callback([args]() { run_synth(*args); });
+  c->callback([args, c]() { run_synth(*args, c->count("--crf") > 0); });
 });
 
 }  // namespace

@@ -8,6 +8,9 @@
 #include <fstream>
 #include <optional>
 #include <random>
+#include <sys/wait.h>
+
+#include <cerrno>
 
 #include "core/error.h"
 #include "estimator/input/interrupt.h"
@@ -22,6 +25,80 @@ double srgb_decode(double e) { return e <= 0.04045 ? e / 12.92 : std::pow((e + 0
 double srgb_encode(double l) {
   l = std::clamp(l, 0.0, 1.0);
   return l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1 / 2.4) - 0.055;
+}
+
+double tone_curve(double linear, SynthSpec::Tone tone) {
+  const double u = srgb_encode(linear);
+  if (tone == SynthSpec::Tone::Srgb) return u;
+  // Filmic: an S-curve on the sRGB values (more mid-tone contrast, soft toe
+  // and shoulder, as phone pipelines render). Slope >= 0.5 everywhere, so
+  // it stays monotone and keeps 0 and 1.
+  return 0.5 * u + 0.5 * u * u * (3 - 2 * u);
+}
+
+namespace {
+
+// 5x5 bilateral filter of one channel (spatial sigma 1.5 px, range sigma 0.08
+// in encoded units: about 20 of 255), edges clamped.
+void bilateral_channel(const float* in, float* out, int W, int H) {
+  float ws[5][5];
+  for (int dy = -2; dy <= 2; ++dy)
+    for (int dx = -2; dx <= 2; ++dx) ws[dy + 2][dx + 2] = float(std::exp(-(dx * dx + dy * dy) / (2 * 1.5 * 1.5)));
+  constexpr int kBins = 1024;  // range weight of |difference| in [0, 1]
+  static const std::vector<float> wr = [] {
+    std::vector<float> w(kBins + 1);
+    for (int i = 0; i <= kBins; ++i) w[i] = float(std::exp(-std::pow(double(i) / kBins / 0.08, 2) / 2));
+    return w;
+  }();
+#pragma omp parallel for schedule(static)
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const float c = in[size_t(y) * W + x];
+      float sum = 0, norm = 0;
+      for (int dy = -2; dy <= 2; ++dy) {
+        const int yy = std::clamp(y + dy, 0, H - 1);
+        for (int dx = -2; dx <= 2; ++dx) {
+          const float v = in[size_t(yy) * W + std::clamp(x + dx, 0, W - 1)];
+          const int bin = std::min(kBins, int(std::abs(v - c) * kBins));
+          const float w = ws[dy + 2][dx + 2] * wr[bin];
+          sum += w * v;
+          norm += w;
+        }
+      }
+      out[size_t(y) * W + x] = sum / norm;
+    }
+}
+
+// 3x3 binomial blur ([1 2 1]/4 both ways) of one channel, edges clamped.
+void binomial_channel(const float* in, float* out, int W, int H) {
+  std::vector<float> tmp(size_t(W) * H);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const float* r = in + size_t(y) * W;
+      tmp[size_t(y) * W + x] = 0.25f * r[std::max(x - 1, 0)] + 0.5f * r[x] + 0.25f * r[std::min(x + 1, W - 1)];
+    }
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x)
+      out[size_t(y) * W + x] = 0.25f * tmp[size_t(std::max(y - 1, 0)) * W + x] + 0.5f * tmp[size_t(y) * W + x] +
+                               0.25f * tmp[size_t(std::min(y + 1, H - 1)) * W + x];
+}
+
+}  // namespace
+
+void camera_process(nn::Tensor& enc, double denoise, double sharpen) {
+  const int W = enc.w(), H = enc.h();
+  std::vector<float> f(size_t(W) * H);
+  for (int c = 0; c < enc.c(); ++c) {
+    float* p = enc.channel(c);
+    if (denoise > 0) {
+      bilateral_channel(p, f.data(), W, H);
+      for (size_t i = 0; i < f.size(); ++i) p[i] = float((1 - denoise) * p[i] + denoise * f[i]);
+    }
+    if (sharpen > 0) {
+      binomial_channel(p, f.data(), W, H);
+      for (size_t i = 0; i < f.size(); ++i) p[i] = float(p[i] + sharpen * (p[i] - f[i]));
+    }
+  }
 }
 
 nn::Tensor srgb_to_linear(const ss::RgbImage& img) {
@@ -127,12 +204,23 @@ SynthRenderer::SynthRenderer(const SynthSpec& spec, const ss::RgbImage& source) 
     throw Error(ErrorKind::Usage, "synth: need 1 <= --interpolate <= 16 and 0 <= --interpolate-from < --interpolate-to");
   if (spec.duplicate_from < 0 || spec.duplicate_to < 0)
     throw Error(ErrorKind::Usage, "synth: --duplicate-from and --duplicate-to must be >= 0");
-  const double T = spec.time_of(spec.frames) + 1;
+  if (!(spec.shake >= 0) || !(spec.rolling_shutter >= 0 && spec.rolling_shutter <= 1) ||
+      !(spec.denoise >= 0 && spec.denoise <= 1) || !(spec.sharpen >= 0 && spec.sharpen <= 10))
+    throw Error(ErrorKind::Usage, "synth: need --shake >= 0, --rolling-shutter, --denoise in [0, 1], --sharpen in [0, 10]");
+  if (!spec.codec.empty() && spec.codec != "h264" && spec.codec != "h265")
+    throw Error(ErrorKind::Usage, "synth: --codec must be h264 or h265");
+  if (spec.crf < 0 || spec.crf > 51) throw Error(ErrorKind::Usage, "synth: --crf must be 0 to 51");
+  draw_shake();
+  double shake_speed[2] = {0, 0};
+  for (int a = 0; a < 2; ++a)
+    for (const auto& w : a ? shake_y_ : shake_x_) shake_speed[a] += 2 * M_PI * w.freq * w.amp;
+  const double T = spec.time_of(spec.frames) + 1 + spec.rolling_shutter;
   const double r = 0.5 * std::hypot(spec.width, spec.height);
   const double rot = std::abs(spec.rotation_deg) * M_PI / 180;
   for (double t : {0.0, T}) {
     const double m = std::exp(spec.zoom * t);
-    const double v = std::hypot(spec.pan_x, spec.pan_y) * std::abs(1 + spec.accel * t);
+    const double v = std::hypot(spec.pan_x, spec.pan_y) * std::abs(1 + spec.accel * t) +
+                     std::hypot(shake_speed[0], shake_speed[1]);
     max_speed_ = std::max(max_speed_, v + (std::abs(spec.zoom) + rot) * m * r);
     for (const auto& o : spec.objects)
       max_speed_ = std::max(max_speed_, std::hypot(o.vx + o.ax * t, o.vy + o.ay * t));
@@ -140,22 +228,92 @@ SynthRenderer::SynthRenderer(const SynthSpec& spec, const ss::RgbImage& source) 
   subframes_ = int(std::floor(2 * spec.alpha * max_speed_)) + 1;
 }
 
-void SynthRenderer::background_position(double x0, double y0, double t, double* x, double* y) const {
-  const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
-  const double m = std::exp(spec_.zoom * t), th = spec_.rotation_deg * M_PI / 180 * t;
+void SynthRenderer::draw_shake() {
+  if (spec_.shake <= 0) return;
+  // Three waves per axis; amplitudes sum to `shake`; 1-8 Hz at the clip's
+  // rendered frame rate, so a 120 fps clip shakes less per frame than 24 fps.
+  std::mt19937_64 rng(spec_.seed * 2654435761ULL + 17);
+  std::uniform_real_distribution<double> U(0, 1);
+  for (auto* axis : {&shake_x_, &shake_y_}) {
+    double wsum = 0;
+    for (int k = 0; k < 3; ++k) {
+      axis->push_back({0.2 + U(rng), (1 + 7 * U(rng)) / spec_.fps, 2 * M_PI * U(rng)});
+      wsum += axis->back().amp;
+    }
+    for (auto& w : *axis) w.amp *= spec_.shake / wsum;
+  }
+}
+
+void SynthRenderer::camera_shift(double t, double* dx, double* dy) const {
   const double s = t + 0.5 * spec_.accel * t * t;
-  const double dx = x0 - cx, dy = y0 - cy;
-  *x = cx + spec_.pan_x * s + m * (std::cos(th) * dx - std::sin(th) * dy);
-  *y = cy + spec_.pan_y * s + m * (std::sin(th) * dx + std::cos(th) * dy);
+  *dx = spec_.pan_x * s;
+  *dy = spec_.pan_y * s;
+  // Shake is 0 at t = 0, so frame 0 sees the same view with or without it.
+  for (const auto& w : shake_x_) *dx += w.amp * (std::sin(2 * M_PI * w.freq * t + w.phase) - std::sin(w.phase));
+  for (const auto& w : shake_y_) *dy += w.amp * (std::sin(2 * M_PI * w.freq * t + w.phase) - std::sin(w.phase));
+}
+
+void SynthRenderer::background_position(double x0, double y0, double t, double* x, double* y) const {
+  move_content(x0, y0, 0, t, x, y);
+}
+
+void SynthRenderer::move_content(double x0, double y0, double t0, double t1, double* x, double* y) const {
+  const double cx = 0.5 * (spec_.width - 1), cy = 0.5 * (spec_.height - 1);
+  double d0x, d0y, d1x, d1y;
+  camera_shift(t0, &d0x, &d0y);
+  camera_shift(t1, &d1x, &d1y);
+  // Back to the camera-frame coordinate u at t0, then forward to t1.
+  const double m0 = std::exp(spec_.zoom * t0), th0 = spec_.rotation_deg * M_PI / 180 * t0;
+  const double m1 = std::exp(spec_.zoom * t1), th1 = spec_.rotation_deg * M_PI / 180 * t1;
+  const double px = x0 - cx - d0x, py = y0 - cy - d0y;
+  const double ux = (std::cos(th0) * px + std::sin(th0) * py) / m0;
+  const double uy = (-std::sin(th0) * px + std::cos(th0) * py) / m0;
+  *x = cx + d1x + m1 * (std::cos(th1) * ux - std::sin(th1) * uy);
+  *y = cy + d1y + m1 * (std::sin(th1) * ux + std::cos(th1) * uy);
+}
+
+namespace {
+// The background points the truth's mean blur and motion average over: an 8x6 grid.
+template <typename F>
+double grid_mean(int W, int H, F f) {
+  double sum = 0;
+  for (int j = 0; j < 6; ++j)
+    for (int i = 0; i < 8; ++i) sum += f(W * (i + 0.5) / 8, H * (j + 0.5) / 6);
+  return sum / 48;
+}
+}  // namespace
+
+double SynthRenderer::mean_blur_path(double t) const {
+  constexpr int kSteps = 64;
+  return grid_mean(spec_.width, spec_.height, [&](double x, double y) {
+    const double t0 = t + row_delay(y);
+    double len = 0, px = x, py = y;
+    for (int k = 1; k <= kSteps; ++k) {
+      double qx, qy;
+      move_content(x, y, t0, t0 + spec_.alpha * k / kSteps, &qx, &qy);
+      len += std::hypot(qx - px, qy - py);
+      px = qx, py = qy;
+    }
+    return len;
+  });
+}
+
+double SynthRenderer::mean_displacement(double t, double dt) const {
+  double s0x, s0y, s1x, s1y;
+  stabiliser_shift(t, &s0x, &s0y);
+  stabiliser_shift(t + dt, &s1x, &s1y);
+  return grid_mean(spec_.width, spec_.height, [&](double x, double y) {
+    const double t0 = t + row_delay(y);
+    double qx, qy;
+    move_content(x, y, t0, t0 + dt, &qx, &qy);
+    return std::hypot(qx - x - (s1x - s0x), qy - y - (s1y - s0y));
+  });
 }
 
 void SynthRenderer::stabiliser_shift(double t, double* sx, double* sy) const {
   *sx = *sy = 0;
   if (!spec_.stabilise) return;
-  const double tc = t + 0.5 * spec_.alpha;  // mid-exposure
-  const double s = tc + 0.5 * spec_.accel * tc * tc;
-  *sx = spec_.pan_x * s;
-  *sy = spec_.pan_y * s;
+  camera_shift(t + 0.5 * spec_.alpha, sx, sy);  // mid-exposure
 }
 
 void SynthRenderer::scene_at(double t, nn::Tensor& out, double shift_x, double shift_y) const {
@@ -163,19 +321,21 @@ void SynthRenderer::scene_at(double t, nn::Tensor& out, double shift_x, double s
   const double cx = 0.5 * (W - 1), cy = 0.5 * (H - 1);
   const double scx = 0.5 * (src_.w() - 1), scy = 0.5 * (src_.h() - 1);
   const auto sample_background = spec_.mirror_photo ? sample_mirrored : sample_clamped;
-  const double m = std::exp(spec_.zoom * t), th = spec_.rotation_deg * M_PI / 180 * t;
-  const double s = t + 0.5 * spec_.accel * t * t;
-  const double dx = spec_.pan_x * s, dy = spec_.pan_y * s;
-  const double k = 1.0 / (base_scale_ * m), ct = std::cos(th), st = std::sin(th);
   struct Obj {
     double x, y, r, tx, ty;
   };
-  std::vector<Obj> objs;
-  for (const auto& o : spec_.objects)
-    objs.push_back({o.x0 + o.vx * t + 0.5 * o.ax * t * t, o.y0 + o.vy * t + 0.5 * o.ay * t * t, o.radius, o.tex_x,
-                    o.tex_y});
 #pragma omp parallel for schedule(static)
   for (int y = 0; y < H; ++y) {
+    // Rolling shutter: each row sees the scene at its own time.
+    const double tt = t + row_delay(y);
+    const double m = std::exp(spec_.zoom * tt), th = spec_.rotation_deg * M_PI / 180 * tt;
+    double dx, dy;
+    camera_shift(tt, &dx, &dy);
+    const double k = 1.0 / (base_scale_ * m), ct = std::cos(th), st = std::sin(th);
+    std::vector<Obj> objs;
+    for (const auto& o : spec_.objects)
+      objs.push_back({o.x0 + o.vx * tt + 0.5 * o.ax * tt * tt, o.y0 + o.vy * tt + 0.5 * o.ay * tt * tt, o.radius,
+                      o.tex_x, o.tex_y});
     float px[3], ob[3];
     for (int x = 0; x < W; ++x) {
       // Inverse camera: output pixel -> source point.
@@ -198,17 +358,6 @@ void SynthRenderer::scene_at(double t, nn::Tensor& out, double shift_x, double s
 nn::Tensor SynthRenderer::true_motion(double t, double dt) const {
   const int W = spec_.width, H = spec_.height;
   nn::Tensor out = nn::Tensor::zeros({2, H, W});  // (2,H,W)
-  const double cx = 0.5 * (W - 1), cy = 0.5 * (H - 1);
-  auto cam = [&](double tt, double* dx, double* dy, double* m, double* th) {
-    const double s = tt + 0.5 * spec_.accel * tt * tt;
-    *dx = spec_.pan_x * s;
-    *dy = spec_.pan_y * s;
-    *m = std::exp(spec_.zoom * tt);
-    *th = spec_.rotation_deg * M_PI / 180 * tt;
-  };
-  double dx0, dy0, m0, th0, dx1, dy1, m1, th1;
-  cam(t, &dx0, &dy0, &m0, &th0);
-  cam(t + dt, &dx1, &dy1, &m1, &th1);
   auto obj_pos = [&](const SynthObject& o, double tt, double* x, double* y) {
     *x = o.x0 + o.vx * tt + 0.5 * o.ax * tt * tt;
     *y = o.y0 + o.vy * tt + 0.5 * o.ay * tt * tt;
@@ -216,19 +365,16 @@ nn::Tensor SynthRenderer::true_motion(double t, double dt) const {
 #pragma omp parallel for schedule(static)
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {
-      // Background: back to the camera-frame coordinate u, then forward to t + dt.
-      const double px = x - cx - dx0, py = y - cy - dy0;
-      const double ux = (std::cos(th0) * px + std::sin(th0) * py) / m0;
-      const double uy = (-std::sin(th0) * px + std::cos(th0) * py) / m0;
-      double X = cx + dx1 + m1 * (std::cos(th1) * ux - std::sin(th1) * uy);
-      double Y = cy + dy1 + m1 * (std::sin(th1) * ux + std::cos(th1) * uy);
+      const double t0 = t + row_delay(y);  // rolling shutter: the row's own time
+      double X, Y;
+      move_content(x, y, t0, t0 + dt, &X, &Y);
       // The last object drawn over this pixel (more than half covering) owns it.
       for (const auto& o : spec_.objects) {
         double ox, oy;
-        obj_pos(o, t, &ox, &oy);
+        obj_pos(o, t0, &ox, &oy);
         if (o.radius - std::hypot(x - ox, y - oy) + 0.5 <= 0.5) continue;
         double ox1, oy1;
-        obj_pos(o, t + dt, &ox1, &oy1);
+        obj_pos(o, t0 + dt, &ox1, &oy1);
         X = x + ox1 - ox;
         Y = y + oy1 - oy;
       }
@@ -279,6 +425,9 @@ SynthSpec spec_from_truth(const nlohmann::json& j) {
     s.delete_from = t.value("delete_from", 0);
     s.delete_to = t.value("delete_to", 0);
     s.frames = int(j.at("frames").size());
+    s.seed = j.value("seed", uint64_t(1));
+    s.shake = c.value("shake_px", 0.0);
+    s.rolling_shutter = j.value("rolling_shutter", 0.0);
   } catch (const nlohmann::json::exception& e) {
     throw Error(ErrorKind::BadInput, std::string("ground truth lacks a field: ") + e.what());
   }
@@ -317,6 +466,7 @@ ss::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) c
   out.rgb.resize(size_t(W) * H * 3);
   std::mt19937_64 rng(frame_seed);
   std::normal_distribution<double> N01(0, 1);
+  nn::Tensor enc = nn::Tensor::zeros({3, H, W});  // (3,H,W) tone-mapped, before quantisation
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x)
       for (int c = 0; c < 3; ++c) {
@@ -334,8 +484,13 @@ ss::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) c
           }
           v = (shot + spec_.read_noise * N01(rng)) / spec_.full_well;
         }
-        out.rgb[(size_t(y) * W + x) * 3 + c] = uint8_t(std::lround(255 * srgb_encode(v)));
+        enc.at(c, y, x) = float(tone_curve(v, spec_.tone));
       }
+  if (spec_.denoise > 0 || spec_.sharpen > 0) camera_process(enc, spec_.denoise, spec_.sharpen);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x)
+      for (int c = 0; c < 3; ++c)
+        out.rgb[(size_t(y) * W + x) * 3 + c] = uint8_t(std::lround(255 * std::clamp(double(enc.at(c, y, x)), 0.0, 1.0)));
   return out;
 }
 
@@ -434,9 +589,14 @@ std::vector<ss::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, cons
     json f;
     f["t_open"] = t;
     f["t_close"] = t + spec_.alpha;
-    const double s = t + 0.5 * spec_.accel * t * t;
-    f["pan_dx"] = spec_.pan_x * s;
-    f["pan_dy"] = spec_.pan_y * s;
+    double pdx, pdy;
+    camera_shift(t, &pdx, &pdy);
+    f["pan_dx"] = pdx;  // shake included
+    f["pan_dy"] = pdy;
+    // Mean over the frame of the true blur path (px, along the curved motion)
+    // and of the motion to the next output frame (px), background only.
+    f["blur_path_px"] = mean_blur_path(t);
+    f["motion_px"] = mean_displacement(t, dt);
     f["zoom_scale"] = std::exp(spec_.zoom * t);
     f["rotation_deg"] = spec_.rotation_deg * t;
     json objs = json::array();
@@ -549,6 +709,15 @@ std::vector<ss::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, cons
                       {"interpolate_to", spec_.interp_to},
                       {"interpolate_method", warp ? "warp" : "blend"}};
     j["mirror_photo"] = spec_.mirror_photo;
+    j["camera"]["shake_px"] = spec_.shake;
+    j["rolling_shutter"] = spec_.rolling_shutter;
+    j["processing"] = {{"tone", spec_.tone == SynthSpec::Tone::Filmic ? "filmic" : "srgb"},
+                       {"denoise", spec_.denoise},
+                       {"sharpen", spec_.sharpen}};
+    j["encoding"] = spec_.codec.empty() ? json() : json{{"codec", spec_.codec}, {"crf", spec_.crf}, {"pix_fmt", "yuv420p"}};
+    double blur = 0;
+    for (const auto& f : frames) blur += double(f.at("blur_path_px"));
+    j["blur_path_px_mean"] = blur / double(frames.size());
     j["tampered_segments"] = tampered_segments(frames, spec_.drop);
     j["stabilised"] = spec_.stabilise;
     j["frames"] = frames;
@@ -556,10 +725,72 @@ std::vector<ss::RgbImage> SynthRenderer::render_clip(nlohmann::json* truth, cons
   return out;
 }
 
+namespace {
+
+// Encodes PNG frames in `dir` with ffmpeg (libx264/libx265, CRF, yuv420p)
+// into `dest` as container `format`. The writer in media.h cannot set a CRF
+// or pick H.265, so the ffmpeg tool does it; it is run directly (no shell).
+void ffmpeg_encode(const std::string& dir, double fps, const std::string& codec, int crf, const std::string& format,
+                   const std::string& dest) {
+  char rate[32], q[16];
+  std::snprintf(rate, sizeof rate, "%.6g", fps);
+  std::snprintf(q, sizeof q, "%d", crf);
+  const std::string pattern = dir + "/frame_%05d.png";
+  std::vector<std::string> args = {"ffmpeg", "-nostdin", "-loglevel", "error", "-y", "-framerate", rate,
+                                   "-i", pattern, "-c:v", codec == "h265" ? "libx265" : "libx264",
+                                   "-crf", q, "-preset", "medium", "-pix_fmt", "yuv420p"};
+  if (codec == "h265") args.insert(args.end(), {"-x265-params", "log-level=error", "-tag:v", "hvc1"});
+  args.insert(args.end(), {"-f", format, dest});
+  std::vector<char*> argv;
+  for (auto& s : args) argv.push_back(s.data());
+  argv.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid < 0) throw Error(ErrorKind::OutputFailed, "cannot start ffmpeg");
+  if (pid == 0) {
+    execvp("ffmpeg", argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw Error(ErrorKind::OutputFailed, "ffmpeg failed to encode " + codec + (WIFEXITED(status) && WEXITSTATUS(status) == 127 ? " (ffmpeg not found)" : ""));
+}
+
+void write_encoded(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
+                   const std::string& out, const std::string& ext, const std::string& codec, int crf) {
+  if (ext != ".mp4" && ext != ".mkv") throw Error(ErrorKind::Usage, "synth: --codec needs a .mp4 or .mkv output");
+  char tmpl[] = "/tmp/ss-synth-XXXXXX";
+  if (!mkdtemp(tmpl)) throw Error(ErrorKind::OutputFailed, "cannot create a temporary folder in /tmp");
+  const std::string dir = tmpl;
+  std::error_code ec;
+  try {
+    char name[32];
+    for (size_t i = 0; i < frames.size(); ++i) {
+      io::stop_if_interrupted();
+      std::snprintf(name, sizeof name, "/frame_%05zu.png", i);
+      if (!io::write_image_file(frames[i], dir + name)) throw Error(ErrorKind::OutputFailed, "cannot write " + dir + name);
+    }
+    io::OutputBatch outs;  // the clip and its truth: both or none
+    io::write_atomically(out, [&](const std::string& tmp) {
+      ffmpeg_encode(dir, fps, codec, crf, ext == ".mp4" ? "mp4" : "matroska", tmp);
+    });
+    io::write_json((fs::path(out).parent_path() / fs::path(out).stem()).string() + ".json", truth);
+    outs.commit();
+  } catch (...) {
+    fs::remove_all(dir, ec);
+    throw;
+  }
+  fs::remove_all(dir, ec);
+}
+
+}  // namespace
+
 void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
-                const std::string& out) {
+                const std::string& out, const std::string& codec, int crf) {
   if (frames.empty()) throw Error(ErrorKind::Internal, "write_clip: no frames");
   const std::string ext = io::lower_extension(out);
+  if (!codec.empty()) return write_encoded(frames, truth, fps, out, ext, codec, crf);
   std::error_code ec;
   if (ext == ".avi" || ext == ".mkv" || ext == ".mp4") {
     // OpenCV's videoio, loaded now (estimator/input/media.h).

@@ -83,7 +83,35 @@ struct SynthSpec {
   // never reaches the repeated border (which has no texture). Changes no
   // motion, only what is seen.
   bool mirror_photo = false;
+  // Hand-held shake: the camera position gets a smooth random offset, per
+  // axis a sum of three sinusoids at 1-8 Hz (hand tremor and sway) with
+  // seeded phases and amplitudes summing to `shake` px (so it stays within
+  // +-shake of its mean, 2 * shake of where frame 0 saw it). Sub-frames follow it, so
+  // each frame's blur is the true curved path, and the velocity changes both
+  // between and within exposures.
+  double shake = 0;
+  // Rolling shutter: row y opens its exposure rolling_shutter * y / height
+  // frame intervals after row 0 (readout time as a fraction of the frame
+  // interval, 0 = global shutter).
+  double rolling_shutter = 0;
+  // Camera processing after the sensor noise, on the tone-mapped values:
+  // tone curve, then an edge-preserving denoise (blend weight in [0, 1]
+  // towards a 5x5 bilateral filter), then an unsharp mask of this gain.
+  enum class Tone { Srgb, Filmic };
+  Tone tone = Tone::Srgb;
+  double denoise = 0, sharpen = 0;
+  // Video encoding of a .mp4/.mkv output (write_clip): "" keeps the default
+  // writer; "h264"/"h265" encode with ffmpeg's libx264/libx265 at this CRF,
+  // yuv420p, as phones and action cameras write.
+  std::string codec;
+  int crf = 23;
 };
+
+// The camera tone curve: linear light [0,1] -> encoded [0,1]; monotone, 0 -> 0, 1 -> 1.
+double tone_curve(double linear, SynthSpec::Tone tone);
+// In-camera processing of encoded (3,H,W) values, in place: bilateral
+// denoise blended with weight `denoise`, then unsharp mask with gain `sharpen`.
+void camera_process(nn::Tensor& encoded, double denoise, double sharpen);
 
 // Flow from the first image to the second, (2,H,W) px: what the warping
 // interpolator needs (the synth command passes the project's RAFT).
@@ -139,6 +167,18 @@ class SynthRenderer {
   std::vector<ss::RgbImage> render_clip(nlohmann::json* truth, const FlowFunction& flow = {}) const;
 
   const SynthSpec& spec() const { return spec_; }
+  // Output px at t1 of the background content seen at output px (x0, y0) at t0.
+  void move_content(double x0, double y0, double t0, double t1, double* x, double* y) const;
+  // The camera's content translation at time t: pan (with accel) plus shake.
+  void camera_shift(double t, double* dx, double* dy) const;
+  // Rolling shutter: time offset of row y's exposure (frames).
+  double row_delay(double y) const { return spec_.rolling_shutter * y / spec_.height; }
+  // Mean over a grid of background points of the path length their content
+  // travels during the exposure opening at t (px, the true blur length along
+  // the curved motion, rolling shutter included), and of the straight
+  // displacement from t to t + dt (px).
+  double mean_blur_path(double t) const;
+  double mean_displacement(double t, double dt) const;
 
   // Ground-truth motion of whatever is visible at each output pixel at time t
   // (the topmost object, else the background) from t to t + dt: (2,H,W) px.
@@ -157,6 +197,11 @@ class SynthRenderer {
   double base_scale_ = 1;  // output px per source px at t = 0
   double max_speed_ = 0;   // px / frame, the largest in the clip
   int subframes_ = 1;
+  struct Wave {
+    double amp, freq, phase;  // px, cycles per frame, rad
+  };
+  std::vector<Wave> shake_x_, shake_y_;
+  void draw_shake();  // fills shake_x_, shake_y_ from the seed
 };
 
 // The spec a ground-truth JSON describes (motion, timing, objects; not the
@@ -165,10 +210,11 @@ SynthSpec spec_from_truth(const nlohmann::json& truth);
 
 // Writes the clip: a folder (PNG frames frame_00000.png... and
 // ground_truth.json inside) when `out` has no video extension, else a video
-// (.avi/.mkv: lossless FFV1; .mp4: mp4v) with ground truth at <out minus
-// extension>.json. Folder output goes to a temporary sibling first and is
+// (.avi/.mkv: lossless FFV1; .mp4: mp4v; with codec "h264"/"h265" an
+// ffmpeg libx264/libx265 encode at `crf`, yuv420p, into .mp4/.mkv) with
+// ground truth at <out minus extension>.json. Folder output goes to a temporary sibling first and is
 // renamed into place, so a failure leaves nothing behind.
 void write_clip(const std::vector<ss::RgbImage>& frames, const nlohmann::json& truth, double fps,
-                const std::string& out);
+                const std::string& out, const std::string& codec = "", int crf = 23);
 
 }  // namespace ss::est
