@@ -466,7 +466,11 @@ ss::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) c
   out.rgb.resize(size_t(W) * H * 3);
   std::mt19937_64 rng(frame_seed);
   std::normal_distribution<double> N01(0, 1);
-  nn::Tensor enc = nn::Tensor::zeros({3, H, W});  // (3,H,W) tone-mapped, before quantisation
+  // Tone-mapped values go straight to 8 bits unless the camera processes them
+  // (then through enc, (3,H,W)): without processing the frames stay bit-identical
+  // to those the double-precision path always gave.
+  const bool process = spec_.denoise > 0 || spec_.sharpen > 0;
+  nn::Tensor enc = process ? nn::Tensor::zeros({3, H, W}) : nn::Tensor();
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x)
       for (int c = 0; c < 3; ++c) {
@@ -484,9 +488,14 @@ ss::RgbImage SynthRenderer::finish(const nn::Tensor& lin, uint64_t frame_seed) c
           }
           v = (shot + spec_.read_noise * N01(rng)) / spec_.full_well;
         }
-        enc.at(c, y, x) = float(tone_curve(v, spec_.tone));
+        const double u = tone_curve(v, spec_.tone);
+        if (process)
+          enc.at(c, y, x) = float(u);
+        else
+          out.rgb[(size_t(y) * W + x) * 3 + c] = uint8_t(std::lround(255 * u));
       }
-  if (spec_.denoise > 0 || spec_.sharpen > 0) camera_process(enc, spec_.denoise, spec_.sharpen);
+  if (!process) return out;
+  camera_process(enc, spec_.denoise, spec_.sharpen);
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x)
       for (int c = 0; c < 3; ++c)
