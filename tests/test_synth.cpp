@@ -5,21 +5,12 @@
 
 #include "core/error.h"
 #include "estimator/synth/synth.h"
+#include "tests/synth_support.h"
 
 using namespace ss;
 using namespace ss::est;
 
 namespace {
-
-SynthSpec still_spec(int W, int H) {
-  SynthSpec s;
-  s.width = W;
-  s.height = H;
-  s.noise = false;
-  s.pan_x = s.pan_y = 0;
-  s.frames = 2;
-  return s;
-}
 
 // Sum of squared differences of a and b shifted by (dx,dy), over the interior.
 double ssd_shift(const nn::Tensor& a, const nn::Tensor& b, int dx, int dy, int margin) {
@@ -44,7 +35,7 @@ double bilerp(const nn::Tensor& img, int c, double x, double y) {
 }  // namespace
 
 TEST(Synth, PurePanMovesByTheClaimedIntegerShift) {
-  SynthSpec s = still_spec(160, 120);
+  SynthSpec s = ss::test::still_spec(160, 120);
   s.pan_x = 3;
   s.pan_y = -2;
   s.alpha = 0;
@@ -69,7 +60,7 @@ TEST(Synth, PurePanMovesByTheClaimedIntegerShift) {
 }
 
 TEST(Synth, ZoomRotationPanFollowTheClaimedMapping) {
-  SynthSpec s = still_spec(160, 120);
+  SynthSpec s = ss::test::still_spec(160, 120);
   s.pan_x = 2.5;
   s.pan_y = 1;
   s.zoom = 0.02;
@@ -96,7 +87,7 @@ TEST(Synth, ZoomRotationPanFollowTheClaimedMapping) {
 }
 
 TEST(Synth, ExposureBlurMatchesDirectIntegration) {
-  SynthSpec s = still_spec(160, 100);
+  SynthSpec s = ss::test::still_spec(160, 100);
   s.pan_x = 8;
   s.pan_y = 0;
   s.alpha = 0.5;
@@ -137,7 +128,7 @@ TEST(Synth, ExposureBlurMatchesDirectIntegration) {
 }
 
 TEST(Synth, NoiseAndQuantisationAreSeededAndUnbiased) {
-  SynthSpec s = still_spec(64, 48);
+  SynthSpec s = ss::test::still_spec(64, 48);
   s.noise = true;
   const ss::RgbImage src = procedural_texture(64, 48, 2);
   const SynthRenderer r(s, src);
@@ -159,7 +150,7 @@ TEST(Synth, NoiseAndQuantisationAreSeededAndUnbiased) {
 }
 
 TEST(Synth, TamperingChangesTheClaimedAlphaAndFrames) {
-  SynthSpec s = still_spec(48, 32);
+  SynthSpec s = ss::test::still_spec(48, 32);
   s.pan_x = 4;
   s.frames = 6;
   s.alpha = 0.3;
@@ -189,7 +180,7 @@ TEST(Synth, TamperingChangesTheClaimedAlphaAndFrames) {
 // Segment tampering: every kind lands where it was asked for, and the
 // truth's tampered_segments name exactly those output pairs.
 TEST(Synth, SegmentTamperingIsWhereTheTruthSaysIt) {
-  SynthSpec s = still_spec(48, 32);
+  SynthSpec s = ss::test::still_spec(48, 32);
   s.pan_x = 4;
   s.frames = 10;
   s.alpha = 0.3;
@@ -220,7 +211,7 @@ TEST(Synth, SegmentTamperingIsWhereTheTruthSaysIt) {
   EXPECT_THROW(rw.render_clip(&t), ss::Error);
 
   // Duplicates only inside rendered frames 4..7, deletion by 3 over outputs 1..3.
-  SynthSpec d = still_spec(48, 32);
+  SynthSpec d = ss::test::still_spec(48, 32);
   d.pan_x = 4;
   d.frames = 10;
   d.duplicate = 2;
@@ -249,7 +240,7 @@ TEST(Synth, SegmentTamperingIsWhereTheTruthSaysIt) {
 // would have taken in between: the blur moves with the pixels. A 50/50 blend
 // of the same two frames (two copies of every edge) is far off.
 TEST(Synth, WarpWithTheExactFlowGivesTheFrameInBetween) {
-  SynthSpec s = still_spec(120, 90);
+  SynthSpec s = ss::test::still_spec(120, 90);
   s.pan_x = 5.5;
   s.pan_y = -2.25;
   s.alpha = 0.3;
@@ -302,7 +293,7 @@ TEST(Synth, MirroredPhotoContinuesBeyondItsEdges) {
 }
 
 TEST(Synth, TrueMotionMatchesTheRenderedImages) {
-  SynthSpec s = still_spec(160, 120);
+  SynthSpec s = ss::test::still_spec(160, 120);
   s.pan_x = 3.5;
   s.pan_y = -1.25;
   s.zoom = 0.01;
@@ -359,7 +350,7 @@ TEST(Synth, TrueMotionMatchesTheRenderedImages) {
 }
 
 TEST(Synth, SpecRoundTripsThroughTheGroundTruth) {
-  SynthSpec s = still_spec(48, 32);
+  SynthSpec s = ss::test::still_spec(48, 32);
   s.pan_x = 2;
   s.zoom = 0.01;
   s.frames = 3;
@@ -386,7 +377,7 @@ TEST(Synth, SpecRoundTripsThroughTheGroundTruth) {
 // (no motion between frames, the blur of the pan during the exposure), and
 // the ground truth says so.
 TEST(Synth, StabilisedPanKeepsTheBlurAndRemovesTheMotion) {
-  SynthSpec s = still_spec(160, 120);
+  SynthSpec s = ss::test::still_spec(160, 120);
   s.pan_x = 8;
   s.pan_y = 4;
   s.alpha = 0.5;

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "estimator/synth/synth.h"
+#include "tests/synth_support.h"
 #include "tests/test_env.h"
 
 using namespace ss;
@@ -16,16 +17,6 @@ using namespace ss::est;
 namespace fs = std::filesystem;
 
 namespace {
-
-SynthSpec plain_spec(int W, int H) {
-  SynthSpec s;
-  s.width = W;
-  s.height = H;
-  s.noise = false;
-  s.pan_x = s.pan_y = 0;
-  s.frames = 2;
-  return s;
-}
 
 // A black photo with one bright Gaussian spot (sigma 1.5 px) at its centre.
 ss::RgbImage spot_photo(int W, int H) {
@@ -64,7 +55,7 @@ Moments moments(const nn::Tensor& img) {
 // path; the rendered exposure must be that path's average (centroid and
 // spread), and the truth's blur_path_px its length.
 TEST(SynthCamera, ShakeBlurFollowsTheCurvedPath) {
-  SynthSpec s = plain_spec(160, 120);
+  SynthSpec s = ss::test::still_spec(160, 120);
   s.pan_x = 2;
   s.shake = 8;
   s.fps = 24;
@@ -123,7 +114,7 @@ TEST(SynthCamera, RollingShutterShearsAVerticalEdge) {
     for (int x = W / 2; x < W; ++x)
       for (int c = 0; c < 3; ++c) photo.rgb[(size_t(y) * W + x) * 3 + c] = 230;
   for (double R : {0.0, 0.5, 1.0}) {
-    SynthSpec s = plain_spec(W, H);
+    SynthSpec s = ss::test::still_spec(W, H);
     s.pan_x = 10;
     s.rolling_shutter = R;
     s.alpha = 0;
@@ -167,7 +158,7 @@ TEST(SynthCamera, DenoiseAndSharpenChangeTheNoiseOfAFlatPatch) {
   grey.height = 96;
   grey.rgb.assign(size_t(96) * 96 * 3, 110);
   auto stats = [&](double denoise, double sharpen, double* mean) {
-    SynthSpec s = plain_spec(96, 96);
+    SynthSpec s = ss::test::still_spec(96, 96);
     s.noise = true;
     s.full_well = 300;
     s.read_noise = 6;
@@ -193,7 +184,7 @@ TEST(SynthCamera, DenoiseAndSharpenChangeTheNoiseOfAFlatPatch) {
 // The truth's per-frame blur and motion for a plain pan are alpha |v| and |v|
 // (rolling shutter changes neither), and the new fields round-trip.
 TEST(SynthCamera, TruthRecordsBlurMotionAndConditions) {
-  SynthSpec s = plain_spec(64, 48);
+  SynthSpec s = ss::test::still_spec(64, 48);
   s.pan_x = 6;
   s.pan_y = -8;
   s.alpha = 0.5;
