@@ -279,7 +279,9 @@ TEST_P(OutputFaults, AFifoIsStreamedIntoAndStaysAFifo) {
     EXPECT_TRUE(S_ISFIFO(st.st_mode));
     EXPECT_TRUE(looks_complete(p[k], reader.bytes)) << reader.bytes.size() << " bytes";
     for (size_t j = 0; j < p.size(); ++j)
-      if (j != k) EXPECT_TRUE(looks_complete(p[j], ss::test::read_file(p[j]))) << p[j];
+      if (j != k) {
+        EXPECT_TRUE(looks_complete(p[j], ss::test::read_file(p[j]))) << p[j];
+      }
     EXPECT_EQ(ss::test::file_names_in(b.out.string()).size(), w.outputs.size());
     EXPECT_TRUE(fs::is_empty(b.tmp));
   }
@@ -324,7 +326,9 @@ TEST_P(OutputFaults, DevFullFailsAndTheOtherOutputsAreRolledBack) {
     ASSERT_EQ(::lstat("/dev/full", &st), 0);
     EXPECT_TRUE(S_ISCHR(st.st_mode));
     for (size_t j = 0; j < p.size(); ++j)
-      if (j != k) EXPECT_EQ(ss::test::read_file(p[j]), kOld) << p[j];
+      if (j != k) {
+        EXPECT_EQ(ss::test::read_file(p[j]), kOld) << p[j];
+      }
     EXPECT_TRUE(fs::is_empty(b.tmp));
   }
 }
