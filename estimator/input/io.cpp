@@ -108,14 +108,29 @@ void remove_stale_temps(const fs::path& dir, const std::string& stem, const std:
   }
 }
 
-void write_all(int fd, const char* p, size_t n, const std::string& what) {
+// Writes all n bytes, through partial writes and EINTR; 0, or the errno of
+// the write that failed.
+int write_fully(int fd, const char* p, size_t n) {
   while (n > 0) {
     const ssize_t k = ::write(fd, p, n);
     if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) output_failed(what, k < 0 ? errno : EIO);
+    if (k <= 0) return k < 0 ? errno : EIO;
     p += k;
     n -= size_t(k);
   }
+  return 0;
+}
+
+void write_all(int fd, const char* p, size_t n, const std::string& what) {
+  if (const int err = write_fully(fd, p, n)) output_failed(what, err);
+}
+
+// The hidden name beside `target` that this process stages it under:
+// ".STEM.tmpPID[TAG].EXT" (remove_stale_temps reads the PID back).
+std::string hidden_temp_name(const fs::path& target, const std::string& tag) {
+  return (target.parent_path() / ("." + target.stem().string() + ".tmp" + std::to_string(getpid()) + tag +
+                                  target.extension().string()))
+      .string();
 }
 
 void fsync_path(const std::string& path, int flags, const std::string& what) {
@@ -176,17 +191,7 @@ class CheckedFdBuf : public std::streambuf {
     return traits_type::not_eof(c);
   }
   int sync() override {
-    if (err_) return -1;
-    const char* p = pbase();
-    while (p < pptr()) {
-      const ssize_t k = ::write(fd_, p, size_t(pptr() - p));
-      if (k < 0 && errno == EINTR) continue;
-      if (k <= 0) {
-        err_ = k < 0 ? errno : EIO;
-        return -1;
-      }
-      p += k;
-    }
+    if (err_ || (err_ = write_fully(fd_, pbase(), size_t(pptr() - pbase())))) return -1;
     setp(buf_.data(), buf_.data() + buf_.size());
     return 0;
   }
@@ -268,7 +273,7 @@ std::string temp_path_for(const std::string& path) {
   const fs::path dir = writable_parent(target);
   remove_stale_temps(dir, target.stem().string(), target.extension().string());
   // Keep the extension last so format-by-extension writers (OpenCV) still work.
-  return (dir / ("." + target.stem().string() + ".tmp" + std::to_string(getpid()) + target.extension().string())).string();
+  return hidden_temp_name(dir / target.filename(), "");
 }
 
 std::string open_temp_for(const std::string& path) {
@@ -353,10 +358,7 @@ std::string OutputBatch::failure_note(bool restored) const {
 void OutputBatch::rename_into_place(Staged& s) {
   fsync_path(s.tmp, O_RDONLY, "cannot write " + s.place.path);
   if (fs::exists(s.place.target)) {
-    const fs::path t(s.place.target);
-    s.backup = (t.parent_path() / ("." + t.stem().string() + ".tmp" + std::to_string(getpid()) + ".old" +
-                                   t.extension().string()))
-                   .string();
+    s.backup = hidden_temp_name(s.place.target, ".old");
     track_temp(s.backup);
     if (::link(s.place.target.c_str(), s.backup.c_str()) != 0) {
       const int err = errno;
